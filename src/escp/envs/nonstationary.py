@@ -1,0 +1,136 @@
+"""The wrapper that makes any env of a task space non-stationary, mid-episode if asked.
+
+On reset and every step, `info` carries `context` (the true context vector of the task in
+force), `task_id` (its index in the task list) and `changed` (True on the step at which a new
+task took effect). Agents must not read them unless their method allows it (OSI's target,
+evaluation metrics). A simulator blow-up ends the episode as truncated with
+`info["sim_unstable"] = True`; the transition is not real and collectors must drop it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from escp.envs.params import TaskSpace
+from escp.envs.schedule import Schedule, Stationary
+from escp.errors import ConfigError
+
+_SCHEDULE_STREAM = 7  # spawn key that separates the schedule's draws from the simulator's
+_BAD_STATE = [
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+    )
+]
+
+
+def _schedule_rng(seed: int | None) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_SCHEDULE_STREAM,)))
+
+
+class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Runs `env` under the tasks of `space`, switching between them as `schedule` says.
+
+    Args:
+        env: the env whose dynamics `space` changes (its live model for MuJoCo).
+        space: the task space bound to `env`.
+        tasks: the task list [n, space.dim] this env draws from.
+        schedule: when and to what the task changes; `Stationary()` by default.
+        seed: seeds the first reset when it is called without a seed, so that a fresh env is
+            reproducible. `reset(options={"task_id": i})` starts an episode on task i.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        space: TaskSpace,
+        tasks: np.ndarray,
+        schedule: Schedule | None = None,
+        seed: int | None = None,
+    ):
+        gym.utils.RecordConstructorArgs.__init__(
+            self, space=space, tasks=tasks, schedule=schedule, seed=seed
+        )
+        gym.Wrapper.__init__(self, env)
+        self.space = space
+        self.tasks = space.check_tasks(tasks)
+        self.schedule = schedule if schedule is not None else Stationary()
+        if not isinstance(self.schedule, Schedule):
+            raise ConfigError(
+                f"schedule must be an escp Schedule, got {type(self.schedule).__name__}"
+            )
+        self.schedule.validate(len(self.tasks))
+        self.contexts = space.context(self.tasks).astype(np.float32)
+        self.contexts.flags.writeable = False
+        self._data = getattr(env.unwrapped, "data", None)
+        self._check_sim = isinstance(self._data, mujoco.MjData)
+        self._pending_seed = seed
+        self._rng = _schedule_rng(seed)
+        self._step = 0
+        self._next_change: int | None = None
+        self.task_id = 0
+        self.unstable_count = 0  # simulator blow-ups over this env's lifetime
+
+    @property
+    def num_tasks(self) -> int:
+        return len(self.tasks)
+
+    @property
+    def context(self) -> np.ndarray:
+        """The context vector of the task in force."""
+        return self.contexts[self.task_id].copy()  # a copy: users keep what info hands them
+
+    def _set_task(self, task_id: int) -> None:
+        self.task_id = task_id
+        self.space.apply(self.tasks[task_id])
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is None and self._pending_seed is not None:
+            seed = self._pending_seed
+        self._pending_seed = None
+        if seed is not None:
+            self._rng = _schedule_rng(seed)
+        task_id, self._next_change = self.schedule.start(self._rng, self.num_tasks)
+        if options and "task_id" in options:
+            task_id = int(options["task_id"])
+            if not 0 <= task_id < self.num_tasks:
+                raise ConfigError(
+                    f"task_id {task_id} is out of range; valid: 0..{self.num_tasks - 1}"
+                )
+        self._set_task(task_id)  # before the inner reset, so its forward pass sees the new model
+        self._step = 0
+        inner_options = {k: v for k, v in options.items() if k != "task_id"} if options else None
+        obs, info = self.env.reset(seed=seed, options=inner_options)
+        self._last_obs = obs
+        info.update(context=self.context, task_id=self.task_id, changed=False)
+        return obs, info
+
+    def step(self, action):
+        changed = False
+        if self._step == self._next_change:
+            task_id, self._next_change = self.schedule.switch(
+                self._step, self.task_id, self._rng, self.num_tasks
+            )
+            changed = task_id != self.task_id
+            self._set_task(task_id)
+        self._step += 1
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self._check_sim and self._unstable():
+            # MuJoCo resets the state itself when it blows up; what it returns is not a transition.
+            self.unstable_count += 1
+            obs, reward, truncated = self._last_obs, 0.0, True
+            info.update(sim_unstable=True, sim_unstable_count=self.unstable_count)
+        self._last_obs = obs
+        info.update(context=self.context, task_id=self.task_id, changed=changed)
+        return obs, reward, terminated, truncated, info
+
+    def _unstable(self) -> bool:
+        # mj_resetData (every env reset) clears the counters, so any count is this episode's.
+        counts = self._data.warning.number
+        return bool(counts[_BAD_STATE[0]] or counts[_BAD_STATE[1]] or counts[_BAD_STATE[2]])

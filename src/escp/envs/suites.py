@@ -1,0 +1,174 @@
+"""Named task suites with the paper's defaults, `make`, and their gymnasium registration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.mujoco import MujocoEnv
+from gymnasium.envs.registration import load_env_creator
+
+from escp.envs.gridworld import EPISODE_STEPS, GridWorldEnv, WindSpace
+from escp.envs.nonstationary import NonstationaryEnv
+from escp.envs.params import SPLITS, MujocoParams, TaskSpace, check_limits, check_params
+from escp.envs.schedule import Periodic, Schedule, Stationary, _check_period
+from escp.errors import ConfigError, check_choice
+
+GRIDWORLD_ID = "escp/GridWorld-v0"
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A base task, what varies in it, and the paper's task counts, ranges and change period."""
+
+    name: str
+    env_id: str  # a gymnasium id: a MuJoCo v5 task, or the escp grid world
+    params: tuple[str, ...]  # MuJoCo parameter names; ("wind",) for the grid world
+    num_train: int = 40
+    num_test: int = 40
+    num_ood: int = 40
+    train_limit: float = 3.0  # L: u ~ U(-L, L) for train and test tasks
+    ood_limit: float = 4.0  # OOD tasks: |u| <= L_ood with at least one component |u| > L
+    period: int = 100  # steps between changes in a changing env
+    description: str = ""
+
+    def __post_init__(self):
+        check_limits(self.train_limit, self.ood_limit)
+        _check_period(self.period)
+        if not self.is_gridworld:
+            check_params(self.params)
+            creator = load_env_creator(gym.spec(self.env_id).entry_point)
+            if not (isinstance(creator, type) and issubclass(creator, MujocoEnv)):
+                raise ConfigError(
+                    f"env {self.env_id!r} is not a gymnasium MuJoCo env; physical "
+                    f"parameters can vary only in MuJoCo envs such as HalfCheetah-v5"
+                )
+
+    @property
+    def is_gridworld(self) -> bool:
+        return self.env_id == GRIDWORLD_ID
+
+    def num_tasks(self, split: str) -> int:
+        check_choice("split", split, SPLITS)
+        return {"train": self.num_train, "test": self.num_test, "ood": self.num_ood}[split]
+
+    def space(self, env: gym.Env) -> TaskSpace:
+        """The task space of this suite bound to a built base env."""
+        if self.is_gridworld:
+            return WindSpace(env, self.train_limit, self.ood_limit)
+        return MujocoParams(env, self.params, self.train_limit, self.ood_limit)
+
+    def make(
+        self,
+        split: str = "train",
+        changing: bool = False,
+        period: int | None = None,
+        seed: int = 0,
+        *,
+        schedule: Schedule | None = None,
+        repeat: bool = False,
+        tasks: np.ndarray | None = None,
+        **env_kwargs,
+    ) -> NonstationaryEnv:
+        """Build the env of one split.
+
+        The task list is fixed by (suite, split, seed). `changing` switches every `period` steps
+        (the suite's by default); `repeat` lets a change draw the task in force; `schedule`
+        replaces both (e.g. `RandomIntervals`, `Explicit`); `tasks` replaces the split's list.
+        """
+        check_choice("split", split, SPLITS)
+        period = self.period if period is None else period
+        _check_period(period)
+        if schedule is None:
+            schedule = Periodic(period, repeat) if changing else Stationary()
+        base = gym.make(self.env_id, **env_kwargs)
+        space = self.space(base)
+        task_list = space.sample(split, self.num_tasks(split), seed) if tasks is None else tasks
+        return NonstationaryEnv(base, space, task_list, schedule, seed=seed)
+
+    def tasks(self, split: str, seed: int = 0) -> np.ndarray:
+        """The task list [n, dim] of a split, as `make` would use it."""
+        env = self.make(split, seed=seed)
+        try:
+            return env.tasks
+        finally:
+            env.close()
+
+
+def _mujoco(name: str, env_id: str, params: tuple[str, ...], what: str) -> Suite:
+    return Suite(name, env_id, params, description=f"{env_id} with {what} varying")
+
+
+SUITES: dict[str, Suite] = {
+    s.name: s
+    for s in (
+        Suite(
+            "gridworld",
+            GRIDWORLD_ID,
+            ("wind",),
+            num_train=16,
+            num_test=16,
+            num_ood=16,
+            train_limit=2,
+            ood_limit=3,
+            description="11x11 grid world with a wind in {-2..2}^2",
+        ),
+        _mujoco("halfcheetah-gravity", "HalfCheetah-v5", ("gravity",), "gravity"),
+        _mujoco("hopper-gravity", "Hopper-v5", ("gravity",), "gravity"),
+        _mujoco("walker2d-gravity", "Walker2d-v5", ("gravity",), "gravity"),
+        _mujoco("ant-gravity", "Ant-v5", ("gravity",), "gravity"),
+        _mujoco("humanoid-gravity", "Humanoid-v5", ("gravity",), "gravity"),
+        _mujoco(
+            "halfcheetah-gravity-damping",
+            "HalfCheetah-v5",
+            ("gravity", "dof_damping_1_dim"),
+            "gravity and joint damping",
+        ),
+    )
+}
+
+
+def get_suite(name: str) -> Suite:
+    """The suite called `name`, or ConfigError listing the valid names."""
+    check_choice("suite", name, SUITES)
+    return SUITES[name]
+
+
+def make(
+    suite: str,
+    split: str = "train",
+    changing: bool = False,
+    period: int | None = None,
+    seed: int = 0,
+    **kwargs,
+) -> NonstationaryEnv:
+    """Build a suite's env: `escp.envs.make("halfcheetah-gravity", split="test", changing=True)`.
+
+    See `Suite.make` for the keyword arguments.
+    """
+    return get_suite(suite).make(split, changing, period, seed, **kwargs)
+
+
+def gym_id(suite: str) -> str:
+    """The gymnasium id under which a suite is registered."""
+    return f"escp/{suite}-v0"
+
+
+def _make_registered(suite: str, **kwargs) -> NonstationaryEnv:
+    return make(suite, **kwargs)
+
+
+def register_all() -> None:
+    """Register the grid world and every suite with gymnasium (idempotent)."""
+    if GRIDWORLD_ID not in gym.registry:
+        gym.register(GRIDWORLD_ID, entry_point=GridWorldEnv, max_episode_steps=EPISODE_STEPS)
+    for name in SUITES:
+        if gym_id(name) not in gym.registry:
+            # The inner env already carries its time limit; gymnasium adds no second one.
+            gym.register(
+                gym_id(name),
+                entry_point=_make_registered,
+                kwargs={"suite": name},
+                disable_env_checker=True,
+            )
