@@ -20,14 +20,9 @@ from escp.envs.schedule import Schedule, Stationary
 from escp.errors import ConfigError
 
 _SCHEDULE_STREAM = 7  # spawn key that separates the schedule's draws from the simulator's
-_BAD_STATE = [
-    int(w)
-    for w in (
-        mujoco.mjtWarning.mjWARN_BADQPOS,
-        mujoco.mjtWarning.mjWARN_BADQVEL,
-        mujoco.mjtWarning.mjWARN_BADQACC,
-    )
-]
+_BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
+_BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 def _schedule_rng(seed: int | None) -> np.random.Generator:
@@ -68,8 +63,9 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.schedule.validate(len(self.tasks))
         self.contexts = space.context(self.tasks).astype(np.float32)
         self.contexts.flags.writeable = False
-        self._data = getattr(env.unwrapped, "data", None)
-        self._check_sim = isinstance(self._data, mujoco.MjData)
+        self._context_rows = list(self.contexts)
+        data = getattr(env.unwrapped, "data", None)
+        self._warnings = data.warning if isinstance(data, mujoco.MjData) else None
         self._pending_seed = seed
         self._rng = _schedule_rng(seed)
         self._step = 0
@@ -84,7 +80,7 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
     @property
     def context(self) -> np.ndarray:
         """The context vector of the task in force."""
-        return self.contexts[self.task_id].copy()  # a copy: users keep what info hands them
+        return self._context_rows[self.task_id].copy()  # a copy: users keep what info hands them
 
     def _set_task(self, task_id: int) -> None:
         self.task_id = task_id
@@ -112,6 +108,7 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action):
+        # The hot path: between changes it costs one comparison and a few dict writes.
         changed = False
         if self._step == self._next_change:
             task_id, self._next_change = self.schedule.switch(
@@ -121,16 +118,20 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._set_task(task_id)
         self._step += 1
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self._check_sim and self._unstable():
-            # MuJoCo resets the state itself when it blows up; what it returns is not a transition.
-            self.unstable_count += 1
-            obs, reward, truncated = self._last_obs, 0.0, True
-            info.update(sim_unstable=True, sim_unstable_count=self.unstable_count)
+        if self._warnings is not None:
+            # mj_resetData (every env reset) clears the counters: a count is this episode's.
+            counts = self._warnings.number
+            if counts[_BADQPOS] or counts[_BADQVEL] or counts[_BADQACC]:
+                obs, reward, truncated = self._blow_up(info)
         self._last_obs = obs
-        info.update(context=self.context, task_id=self.task_id, changed=changed)
+        info["context"] = self._context_rows[self.task_id].copy()
+        info["task_id"] = self.task_id
+        info["changed"] = changed
         return obs, reward, terminated, truncated, info
 
-    def _unstable(self) -> bool:
-        # mj_resetData (every env reset) clears the counters, so any count is this episode's.
-        counts = self._data.warning.number
-        return bool(counts[_BAD_STATE[0]] or counts[_BAD_STATE[1]] or counts[_BAD_STATE[2]])
+    def _blow_up(self, info: dict) -> tuple[Any, float, bool]:
+        # MuJoCo resets the state itself when it blows up; what it returns is not a transition.
+        self.unstable_count += 1
+        info["sim_unstable"] = True
+        info["sim_unstable_count"] = self.unstable_count
+        return self._last_obs, 0.0, True
