@@ -1,7 +1,10 @@
 """escp: ESCP and its baselines for environments whose dynamics change mid-episode."""
 
 from escp import envs
+from escp.config import Config, preset
 from escp.errors import ConfigError
+from escp.runs import load
+from escp.train import train
 
 __version__ = "0.1.0"
-__all__ = ["ConfigError", "__version__", "envs"]
+__all__ = ["Config", "ConfigError", "__version__", "envs", "load", "preset", "train"]

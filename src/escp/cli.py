@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
+from pathlib import Path
 from typing import Annotated
 
 import numpy as np
@@ -91,16 +94,121 @@ def demo(
     env.close()
 
 
-COMMANDS = {"envs": envs, "demo": demo}
+def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = None) -> None:
+    """Evaluate a run's checkpoint in the three settings; writes DIR/eval.json and prints a table.
+
+    Args:
+        run_dir: the run folder.
+        period: steps between changes (the suite's by default).
+        envs: environments per setting (default: every task of the split).
+    """
+    from escp.evaluate import evaluate, format_table
+    from escp.runs import atomic_write_text, load, read_config
+
+    config = read_config(run_dir)
+    agent = load(run_dir)
+    results = evaluate(agent, config.suite, config.seed, envs, period)
+    path = Path(run_dir) / "eval.json"
+    previous = json.loads(path.read_text()) if path.is_file() else {}
+    previous["results"] = results
+    atomic_write_text(path, json.dumps(previous, indent=2) + "\n")
+    print(format_table(results))
+    print(f"written: {path}")
+
+
+TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--total-steps N] --out DIR
+                  [--preset paper|quick] [--checkpoint-every N] [--device auto|cpu|cuda]
+                  [--<any setting> VALUE ...]
+       escp train --resume DIR [--total-steps N] [--device ...]
+
+Train into DIR (config.json, metrics.csv, tb/, checkpoint.pt, eval.json). Every setting of
+`escp.config.Config` is a flag (nested ones as --sac.gamma, --objective.variant, ...); the preset
+gives their defaults. `escp train --suite gridworld --out runs/x --help-settings` lists them.
+"""
+
+
+def train_command(argv: list[str]) -> None:
+    """Parse `escp train` in two phases: the preset first, then every setting over it."""
+    from escp import config as cfg
+    from escp.runs import read_config
+    from escp.train import print_results, train
+
+    first = argparse.ArgumentParser(prog="escp train", add_help=False)
+    first.add_argument("--suite")
+    first.add_argument("--preset", default="paper")
+    first.add_argument("--out", type=Path)
+    first.add_argument("--resume", type=Path)
+    first.add_argument("-h", "--help", action="store_true")
+    first.add_argument("--help-settings", action="store_true")
+    known, rest = first.parse_known_args(argv)
+    if known.help:
+        print(TRAIN_HELP)
+        return
+    if known.resume is not None:
+        if known.out is not None and known.out != known.resume:
+            raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
+        base, run_dir = read_config(known.resume), known.resume
+        if known.suite is not None and known.suite != base.suite:
+            raise ConfigError(f"--resume: the run's suite is {base.suite!r}, not {known.suite!r}")
+    else:
+        if known.suite is None or known.out is None:
+            raise ConfigError("escp train needs --suite SUITE and --out DIR (or --resume DIR)")
+        base, run_dir = cfg.preset(known.preset, known.suite), known.out
+    if known.help_settings:
+        rest = [*rest, "--help"]
+    try:
+        config = tyro.cli(
+            cfg.Config,
+            default=base,
+            args=rest,
+            prog="escp train",
+            config=(tyro.conf.FlagConversionOff,),
+        )
+    except SystemExit as exit_:
+        if exit_.code not in (0, None):
+            raise ConfigError("invalid train flags (see above)") from None
+        return
+    results = train(config, run_dir, resume=known.resume is not None)
+    print_results(results, run_dir)
+
+
+def _tyro_command(function):
+    def run(argv: list[str]) -> None:
+        tyro.cli(function, args=argv, prog=f"escp {function.__name__.replace('_run', '')}")
+
+    return run
+
+
+COMMANDS = {
+    "envs": (_tyro_command(envs), "list the task suites"),
+    "demo": (_tyro_command(demo), "roll out a changing env with random actions"),
+    "train": (train_command, "train an algorithm into a run folder"),
+    "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: escp COMMAND [ARGS]", "", "commands:"]
+    lines += [f"  {name:7s} {text}" for name, (_, text) in COMMANDS.items()]
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `escp`; bad input prints one line and exits with status 2."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    if argv[0] not in COMMANDS:
+        print(f"escp: error: unknown command {argv[0]!r}\n{_usage()}", file=sys.stderr)
+        return 2
     try:
-        tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="escp", args=argv)
+        COMMANDS[argv[0]][0](argv[1:])
     except ConfigError as error:
         print(f"escp: error: {error}", file=sys.stderr)
         return 2
+    except SystemExit as exit_:
+        return int(exit_.code or 0) if isinstance(exit_.code, (int, type(None))) else 2
     return 0
 
 

@@ -9,6 +9,7 @@ evaluation metrics). A simulator blow-up ends the episode as truncated with
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import gymnasium as gym
@@ -106,6 +107,20 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._last_obs = obs
         info.update(context=self.context, task_id=self.task_id, changed=False)
         return obs, info
+
+    def rng_state(self) -> str:
+        """The generators of the schedule and the inner env, as JSON (for checkpoints)."""
+        inner = self.env.unwrapped.np_random.bit_generator.state
+        return json.dumps({"schedule": self._rng.bit_generator.state, "env": inner})
+
+    def set_rng_state(self, state: str) -> None:
+        """Continue from `rng_state()`: the next reset without a seed draws what it would have."""
+        states = json.loads(state)
+        self._rng.bit_generator.state = states["schedule"]
+        generator = np.random.Generator(np.random.PCG64())
+        generator.bit_generator.state = states["env"]
+        self.env.unwrapped.np_random = generator
+        self._pending_seed = None
 
     def step(self, action):
         # The hot path: between changes it costs one comparison and a few dict writes.

@@ -1,0 +1,109 @@
+"""Acting with a context encoder: the rolling window of the last H transitions, batched.
+
+The same class acts in training collection, in evaluation and for `escp.load`: it keeps, per
+env, the last H transitions (s, a, s') it took part in (zeros before the episode's first), and
+runs the encoder over them from a zero state at every step, exactly the window the replay
+builds for the same step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from escp.nets import Actor, ContextEncoder, transition_features
+
+
+class Agent:
+    """reset(), act(obs, deterministic=True) and `latent` over a batch of envs (or one obs)."""
+
+    def __init__(
+        self,
+        encoder: ContextEncoder,
+        actor: Actor,
+        *,
+        history: int,
+        obs_dim: int,
+        action_low: np.ndarray,
+        action_high: np.ndarray,
+        latent_std: float = 0.0,
+        device: torch.device | str = "cpu",
+    ):
+        self.encoder, self.actor = encoder, actor
+        self.history, self.obs_dim = history, obs_dim
+        self.act_dim = len(action_low)
+        self.low = np.asarray(action_low, dtype=np.float64)
+        self.high = np.asarray(action_high, dtype=np.float64)
+        self.latent_std = latent_std
+        self.device = torch.device(device)
+        self.features = transition_features(obs_dim, self.act_dim)
+        self.windows_ETD: torch.Tensor | None = None
+        self._prev_obs: torch.Tensor | None = None  # [E, obs]
+        self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
+        self.latent: np.ndarray | None = None  # the last context estimate (mean) [E, Z]
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Forget the history of all envs, or of those where `mask` [E] is True."""
+        if mask is None or self.windows_ETD is None:
+            self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
+            return
+        rows = torch.as_tensor(np.asarray(mask, dtype=bool), device=self.device)
+        self.windows_ETD[rows] = 0.0
+        self._prev_obs[rows] = float("nan")  # marks "no transition to record" for these envs
+
+    def _observe(self, obs: np.ndarray) -> torch.Tensor:
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(
+            -1, self.obs_dim
+        )
+        if self.windows_ETD is None or len(self.windows_ETD) != len(obs_t):
+            self.windows_ETD = torch.zeros(
+                len(obs_t), self.history, self.features, device=self.device
+            )
+        elif self._prev_obs is not None:
+            fresh = torch.isnan(self._prev_obs[:, 0])
+            step = torch.cat([self._prev_obs, self._prev_action, obs_t], dim=1)
+            shifted = torch.cat([self.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
+            self.windows_ETD = torch.where(fresh[:, None, None], self.windows_ETD, shifted)
+        self._prev_obs = obs_t
+        return obs_t
+
+    def _remember(self, action_n: torch.Tensor) -> np.ndarray:
+        self._prev_action = action_n
+        scaled = self.low + (action_n.cpu().numpy().astype(np.float64) + 1.0) * 0.5 * (
+            self.high - self.low
+        )
+        return scaled
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """The env action for `obs` ([obs_dim] or [E, obs_dim]); records the transition that led
+        to it. Deterministic: the latent's mean and tanh(mean); else both are sampled."""
+        single = np.ndim(obs) == 1
+        obs_t = self._observe(obs)
+        z = self.encoder.last(self.windows_ETD)
+        self.latent = z.cpu().numpy()
+        if deterministic:
+            action = self.actor.mode(obs_t, z)
+        else:
+            action, _ = self.actor.sample(obs_t, z + self.latent_std * torch.randn_like(z))
+        scaled = self._remember(action)
+        if single:
+            self.latent = self.latent[0]
+            return scaled[0]
+        return scaled
+
+    def act_randomly(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """A uniform random action (warm-up), recorded like a policy action."""
+        obs_t = self._observe(obs)
+        action = torch.as_tensor(
+            rng.uniform(-1.0, 1.0, (len(obs_t), self.act_dim)),
+            dtype=torch.float32,
+            device=self.device,
+        )
+        scaled = self._remember(action)
+        return scaled[0] if np.ndim(obs) == 1 else scaled
+
+    @property
+    def last_action(self) -> np.ndarray:
+        """The last action in the actor's [-1, 1] units [E, act] (what the replay stores)."""
+        return self._prev_action.cpu().numpy()

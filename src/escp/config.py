@@ -1,0 +1,279 @@
+"""Every setting of a run, as frozen dataclasses, and the named presets.
+
+The resolved `Config` is saved as the run's `config.json` and is the only input of a run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any
+
+from escp.errors import ConfigError, check_choice
+
+PRESETS = ("paper", "quick")
+OBJECTIVE_VARIANTS = ("paper", "authors")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """The context encoder: MLP pre-layer -> GRU -> linear -> tanh, over the last H transitions."""
+
+    pre_hidden: int = 128
+    """width of the MLP layer before the GRU"""
+    gru_hidden: int = 64
+    """GRU state size"""
+    latent_dim: int = 2
+    """dimension of the latent context z"""
+    history: int = 16
+    """H: transitions (s, a, s') the encoder reads, from a zero state (Eq. 7)"""
+    latent_std: float = 0.01
+    """std of the Gaussian around z while training and collecting; 0 when evaluating"""
+    lr: float = 3e-4
+    """Adam learning rate of the encoder"""
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Contextual SAC: actor pi(a | s, z), twin Q(s, a, z_bar_i), temperature."""
+
+    actor_hidden: tuple[int, ...] = (128, 64)
+    """hidden widths of the actor MLP"""
+    critic_hidden: tuple[int, ...] = (128, 64)
+    """hidden widths of each Q MLP"""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor"""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critics"""
+    gamma: float = 0.99
+    """discount"""
+    tau: float = 0.005
+    """polyak step of the target critics"""
+    batch_size: int = 256
+    """windows per update"""
+    init_alpha: float = 0.2
+    """initial temperature (the fixed one when autotune is off)"""
+    autotune_alpha: bool = True
+    """learn the temperature towards the target entropy"""
+    alpha_lr: float = 1e-2
+    """Adam learning rate of log alpha"""
+    max_alpha: float = 1.0
+    """upper clamp of the learned temperature"""
+    target_entropy_scale: float = 1.5
+    """target entropy = -scale * action dimension"""
+    stop_policy_gradient: bool = True
+    """detach z in the actor so no policy gradient reaches the encoder"""
+
+
+@dataclass(frozen=True)
+class ObjectiveConfig:
+    """The encoder loss (Eq. 6) and its `authors` variant."""
+
+    variant: str = "paper"
+    """paper: lambda * variance - logdet RBF(z_bar); authors: the released code's loss"""
+    variance_weight: float = 50.0
+    """lambda: weight of the within-task term"""
+    rbf_alpha: float = 80.0
+    """alpha of the relational matrix exp(-alpha ||z_bar_i - z_bar_j||^2)"""
+    jitter: float = 1e-3
+    """added to the relational matrix's diagonal"""
+    ema: float = 0.995
+    """eta of the moving-average latents (Eq. 5)"""
+    diversity_weight: float = 0.025
+    """authors variant: weight of the log-det term"""
+    std_gate: float = 0.1
+    """authors variant: the log-det term is dropped while the pooled std is at least this"""
+    min_transitions: int = 100_000
+    """authors variant: no encoder loss until the replay holds this many transitions"""
+
+
+@dataclass(frozen=True)
+class Config:
+    """One training run. `train(config, run_dir)` needs nothing else."""
+
+    suite: str = "gridworld"
+    """task suite (see `escp envs`)"""
+    algo: str = "escp"
+    """algorithm (registry name)"""
+    seed: int = 0
+    """seeds the tasks, the networks, the replay sampling and every env"""
+    total_steps: int = 25_000
+    """environment steps of training"""
+    random_steps: int = 1_000
+    """steps of uniform random actions at the start"""
+    learning_starts: int = 1_000
+    """steps before the first update"""
+    updates_per_step: int = 1
+    """gradient updates per environment step"""
+    replay_capacity: int = 1_000_000
+    """replay size in transitions"""
+    eval_every: int = 5_000
+    """steps between evaluations during training (0: only at the end)"""
+    eval_envs: int = 16
+    """environments per setting in the evaluations during training (the final one uses all test
+    tasks)"""
+    checkpoint_every: int = 5_000
+    """steps between checkpoints (each written at the next episode end)"""
+    device: str = "auto"
+    """auto (cuda when present), cpu or cuda"""
+    threads: int = 0
+    """torch CPU threads (0: torch's default)"""
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+
+    def __post_init__(self):
+        validate(self)
+
+
+def _check(condition: bool, name: str, accepted: str, value: object) -> None:
+    if not condition:
+        raise ConfigError(f"{name} must be {accepted}, got {value!r}")
+
+
+def validate(config: Config) -> None:
+    """Raise ConfigError naming the first field whose value is not accepted."""
+    from escp.algos import ALGOS
+    from escp.envs.suites import SUITES
+
+    check_choice("suite", config.suite, SUITES)
+    check_choice("algo", config.algo, ALGOS)
+    check_choice("device", config.device, ("auto", "cpu", "cuda"))
+    check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
+    for name in ("total_steps", "updates_per_step", "replay_capacity", "eval_envs"):
+        _check(getattr(config, name) >= 1, name, "an integer >= 1", getattr(config, name))
+    for name in ("random_steps", "learning_starts", "eval_every", "checkpoint_every", "threads"):
+        _check(getattr(config, name) >= 0, name, "an integer >= 0", getattr(config, name))
+    enc, sac, obj = config.encoder, config.sac, config.objective
+    for name in ("pre_hidden", "gru_hidden", "latent_dim", "history"):
+        _check(getattr(enc, name) >= 1, f"encoder.{name}", "an integer >= 1", getattr(enc, name))
+    _check(enc.latent_std >= 0, "encoder.latent_std", ">= 0", enc.latent_std)
+    for name in ("lr",):
+        _check(getattr(enc, name) > 0, f"encoder.{name}", "> 0", getattr(enc, name))
+    for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "max_alpha"):
+        _check(getattr(sac, name) > 0, f"sac.{name}", "> 0", getattr(sac, name))
+    _check(sac.batch_size >= 2, "sac.batch_size", "an integer >= 2", sac.batch_size)
+    _check(0 <= sac.gamma < 1, "sac.gamma", "in [0, 1)", sac.gamma)
+    _check(0 < sac.tau <= 1, "sac.tau", "in (0, 1]", sac.tau)
+    for name in ("actor_hidden", "critic_hidden"):
+        widths = getattr(sac, name)
+        _check(len(widths) >= 1 and min(widths) >= 1, f"sac.{name}", "widths >= 1", widths)
+    _check(0 <= obj.ema < 1, "objective.ema", "in [0, 1)", obj.ema)
+    for name in ("variance_weight", "rbf_alpha", "jitter", "diversity_weight", "std_gate"):
+        _check(getattr(obj, name) > 0, f"objective.{name}", "> 0", getattr(obj, name))
+    _check(obj.min_transitions >= 0, "objective.min_transitions", ">= 0", obj.min_transitions)
+
+
+def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
+    """The named preset for a suite: `paper` (the paper's settings) or `quick` (a smoke run)."""
+    check_choice("preset", name, PRESETS)
+    from escp.envs.suites import get_suite
+
+    get_suite(suite)
+    if suite == "gridworld":
+        # Measured (DESIGN.md): with an auto-tuned temperature the grid world does not learn in
+        # 40k steps; a small fixed one and a short horizon reach near-optimal moves. The
+        # authors' 1e5-transition gate would exceed the whole budget, so it starts with updates.
+        base = Config(
+            suite=suite,
+            total_steps=25_000,
+            sac=SACConfig(gamma=0.5, init_alpha=0.01, autotune_alpha=False),
+            objective=ObjectiveConfig(min_transitions=1_000),
+            replay_capacity=300_000,
+        )
+    else:
+        # The authors' settings: 4000 random steps, updates once 20000 transitions are stored.
+        base = Config(
+            suite=suite,
+            total_steps=2_400_000,
+            random_steps=4_000,
+            learning_starts=20_000,
+            eval_every=50_000,
+            eval_envs=10,
+            checkpoint_every=50_000,
+        )
+    if name == "quick":
+        base = replace(
+            base,
+            total_steps=2_000,
+            random_steps=500,
+            learning_starts=500,
+            eval_every=0,
+            eval_envs=4,
+            checkpoint_every=1_000,
+            **{"sac.batch_size": 64, "objective.min_transitions": 500},
+        )
+    return replace(base, **overrides) if overrides else base
+
+
+def replace(config: Config, **changes: Any) -> Config:
+    """A copy of `config` with fields changed; nested fields as 'sac.gamma'."""
+    top = {k: v for k, v in changes.items() if "." not in k}
+    nested: dict[str, dict[str, Any]] = {}
+    for key, value in changes.items():
+        if "." in key:
+            section, name = key.split(".", 1)
+            nested.setdefault(section, {})[name] = value
+    for section, values in nested.items():
+        current = getattr(config, section, None)
+        if not is_dataclass(current):
+            raise ConfigError(f"unknown config section {section!r}")
+        _check_names(type(current), values, section + ".")
+        top[section] = dataclasses.replace(current, **values)
+    _check_names(Config, top, "")
+    return dataclasses.replace(config, **top)
+
+
+def _check_names(cls: type, values: dict[str, Any], prefix: str) -> None:
+    names = {f.name for f in fields(cls)}
+    for key in values:
+        if key not in names:
+            valid = ", ".join(prefix + n for n in sorted(names))
+            raise ConfigError(f"unknown setting {prefix + key!r}; valid settings: {valid}")
+
+
+def to_dict(config: Config) -> dict[str, Any]:
+    """The configuration as plain JSON-able data."""
+    return dataclasses.asdict(config)
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Rebuild a Config from `to_dict` output; unknown or ill-typed keys raise ConfigError."""
+    try:
+        sections = {}
+        for f in fields(Config):
+            if f.name in ("encoder", "sac", "objective"):
+                cls = {"encoder": EncoderConfig, "sac": SACConfig, "objective": ObjectiveConfig}
+                section = dict(data.get(f.name, {}))
+                _check_names(cls[f.name], section, f.name + ".")
+                for tuple_field in ("actor_hidden", "critic_hidden"):
+                    if tuple_field in section:
+                        section[tuple_field] = tuple(section[tuple_field])
+                sections[f.name] = cls[f.name](**section)
+        top = {k: v for k, v in data.items() if k not in sections}
+        _check_names(Config, top, "")
+        return Config(**top, **sections)
+    except TypeError as error:
+        raise ConfigError(f"invalid configuration: {error}") from error
+
+
+def diff(a: Config, b: Config) -> list[str]:
+    """Lines 'name: a -> b' for every setting that differs."""
+    flat_a, flat_b = _flatten(to_dict(a)), _flatten(to_dict(b))
+    return [f"{k}: {flat_a[k]!r} -> {flat_b[k]!r}" for k in flat_a if flat_a[k] != flat_b[k]]
+
+
+def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def dumps(config: Config) -> str:
+    """config.json text."""
+    return json.dumps(to_dict(config), indent=2) + "\n"

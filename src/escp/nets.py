@@ -1,0 +1,89 @@
+"""Networks: MLP, the history-truncated context encoder, the squashed-Gaussian actor, twin Q.
+
+Shape letters: B batch, T time steps of a window, D transition features, Z latent dim.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+LOG_STD_MIN, LOG_STD_MAX = -7.0, 2.0  # the authors' clamp
+
+
+def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
+    """Linear layers with LeakyReLU between them (the authors' activation)."""
+    layers: list[nn.Module] = []
+    width = inputs
+    for size in hidden:
+        layers += [nn.Linear(width, size), nn.LeakyReLU()]
+        width = size
+    layers.append(nn.Linear(width, outputs))
+    return nn.Sequential(*layers)
+
+
+def transition_features(obs_dim: int, act_dim: int) -> int:
+    """Features of one encoder input: the transition (s, a, s')."""
+    return 2 * obs_dim + act_dim
+
+
+class ContextEncoder(nn.Module):
+    """z from transitions: Linear -> LeakyReLU -> GRU (zero initial state) -> Linear -> tanh."""
+
+    def __init__(self, features: int, pre_hidden: int, gru_hidden: int, latent_dim: int):
+        super().__init__()
+        self.pre = nn.Sequential(nn.Linear(features, pre_hidden), nn.LeakyReLU())
+        self.gru = nn.GRU(pre_hidden, gru_hidden, batch_first=True)
+        self.head = nn.Linear(gru_hidden, latent_dim)
+
+    def forward(self, windows_BTD: torch.Tensor) -> torch.Tensor:
+        """Latents after each step of the windows: [B, T, Z] from [B, T, D]."""
+        hidden_BTH, _ = self.gru(self.pre(windows_BTD))
+        return torch.tanh(self.head(hidden_BTH))
+
+    def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
+        """The latent after the whole window: [B, Z]."""
+        hidden_BTH, _ = self.gru(self.pre(windows_BTD))
+        return torch.tanh(self.head(hidden_BTH[:, -1]))
+
+
+class Actor(nn.Module):
+    """pi(a | s, z): a tanh-squashed Gaussian with state-dependent std."""
+
+    def __init__(self, obs_dim: int, latent_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = mlp(obs_dim + latent_dim, hidden, 2 * act_dim)
+
+    def forward(self, obs: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = self.net(torch.cat([obs, z], dim=-1)).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, obs: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action in [-1, 1] and its log-probability [B]."""
+        mean, log_std = self(obs, z)
+        std = log_std.exp()
+        pre_tanh = mean + std * torch.randn_like(mean)
+        gaussian = -0.5 * (((pre_tanh - mean) / std) ** 2) - log_std - 0.5 * math.log(2 * math.pi)
+        # log |d tanh(u) / du| = 2 (log 2 - u - softplus(-2u)), stable for large |u|
+        squash = 2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))
+        return torch.tanh(pre_tanh), (gaussian - squash).sum(-1)
+
+    def mode(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """The deterministic action tanh(mean)."""
+        return torch.tanh(self(obs, z)[0])
+
+
+class TwinQ(nn.Module):
+    """Two Q(s, a, c) networks; c is the context the critic is given."""
+
+    def __init__(self, obs_dim: int, context_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        inputs = obs_dim + context_dim + act_dim
+        self.q1, self.q2 = mlp(inputs, hidden, 1), mlp(inputs, hidden, 1)
+
+    def forward(self, obs, context, action) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([obs, context, action], dim=-1)
+        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)

@@ -1,0 +1,118 @@
+"""The ESCP encoder loss (Luo et al. 2022, Eqs. 5-6) and the authors' released variant.
+
+Shape letters: B batch, M training tasks, Z latent dim. Both losses are pure: they read the
+moving-average latents z_bar [M, Z] and return the updated ones in their stats.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass(frozen=True)
+class EncoderStats:
+    """What an encoder loss reports; `zbar`/`seen` are the moving averages after this batch."""
+
+    within: torch.Tensor  # the within-task term (variance, or pooled std for `authors`)
+    logdet: torch.Tensor  # log det of the relational matrix
+    zbar: torch.Tensor  # [M, Z], detached
+    seen: torch.Tensor  # [M] bool: tasks that have appeared in some batch
+    tasks_in_batch: torch.Tensor
+
+
+def task_means(z_BZ: torch.Tensor, task_id: torch.Tensor, num_tasks: int):
+    """Per-task batch means [M, Z] (zero where absent) and counts [M], without a loop."""
+    sums = torch.zeros(num_tasks, z_BZ.shape[1], dtype=z_BZ.dtype, device=z_BZ.device)
+    sums = sums.index_add(0, task_id, z_BZ)
+    counts = torch.bincount(task_id, minlength=num_tasks).to(z_BZ.dtype)
+    return sums / counts.clamp(min=1).unsqueeze(1), counts
+
+
+def moving_average(zbar_MZ, seen_M, means_MZ, counts_M, eta: float):
+    """Eq. 5: z_bar_i <- eta sg(z_bar_i) + (1 - eta) mean_i, for tasks in the batch.
+
+    The result keeps the gradient of the (1 - eta) batch part; a task seen for the first time
+    starts from its batch mean (else every z_bar would start at 0 and the log-det at its floor).
+    """
+    present = counts_M > 0
+    base = torch.where(seen_M.unsqueeze(1), zbar_MZ, means_MZ.detach())
+    updated = eta * base + (1.0 - eta) * means_MZ
+    return torch.where(present.unsqueeze(1), updated, zbar_MZ), seen_M | present
+
+
+def rbf_logdet(
+    points_NZ: torch.Tensor, alpha: float, jitter: float, element_wise: bool = False
+) -> torch.Tensor:
+    """log det(R + jitter I), R_ij = exp(-alpha ||p_i - p_j||^2) (or the per-dim mean of 1-D
+    kernels). R is positive semi-definite, so with the jitter Cholesky never fails."""
+    diff = points_NZ.unsqueeze(0) - points_NZ.unsqueeze(1)
+    if element_wise:
+        kernel = torch.exp(-alpha * diff.pow(2)).mean(-1)
+    else:
+        kernel = torch.exp(-alpha * diff.pow(2).sum(-1))
+    eye = torch.eye(len(points_NZ), dtype=points_NZ.dtype, device=points_NZ.device)
+    chol = torch.linalg.cholesky(kernel + jitter * eye)
+    return 2.0 * torch.log(torch.diagonal(chol)).sum()
+
+
+def escp_paper_loss(
+    z_BZ,
+    task_id,
+    zbar_MZ,
+    seen_M,
+    *,
+    variance_weight: float,
+    rbf_alpha: float,
+    jitter: float,
+    ema: float,
+    **_unused,
+):
+    """Eq. 6: lambda sum_i E||z_i - sg(z_bar_i)||^2 - log det R({z_bar_i}) over seen tasks."""
+    means, counts = task_means(z_BZ, task_id, len(zbar_MZ))
+    zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means, counts, ema)
+    target = zbar_new.detach()[task_id]
+    squared = (z_BZ - target).pow(2).sum(-1)
+    per_task = torch.zeros_like(counts).index_add(0, task_id, squared) / counts.clamp(min=1)
+    variance = per_task.sum()
+    logdet = rbf_logdet(zbar_new[seen_new], rbf_alpha, jitter)
+    loss = variance_weight * variance - logdet
+    stats = EncoderStats(
+        variance.detach(), logdet.detach(), zbar_new.detach(), seen_new, (counts > 0).sum()
+    )
+    return loss, stats
+
+
+def escp_authors_loss(
+    z_BZ,
+    task_id,
+    zbar_MZ,
+    seen_M,
+    *,
+    variance_weight: float,
+    rbf_alpha: float,
+    jitter: float,
+    ema: float,
+    diversity_weight: float,
+    std_gate: float,
+    enough_data: bool,
+    **_unused,
+):
+    """The released code's loss: 50 x pooled std + w_div x (-log det) of an element-wise RBF over
+    the batch means (z_bar for tasks absent from the batch), the log-det dropped while the std is
+    >= 0.1, all of it off until enough data is stored and half the tasks are in the batch."""
+    num_tasks = len(zbar_MZ)
+    means, counts = task_means(z_BZ, task_id, num_tasks)
+    present = counts > 0
+    zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means.detach(), counts, ema)
+    squared = (z_BZ - zbar_new[task_id]).pow(2).sum(-1)
+    std = torch.sqrt(squared.sum() / z_BZ.numel() + 1e-12)
+    rows = torch.where(present.unsqueeze(1), means, zbar_new)[seen_new]
+    logdet = rbf_logdet(rows, rbf_alpha, jitter, element_wise=True)
+    diversity = torch.where(std < std_gate, -diversity_weight * logdet, torch.zeros_like(logdet))
+    in_batch = present.sum()
+    gate = float(enough_data) * (in_batch >= num_tasks // 2).to(z_BZ.dtype)
+    loss = gate * (variance_weight * std + diversity)
+    stats = EncoderStats(std.detach(), logdet.detach(), zbar_new, seen_new, in_batch)
+    return loss, stats

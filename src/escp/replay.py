@@ -1,0 +1,144 @@
+"""Replay of whole trajectories with task ids; samples windows of the last H+1 transitions.
+
+Transitions are stored in one ring of `capacity` rows, in the order one collector produced them,
+so an episode's transitions are contiguous. A window for transition i holds transitions
+i-H .. i; rows from another episode (before its start, or overwritten) are zero, which is the
+empty history the agent saw while acting (its window also starts as zeros).
+Shape letters: B batch, T = H+1 window steps, D = 2 obs + act transition features.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class Batch(NamedTuple):
+    """A sampled batch: windows_BTD [B, H+1, D] ends with the sampled transition."""
+
+    windows_BTD: torch.Tensor
+    obs: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor
+    task_id: torch.Tensor
+
+
+class ReplayBuffer:
+    """A float32 ring of transitions with their task, episode and step-in-episode."""
+
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        history: int,
+        device: torch.device | str = "cpu",
+    ):
+        self.capacity, self.history = capacity, history
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.device = torch.device(device)
+        zeros = lambda *shape, dtype=torch.float32: torch.zeros(  # noqa: E731
+            shape, dtype=dtype, device=self.device
+        )
+        # One transition row [s, a, s'] is exactly the encoder's input: windows gather rows.
+        self.transitions = zeros(capacity, 2 * obs_dim + act_dim)
+        self.reward = zeros(capacity)
+        self.terminated = zeros(capacity)
+        self.task_id = zeros(capacity, dtype=torch.int64)
+        self.episode = torch.full((capacity,), -1, dtype=torch.int64, device=self.device)
+        self.step = zeros(capacity, dtype=torch.int64)  # position in its episode
+        self.size = 0
+        self.cursor = 0
+        self.episodes = 0  # episodes begun; ids of the stored rows
+        self._next_step = 0
+        self._offsets = torch.arange(-history, 1, device=self.device)  # [T]
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        task_id: int,
+        first: bool,
+    ) -> None:
+        """Store one transition; `first` marks the first transition of an episode."""
+        if first:
+            self.episodes += 1
+            self._next_step = 0
+        row = self.cursor
+        self.transitions[row] = torch.as_tensor(
+            np.concatenate([obs, action, next_obs]), dtype=torch.float32
+        )
+        self.reward[row] = float(reward)
+        self.terminated[row] = float(terminated)
+        self.task_id[row] = int(task_id)
+        self.episode[row] = self.episodes - 1
+        self.step[row] = self._next_step
+        self._next_step += 1
+        self.cursor = (self.cursor + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def window_rows(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Rows [B, T] of the windows ending at `index` [B], and their validity mask [B, T]."""
+        rows = (index[:, None] + self._offsets) % self.capacity
+        # A row belongs to the window only if it is this episode's step k before: rows of other
+        # episodes, unwritten rows and rows that wrapped around the ring all fail the test.
+        same_episode = self.episode[rows] == self.episode[index][:, None]
+        right_step = self.step[rows] == self.step[index][:, None] + self._offsets
+        return rows, same_episode & right_step
+
+    def windows(self, index: torch.Tensor) -> torch.Tensor:
+        """The encoder windows [B, T, D] ending with transitions `index` [B]."""
+        rows, valid = self.window_rows(index)
+        return self.transitions[rows] * valid.unsqueeze(-1)
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> Batch:
+        """B transitions uniformly from those stored, each with its window."""
+        index = torch.randint(self.size, (batch_size,), generator=generator, device=self.device)
+        row = self.transitions[index]
+        o, a = self.obs_dim, self.act_dim
+        return Batch(
+            windows_BTD=self.windows(index),
+            obs=row[:, :o],
+            action=row[:, o : o + a],
+            reward=self.reward[index],
+            next_obs=row[:, o + a :],
+            terminated=self.terminated[index],
+            task_id=self.task_id[index],
+        )
+
+    def state_dict(self) -> dict:
+        return {
+            "transitions": self.transitions,
+            "reward": self.reward,
+            "terminated": self.terminated,
+            "task_id": self.task_id,
+            "episode": self.episode,
+            "step": self.step,
+            "size": self.size,
+            "cursor": self.cursor,
+            "episodes": self.episodes,
+            "next_step": self._next_step,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("transitions", "reward", "terminated", "task_id", "episode", "step"):
+            target = getattr(self, name)
+            if state[name].shape != target.shape:
+                raise ValueError(
+                    f"replay field {name} has shape {tuple(state[name].shape)}, "
+                    f"expected {tuple(target.shape)}"
+                )
+            target.copy_(state[name])
+        self.size, self.cursor, self.episodes, self._next_step = (
+            int(state[k]) for k in ("size", "cursor", "episodes", "next_step")
+        )

@@ -1,0 +1,168 @@
+"""Run folders: config.json, metrics (CSV + TensorBoard), atomic checkpoints, status, resume.
+
+A run folder holds:
+  config.json      the resolved configuration (the run's only input)
+  status.json      "running", "finished" or "failed" (with the error), and the step reached
+  metrics.csv      one row per logged value: step, wall time, key, value
+  tb/              TensorBoard event files of the same values
+  checkpoint.pt    the latest checkpoint, replaced atomically
+  eval.json        the final evaluation
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from escp.config import Config, diff, dumps, from_dict
+from escp.errors import ConfigError
+
+CHECKPOINT_FORMAT = 1
+
+
+class RunError(ConfigError):
+    """A run folder or checkpoint that cannot be used as asked."""
+
+
+def is_run(path: Path) -> bool:
+    return (path / "config.json").is_file()
+
+
+def read_config(run_dir: Path) -> Config:
+    """The configuration a run was started with."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise RunError(f"{run_dir} is not an escp run (no config.json)")
+    try:
+        return from_dict(json.loads(path.read_text()))
+    except json.JSONDecodeError as error:
+        raise RunError(f"{path} is not valid JSON: {error}") from error
+
+
+def prepare(run_dir: Path, config: Config, resume: bool) -> None:
+    """Check the folder against the request before anything is written, then write config.json.
+
+    A new run needs a missing or empty folder; a resumed one needs an escp run whose
+    configuration matches (only total_steps and device may change).
+    """
+    run_dir = Path(run_dir)
+    if resume:
+        stored = read_config(run_dir)
+        changes = [
+            line
+            for line in diff(stored, config)
+            if not line.startswith(("total_steps:", "device:"))
+        ]
+        if changes:
+            raise RunError(
+                "--resume with a configuration that differs from the run's:\n  "
+                + "\n  ".join(changes)
+            )
+    elif run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        if is_run(run_dir):
+            raise RunError(
+                f"{run_dir} already holds an escp run; use --resume {run_dir} to "
+                f"continue it or choose another --out"
+            )
+        raise RunError(
+            f"{run_dir} exists and is not an empty folder or an escp run; choose another --out"
+        )
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.json", dumps(config))
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_status(run_dir: Path, state: str, step: int, **extra: Any) -> None:
+    data = {"state": state, "step": step, "time": time.time(), **extra}
+    atomic_write_text(Path(run_dir) / "status.json", json.dumps(data, indent=2) + "\n")
+
+
+def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
+    """Write checkpoint.pt atomically: a kill mid-write leaves the previous one intact."""
+    path = Path(run_dir) / "checkpoint.pt"
+    tmp = path.with_name("checkpoint.pt.tmp")
+    torch.save({"format": CHECKPOINT_FORMAT, **state}, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(run_dir: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Read checkpoint.pt with weights_only loading (no arbitrary pickles)."""
+    path = Path(run_dir) / "checkpoint.pt"
+    if not path.is_file():
+        raise RunError(f"{run_dir} has no checkpoint.pt to resume or load from")
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # torch raises many types for corrupt or foreign files
+        raise RunError(f"{path} is not a readable escp checkpoint: {error}") from error
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{path} is not an escp checkpoint of format {CHECKPOINT_FORMAT}")
+    return state
+
+
+def load(run_dir: str | Path, device: str = "cpu"):
+    """The trained agent of a run: `reset()`, `act(obs, deterministic=True)`, `latent`."""
+    from escp.envs.suites import get_suite
+    from escp.sac import Learner
+
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    state = load_checkpoint(run_dir, device)
+    env = get_suite(config.suite).make("test", seed=config.seed)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    learner = Learner(
+        config, obs_dim, act_dim, get_suite(config.suite).num_train, torch.device(device)
+    )
+    for name in ("encoder", "actor"):
+        try:
+            getattr(learner, name).load_state_dict(state["learner"][name])
+        except (KeyError, RuntimeError) as error:
+            raise RunError(
+                f"the checkpoint in {run_dir} does not match its config.json: {error}"
+            ) from error
+    learner.encoder.eval()
+    learner.actor.eval()
+    agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high, stochastic=False)
+    env.close()
+    return agent
+
+
+class MetricsLogger:
+    """Namespaced scalars ("train/return") to metrics.csv and TensorBoard; appends on resume."""
+
+    def __init__(self, run_dir: Path, tensorboard: bool = True):
+        path = Path(run_dir) / "metrics.csv"
+        new = not path.exists()
+        self._file = path.open("a", newline="")
+        self._csv = csv.writer(self._file)
+        if new:
+            self._csv.writerow(["step", "time", "key", "value"])
+        self._start = time.time()
+        self._tb = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(Path(run_dir) / "tb"))
+
+    def log(self, step: int, values: dict[str, float]) -> None:
+        now = round(time.time() - self._start, 3)
+        for key, value in values.items():
+            self._csv.writerow([step, now, key, f"{value:.6g}"])
+            if self._tb is not None:
+                self._tb.add_scalar(key, value, step)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+        if self._tb is not None:
+            self._tb.close()

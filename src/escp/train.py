@@ -1,0 +1,203 @@
+"""train(config, run_dir): the one place that wires envs, collection, replay, learner, evaluation.
+
+envs -> Collector -> ReplayBuffer -> Learner.update -> evaluate -> eval.json / metrics
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from escp import runs
+from escp.collect import Collector
+from escp.config import Config
+from escp.envs.suites import get_suite
+from escp.evaluate import evaluate, format_table
+from escp.replay import ReplayBuffer
+from escp.sac import Learner, TrainingDiverged
+
+
+def resolve_device(name: str) -> torch.device:
+    """`auto` is cuda when a GPU is present, else cpu; `cuda` without one is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise runs.RunError("device cuda was asked for but no CUDA GPU is available; use cpu")
+    return torch.device(name)
+
+
+class Trainer:
+    """The state of one run in memory; `run()` drives it to total_steps."""
+
+    def __init__(self, config: Config, run_dir: Path, progress: bool = True):
+        self.config, self.run_dir, self.progress = config, Path(run_dir), progress
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        self.device = resolve_device(config.device)
+        suite = get_suite(config.suite)
+        self.env = suite.make("train", changing=False, seed=config.seed)
+        obs_dim = self.env.observation_space.shape[0]
+        act_dim = self.env.action_space.shape[0]
+        self.obs_dim = obs_dim
+        self.learner = Learner(config, obs_dim, act_dim, self.env.num_tasks, self.device)
+        self.replay = ReplayBuffer(
+            config.replay_capacity, obs_dim, act_dim, config.encoder.history, self.device
+        )
+        low, high = self.env.action_space.low, self.env.action_space.high
+        self.collector = Collector(
+            self.env,
+            self.learner.agent(obs_dim, low, high, stochastic=True),
+            self.replay,
+            config.seed,
+        )
+        self.eval_agent = self.learner.agent(obs_dim, low, high, stochastic=False)
+        self.step = 0
+        self.episodes = 0
+        self.last_return = float("nan")
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "episodes": self.episodes,
+            "last_return": self.last_return,
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "collector": self.collector.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+            "at_episode_start": self.collector.at_episode_start,
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        try:
+            self.learner.load_state_dict(state["learner"])
+            self.replay.load_state_dict(state["replay"])
+            self.collector.load_state_dict(state["collector"])
+            torch.set_rng_state(state["torch_rng"])
+            self.step, self.episodes = int(state["step"]), int(state["episodes"])
+            self.last_return = float(state["last_return"])
+        except (KeyError, ValueError, RuntimeError, TypeError) as error:
+            raise runs.RunError(
+                f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
+            ) from error
+
+    def save(self) -> None:
+        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
+
+    def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
+        return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
+
+    def run(self, logger: runs.MetricsLogger) -> dict[str, dict[str, object]]:
+        cfg = self.config
+        bar = tqdm(
+            total=cfg.total_steps,
+            initial=self.step,
+            unit="step",
+            dynamic_ncols=True,
+            disable=not self.progress,
+            smoothing=0.05,
+        )
+        next_checkpoint = (
+            (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+            if cfg.checkpoint_every
+            else None
+        )
+        stats, started, start_step = None, time.time(), self.step
+        while self.step < cfg.total_steps:
+            episode = self.collector.step(random_action=self.step < cfg.random_steps)
+            self.step += 1
+            if self.step > cfg.learning_starts:
+                for _ in range(cfg.updates_per_step):
+                    stats = self.learner.update(
+                        self.replay.sample(cfg.sac.batch_size, self.learner.generator),
+                        len(self.replay),
+                    )
+            if episode is not None:  # train/ metrics once per episode: rare enough to sync
+                self.episodes += 1
+                self.last_return = episode.ret
+                rate = (self.step - start_step) / max(time.time() - started, 1e-9)
+                values = {
+                    "train/episode_return": episode.ret,
+                    "train/episode_length": episode.length,
+                    "time/steps_per_second": rate,
+                    "time/updates": self.learner.updates,
+                }
+                if stats is not None:
+                    values.update({f"train/{k}": v for k, v in stats.as_floats().items()})
+                logger.log(self.step, values)
+                bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
+            if cfg.eval_every and self.step % cfg.eval_every == 0 and self.step < cfg.total_steps:
+                results = self.evaluate(cfg.eval_envs)
+                logger.log(self.step, _eval_scalars(results))
+            if (
+                next_checkpoint is not None
+                and self.step >= next_checkpoint
+                and self.collector.at_episode_start
+            ):
+                self.save()  # at an episode boundary, so a resumed run continues exactly
+                runs.write_status(self.run_dir, "running", self.step)
+                next_checkpoint += cfg.checkpoint_every
+            bar.update(1)
+        bar.close()
+        self.save()
+        return self.evaluate(None)
+
+
+def _eval_scalars(results: dict[str, dict[str, object]]) -> dict[str, float]:
+    return {
+        f"eval/{setting}/{key}": float(value)
+        for setting, r in results.items()
+        for key, value in r.items()
+        if isinstance(value, (int, float))
+    }
+
+
+def train(
+    config: Config, run_dir: str | Path, resume: bool = False, progress: bool = True
+) -> dict[str, dict[str, object]]:
+    """Train `config` into `run_dir` (or continue it) and return the final evaluation."""
+    run_dir = Path(run_dir)
+    runs.prepare(run_dir, config, resume)
+    trainer = Trainer(config, run_dir, progress)
+    if resume:
+        trainer.restore(runs.load_checkpoint(run_dir, trainer.device))
+    logger = runs.MetricsLogger(run_dir)
+    runs.write_status(run_dir, "running", trainer.step)
+    started = time.time()
+    try:
+        results = trainer.run(logger)
+    except TrainingDiverged as error:
+        runs.write_status(run_dir, "failed", trainer.step, error=str(error))
+        raise
+    except BaseException as error:
+        runs.write_status(
+            run_dir,
+            "killed" if isinstance(error, KeyboardInterrupt) else "failed",
+            trainer.step,
+            error=repr(error),
+        )
+        raise
+    finally:
+        logger.close()
+    elapsed = time.time() - started
+    summary = {
+        "step": trainer.step,
+        "wall_seconds": round(elapsed, 1),
+        "updates": trainer.learner.updates,
+        "results": results,
+    }
+    runs.atomic_write_text(run_dir / "eval.json", json.dumps(summary, indent=2) + "\n")
+    logger = runs.MetricsLogger(run_dir, tensorboard=False)
+    logger.log(trainer.step, _eval_scalars(results))
+    logger.close()
+    runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
+    return results
+
+
+def print_results(results: dict[str, dict[str, object]], run_dir: Path) -> None:
+    print(format_table(results))
+    print(f"run folder: {run_dir}")

@@ -1,0 +1,92 @@
+"""Gradient routing of the contextual SAC update."""
+
+import numpy as np
+import torch
+
+from escp.config import preset
+from escp.objectives import OBJECTIVES
+from escp.replay import ReplayBuffer
+from escp.sac import Learner
+
+SMALL = {
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "encoder.history": 4,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+    "sac.batch_size": 32,
+    "objective.min_transitions": 0,
+}
+
+
+def _setup(**overrides):
+    config = preset("quick", "gridworld", **{**SMALL, **overrides})
+    learner = Learner(config, obs_dim=2, act_dim=2, num_tasks=4, device=torch.device("cpu"))
+    replay = ReplayBuffer(500, 2, 2, 4)
+    rng = np.random.default_rng(0)
+    for i in range(400):
+        replay.add(
+            rng.normal(size=2),
+            rng.uniform(-1, 1, 2),
+            rng.normal(),
+            rng.normal(size=2),
+            False,
+            task_id=(i // 50) % 4,
+            first=i % 50 == 0,
+        )
+    return learner, replay
+
+
+def _params(module):
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def _changed(before, module):
+    return any(not torch.equal(a, b) for a, b in zip(before, module.parameters(), strict=True))
+
+
+def _without_encoder_loss(learner):
+    real = OBJECTIVES["paper"]
+
+    def zero(*args, **kwargs):
+        loss, stats = real(*args, **kwargs)
+        return 0.0 * loss, stats
+
+    learner.objective = zero
+
+
+def test_only_the_encoder_loss_moves_the_encoder_when_the_policy_gradient_is_stopped():
+    learner, replay = _setup()
+    _without_encoder_loss(learner)
+    encoder, actor, critic = (_params(m) for m in (learner.encoder, learner.actor, learner.critic))
+    for _ in range(3):
+        learner.update(replay.sample(32, learner.generator), len(replay))
+    assert not _changed(encoder, learner.encoder)  # neither actor nor critic reached it
+    assert _changed(actor, learner.actor) and _changed(critic, learner.critic)
+
+
+def test_policy_gradient_reaches_the_encoder_when_allowed():
+    learner, replay = _setup(**{"sac.stop_policy_gradient": False})
+    _without_encoder_loss(learner)
+    encoder = _params(learner.encoder)
+    learner.update(replay.sample(32, learner.generator), len(replay))
+    assert _changed(encoder, learner.encoder)
+
+
+def test_encoder_loss_moves_the_encoder_and_updates_zbar():
+    learner, replay = _setup()
+    encoder = _params(learner.encoder)
+    stats = learner.update(replay.sample(32, learner.generator), len(replay))
+    assert _changed(encoder, learner.encoder)
+    assert learner.seen.all() and torch.isfinite(learner.zbar).all()
+    assert np.isfinite(list(stats.as_floats().values())).all()
+
+
+def test_critic_target_follows_by_polyak_averaging():
+    learner, replay = _setup(**{"sac.tau": 0.5})
+    target = _params(learner.critic_target)
+    learner.update(replay.sample(32, learner.generator), len(replay))
+    for old, new, online in zip(
+        target, learner.critic_target.parameters(), learner.critic.parameters(), strict=True
+    ):
+        torch.testing.assert_close(new, 0.5 * old + 0.5 * online)

@@ -1,0 +1,93 @@
+"""Replay windows at episode starts, ends and ring wrap, and the same window at acting time."""
+
+import numpy as np
+import torch
+
+from escp.agent import Agent
+from escp.envs import make
+from escp.nets import Actor, ContextEncoder
+from escp.replay import ReplayBuffer
+
+H = 4
+
+
+def _fill(replay, episode_lengths, obs_dim=2, act_dim=1):
+    """Transitions whose features encode (episode, step) so windows can be read back."""
+    for e, length in enumerate(episode_lengths):
+        for t in range(length):
+            obs = np.array([e + 1, t], dtype=float)[:obs_dim]
+            replay.add(
+                obs,
+                np.full(act_dim, 0.5),
+                1.0,
+                obs + 100,
+                t == length - 1 and e == 0,
+                task_id=e,
+                first=t == 0,
+            )
+
+
+def test_windows_are_zero_padded_before_the_episode_start():
+    replay = ReplayBuffer(100, 2, 1, H)
+    _fill(replay, [3, 10])
+    windows = replay.windows(torch.arange(len(replay)))  # [N, H+1, D]
+    # transition 0 of episode 0: H empty rows, then itself
+    assert torch.all(windows[0, :H] == 0) and windows[0, H, 0] == 1
+    # transition 2 of episode 0: 2 empty rows, then steps 0, 1, 2
+    assert torch.all(windows[2, :2] == 0) and windows[2, 2:, 1].tolist() == [0, 1, 2]
+    # transition 0 of episode 1 does not see episode 0
+    assert torch.all(windows[3, :H] == 0) and windows[3, H, 0] == 2
+    # a full window inside episode 1
+    assert windows[3 + 7, :, 1].tolist() == [3, 4, 5, 6, 7]
+
+
+def test_windows_survive_the_ring_wrapping_over_old_rows():
+    replay = ReplayBuffer(8, 2, 1, H)
+    _fill(replay, [5, 6])  # 11 transitions into 8 rows: episode 0's first 3 are overwritten
+    assert len(replay) == 8
+    newest = (replay.cursor - 1) % 8
+    window = replay.windows(torch.tensor([newest]))[0]
+    assert window[:, 1].tolist() == [1, 2, 3, 4, 5] and torch.all(window[:, 0] == 2)
+    oldest_ep1 = (newest - 5) % 8  # step 0 of episode 1, right after episode 0's last rows
+    window = replay.windows(torch.tensor([oldest_ep1]))[0]
+    assert torch.all(window[:H] == 0)
+
+
+def test_sampled_batch_holds_the_last_transition_of_its_window():
+    replay = ReplayBuffer(100, 2, 1, H)
+    _fill(replay, [20, 20])
+    batch = replay.sample(16, torch.Generator().manual_seed(0))
+    assert batch.windows_BTD.shape == (16, H + 1, 5)
+    torch.testing.assert_close(batch.windows_BTD[:, -1, :2], batch.obs)
+    torch.testing.assert_close(batch.windows_BTD[:, -1, 3:], batch.next_obs)
+    assert batch.task_id.dtype == torch.int64
+
+
+def test_acting_window_equals_the_training_window_for_the_same_step():
+    env = make("gridworld", changing=True, period=7)
+    torch.manual_seed(0)
+    encoder, actor = ContextEncoder(6, 8, 8, 2), Actor(2, 2, 2, (8,))
+    agent = Agent(
+        encoder, actor, history=H, obs_dim=2, action_low=-np.ones(2), action_high=np.ones(2)
+    )
+    replay = ReplayBuffer(1000, 2, 2, H)
+    acting_windows = []
+    for episode in range(2):
+        obs, _ = env.reset(seed=episode)
+        agent.reset()
+        for t in range(12):
+            action = agent.act(obs, deterministic=False)
+            acting_windows.append(agent.windows_ETD[0].clone())
+            next_obs, reward, terminated, _, info = env.step(action)
+            replay.add(
+                obs,
+                agent.last_action[0],
+                reward,
+                next_obs,
+                terminated,
+                info["task_id"],
+                first=t == 0,
+            )
+            obs = next_obs
+    training = replay.windows(torch.arange(len(replay)))[:, :H]  # z_t reads transitions < t
+    torch.testing.assert_close(torch.stack(acting_windows), training)

@@ -1,0 +1,173 @@
+"""Runs: CLI, checkpoints, exact resume, loading, and bad input; tiny networks and budgets."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import escp
+from escp import runs
+from escp.cli import main
+from escp.config import preset
+from escp.objectives import OBJECTIVES
+from escp.sac import TrainingDiverged
+
+TINY = {
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "encoder.history": 4,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+    "sac.batch_size": 16,
+    "random_steps": 200,
+    "learning_starts": 200,
+    "checkpoint_every": 300,
+    "eval_envs": 2,
+    "objective.min_transitions": 0,
+}
+
+
+def tiny(total_steps=600, **overrides):
+    return preset("quick", "gridworld", total_steps=total_steps, **{**TINY, **overrides})
+
+
+def test_a_run_writes_its_folder(tmp_path):
+    results = escp.train(tiny(), tmp_path / "run", progress=False)
+    run = tmp_path / "run"
+    assert {p.name for p in run.iterdir()} >= {
+        "config.json",
+        "metrics.csv",
+        "tb",
+        "eval.json",
+        "checkpoint.pt",
+        "status.json",
+    }
+    assert runs.read_config(run) == tiny()
+    assert json.loads((run / "status.json").read_text())["state"] == "finished"
+    summary = json.loads((run / "eval.json").read_text())
+    assert set(summary["results"]) == {"stationary", "changing", "ood_changing"}
+    assert summary["results"] == json.loads(json.dumps(results))
+    changing = results["changing"]
+    assert changing["episodes"] == 16 and changing["changes"] == 16 * 2
+    assert 0 <= changing["action_diff_after_change"] <= 4  # (6 + 6) / 3 at worst
+    assert len(changing["action_diff_curve"]) == 300
+    assert "train/critic_loss" in (run / "metrics.csv").read_text()
+
+
+def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path):
+    escp.train(tiny(total_steps=1200), tmp_path / "whole", progress=False)
+    escp.train(tiny(total_steps=600), tmp_path / "split", progress=False)  # ends at an episode end
+    escp.train(tiny(total_steps=1200), tmp_path / "split", resume=True, progress=False)
+    whole = runs.load_checkpoint(tmp_path / "whole")
+    split = runs.load_checkpoint(tmp_path / "split")
+    assert split["step"] == whole["step"] == 1200
+    for name in ("encoder", "actor", "critic"):
+        for key, value in whole["learner"][name].items():
+            torch.testing.assert_close(split["learner"][name][key], value, rtol=0, atol=0)
+    torch.testing.assert_close(split["learner"]["zbar"], whole["learner"]["zbar"])
+
+
+def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
+    escp.train(tiny(), tmp_path / "run", progress=False)
+    first, second = escp.load(tmp_path / "run"), escp.load(tmp_path / "run")
+    env = escp.envs.make("gridworld", split="test", changing=True, period=20)
+    obs, _ = env.reset(seed=3)
+    first.reset()
+    second.reset()
+    for _ in range(60):
+        action = first.act(obs)
+        np.testing.assert_array_equal(action, second.act(obs))
+        assert first.latent.shape == (2,)
+        obs, *_ = env.step(action)
+
+
+def test_out_folder_that_is_not_a_run_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(runs.RunError, match="not an empty folder or an escp run"):
+        escp.train(tiny(), tmp_path, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_resume_with_a_conflicting_configuration_shows_the_difference(tmp_path):
+    escp.train(tiny(), tmp_path / "run", progress=False)
+    before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
+    with pytest.raises(runs.RunError, match=r"sac.gamma: 0.5 -> 0.9"):
+        escp.train(tiny(**{"sac.gamma": 0.9}), tmp_path / "run", resume=True, progress=False)
+    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
+
+
+def test_corrupt_or_foreign_checkpoints_give_an_error(tmp_path):
+    escp.train(tiny(total_steps=300), tmp_path / "run", progress=False)
+    path = tmp_path / "run" / "checkpoint.pt"
+    path.write_bytes(b"not a checkpoint")
+    with pytest.raises(runs.RunError, match="not a readable escp checkpoint"):
+        escp.load(tmp_path / "run")
+    torch.save({"weights": torch.zeros(3)}, path)
+    with pytest.raises(runs.RunError, match="not an escp checkpoint"):
+        escp.load(tmp_path / "run")
+    torch.save({"format": 1, "evil": np.random.default_rng()}, path)  # needs a real unpickler
+    with pytest.raises(runs.RunError, match="not a readable escp checkpoint"):
+        escp.load(tmp_path / "run")
+
+
+def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    real, calls = OBJECTIVES["paper"], {"n": 0}
+
+    def poisoned(*args, **kwargs):
+        loss, stats = real(*args, **kwargs)
+        calls["n"] += 1
+        return (loss * float("nan") if calls["n"] > 250 else loss), stats
+
+    monkeypatch.setitem(OBJECTIVES, "paper", poisoned)
+    with pytest.raises(TrainingDiverged, match="non-finite"):
+        escp.train(tiny(), tmp_path / "run", progress=False)
+    status = json.loads((tmp_path / "run" / "status.json").read_text())
+    assert status["state"] == "failed" and "non-finite" in status["error"]
+    assert runs.load_checkpoint(tmp_path / "run")["step"] == 300  # the last good one
+
+
+def test_invalid_settings_name_the_field_before_anything_is_written(tmp_path):
+    with pytest.raises(escp.ConfigError, match="sac.gamma must be in"):
+        tiny(**{"sac.gamma": 1.5})
+    with pytest.raises(escp.ConfigError, match="unknown setting 'sac.gama'"):
+        tiny(**{"sac.gama": 0.9})
+    with pytest.raises(escp.ConfigError, match="unknown algo 'dqn'"):
+        tiny(algo="dqn")
+    assert (
+        main(["train", "--suite", "gridworld", "--out", str(tmp_path / "x"), "--sac.gamma", "1.5"])
+        == 2
+    )
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_train_resume_and_eval(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    flags = [f"--{k}" if "." in k else f"--{k.replace('_', '-')}" for k in TINY]
+    values = [" ".join(map(str, v)) if isinstance(v, tuple) else str(v) for v in TINY.values()]
+    settings = [item for pair in zip(flags, values, strict=True) for item in pair]
+    settings = [s for item in settings for s in item.split(" ")]
+    args = [
+        "train",
+        "--suite",
+        "gridworld",
+        "--algo",
+        "escp",
+        "--seed",
+        "1",
+        "--preset",
+        "quick",
+        "--total-steps",
+        "300",
+        "--out",
+        out,
+        *settings,
+    ]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "ood_changing" in printed and f"run folder: {out}" in printed
+    assert main(["train", "--resume", out, "--total-steps", "600"]) == 0
+    assert runs.load_checkpoint(out)["step"] == 600
+    assert main(["eval", out, "--envs", "2"]) == 0
+    assert "stationary" in capsys.readouterr().out
+    assert main(["train", "--suite", "gridworld", "--out", out]) == 2  # already a run
