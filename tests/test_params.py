@@ -116,7 +116,8 @@ def test_same_seed_gives_same_tasks_and_trajectories():
     assert not np.allclose(tasks_a, tasks_c)
 
 
-def test_blow_up_ends_the_episode_as_truncated_without_a_fake_transition():
+def test_blow_up_ends_the_episode_as_truncated_without_a_fake_transition(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
     env = _env(("gravity",), [[80.0]], Stationary())  # gravity x 1.5**80: certain blow-up
     obs, _ = env.reset(seed=0)
     for _ in range(20):
