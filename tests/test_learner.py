@@ -90,3 +90,16 @@ def test_critic_target_follows_by_polyak_averaging():
         target, learner.critic_target.parameters(), learner.critic.parameters(), strict=True
     ):
         torch.testing.assert_close(new, 0.5 * old + 0.5 * online)
+
+
+def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
+    learner, replay = _setup(**{"encoder.exact_next_latent": True})
+    batch = replay.sample(32, learner.generator)
+    z, next_z = learner._latents(batch.windows_BTD)
+    torch.testing.assert_close(z, learner.encoder.last(batch.windows_BTD[:, :-1]))
+    torch.testing.assert_close(next_z, learner.encoder.last(batch.windows_BTD[:, 1:]))
+    shared, _ = _setup()
+    shared.encoder.load_state_dict(learner.encoder.state_dict())
+    z_shared, next_shared = shared._latents(batch.windows_BTD)
+    torch.testing.assert_close(z_shared, z)  # z is the same either way
+    assert not next_shared.requires_grad

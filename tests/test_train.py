@@ -171,3 +171,28 @@ def test_cli_train_resume_and_eval(tmp_path, capsys):
     assert main(["eval", out, "--envs", "2"]) == 0
     assert "stationary" in capsys.readouterr().out
     assert main(["train", "--suite", "gridworld", "--out", out]) == 2  # already a run
+
+
+def test_resumed_metrics_drop_rows_logged_after_the_checkpoint(tmp_path):
+    logger = runs.MetricsLogger(tmp_path, tensorboard=False)
+    logger.log(300, {"train/episode_return": 1.0})
+    logger.log(600, {"train/episode_return": 2.0})  # after the checkpoint at 300, then killed
+    logger.close()
+    logger = runs.MetricsLogger(tmp_path, tensorboard=False, resume_step=300)
+    logger.log(600, {"train/episode_return": 3.0})
+    logger.close()
+    rows = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert [row.split(",")[0] for row in rows] == ["step", "300", "600"]
+    assert rows[-1].endswith(",3")
+
+
+def test_evaluation_survives_episodes_shorter_than_the_history():
+    from escp.evaluate import latent_separation
+
+    latents = np.zeros((3, 10, 2))
+    active = np.zeros((3, 10), dtype=bool)
+    active[:, :5] = True
+    assert latent_separation(latents, active, skip=16) == {
+        "latent_between": 0.0,
+        "latent_within": 0.0,
+    }

@@ -127,11 +127,27 @@ gives their defaults. `escp train --suite gridworld --out runs/x --help-settings
 """
 
 
-def train_command(argv: list[str]) -> None:
-    """Parse `escp train` in two phases: the preset first, then every setting over it."""
+def _train_base(known: argparse.Namespace):
+    """The configuration the flags apply over: the run's own (resume) or the preset's."""
     from escp import config as cfg
     from escp.runs import read_config
-    from escp.train import print_results, train
+
+    if known.resume is not None:
+        if known.out is not None and known.out != known.resume:
+            raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
+        base = read_config(known.resume)
+        if known.suite is not None and known.suite != base.suite:
+            raise ConfigError(f"--resume: the run's suite is {base.suite!r}, not {known.suite!r}")
+        return base, known.resume
+    if known.suite is None or known.out is None:
+        raise ConfigError("escp train needs --suite SUITE and --out DIR (or --resume DIR)")
+    return cfg.preset(known.preset, known.suite), known.out
+
+
+def _parse_train(argv: list[str]):
+    """Two phases: the preset (or resumed run) first, then every setting as a flag over it.
+    Returns (config, run_dir, resume), or None when only help was asked for."""
+    from escp.config import Config
 
     first = argparse.ArgumentParser(prog="escp train", add_help=False)
     first.add_argument("--suite")
@@ -143,32 +159,40 @@ def train_command(argv: list[str]) -> None:
     known, rest = first.parse_known_args(argv)
     if known.help:
         print(TRAIN_HELP)
-        return
-    if known.resume is not None:
-        if known.out is not None and known.out != known.resume:
-            raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
-        base, run_dir = read_config(known.resume), known.resume
-        if known.suite is not None and known.suite != base.suite:
-            raise ConfigError(f"--resume: the run's suite is {base.suite!r}, not {known.suite!r}")
-    else:
-        if known.suite is None or known.out is None:
-            raise ConfigError("escp train needs --suite SUITE and --out DIR (or --resume DIR)")
-        base, run_dir = cfg.preset(known.preset, known.suite), known.out
-    if known.help_settings:
-        rest = [*rest, "--help"]
+        return None
+    base, run_dir = _train_base(known)
     try:
         config = tyro.cli(
-            cfg.Config,
+            Config,
             default=base,
-            args=rest,
             prog="escp train",
+            args=[*rest, "--help"] if known.help_settings else rest,
             config=(tyro.conf.FlagConversionOff,),
         )
     except SystemExit as exit_:
         if exit_.code not in (0, None):
             raise ConfigError("invalid train flags (see above)") from None
+        return None
+    return config, run_dir, known.resume is not None
+
+
+def train_command(argv: list[str]) -> None:
+    """`escp train`: parse, train, print the evaluation table and the run folder."""
+    from escp.sac import TrainingDiverged
+    from escp.train import print_results, train
+
+    request = _parse_train(argv)
+    if request is None:
         return
-    results = train(config, run_dir, resume=known.resume is not None)
+    config, run_dir, resume = request
+    try:
+        results = train(config, run_dir, resume=resume)
+    except TrainingDiverged as error:
+        print(f"escp: error: {error}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; continue with: escp train --resume {run_dir}", file=sys.stderr)
+        raise SystemExit(130) from None
     print_results(results, run_dir)
 
 

@@ -32,6 +32,9 @@ class EncoderConfig:
     """std of the Gaussian around z while training and collecting; 0 when evaluating"""
     lr: float = 3e-4
     """Adam learning rate of the encoder"""
+    exact_next_latent: bool = False
+    """give the target policy z' from a second, gradient-free pass over exactly H transitions (as
+    when acting); off: z' is the shared pass's output after H+1 transitions (one pass fewer)"""
 
 
 @dataclass(frozen=True)

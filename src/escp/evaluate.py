@@ -85,6 +85,8 @@ def latent_separation(latents_ETZ: np.ndarray, active_ET: np.ndarray, skip: int)
         if len(steps):
             means.append(steps.mean(axis=0))
             spreads.append(np.sqrt(((steps - steps.mean(axis=0)) ** 2).sum(-1).mean()))
+    if len(means) < 2:  # e.g. every episode ended within H steps
+        return {"latent_between": 0.0, "latent_within": float(np.mean(spreads)) if spreads else 0.0}
     means_arr = np.array(means)
     pairwise = np.sqrt(((means_arr[:, None] - means_arr[None]) ** 2).sum(-1))
     off_diagonal = pairwise[~np.eye(len(means_arr), dtype=bool)]

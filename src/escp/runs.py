@@ -45,8 +45,8 @@ def read_config(run_dir: Path) -> Config:
         raise RunError(f"{path} is not valid JSON: {error}") from error
 
 
-def prepare(run_dir: Path, config: Config, resume: bool) -> None:
-    """Check the folder against the request before anything is written, then write config.json.
+def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
+    """Check the folder against the request; writes nothing.
 
     A new run needs a missing or empty folder; a resumed one needs an escp run whose
     configuration matches (only total_steps and device may change).
@@ -73,8 +73,12 @@ def prepare(run_dir: Path, config: Config, resume: bool) -> None:
         raise RunError(
             f"{run_dir} exists and is not an empty folder or an escp run; choose another --out"
         )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.json", dumps(config))
+
+
+def write_config(run_dir: Path, config: Config) -> None:
+    """Create the folder if needed and write config.json."""
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    atomic_write_text(Path(run_dir) / "config.json", dumps(config))
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -96,13 +100,14 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def load_checkpoint(run_dir: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
-    """Read checkpoint.pt with weights_only loading (no arbitrary pickles)."""
+def load_checkpoint(run_dir: Path) -> dict[str, Any]:
+    """Read checkpoint.pt onto the CPU with weights_only loading (no arbitrary pickles); RNG
+    states must stay CPU tensors, and load_state_dict moves the rest to the model's device."""
     path = Path(run_dir) / "checkpoint.pt"
     if not path.is_file():
         raise RunError(f"{run_dir} has no checkpoint.pt to resume or load from")
     try:
-        state = torch.load(path, map_location=device, weights_only=True)
+        state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for corrupt or foreign files
         raise RunError(f"{path} is not a readable escp checkpoint: {error}") from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
@@ -117,7 +122,7 @@ def load(run_dir: str | Path, device: str = "cpu"):
 
     run_dir = Path(run_dir)
     config = read_config(run_dir)
-    state = load_checkpoint(run_dir, device)
+    state = load_checkpoint(run_dir)
     env = get_suite(config.suite).make("test", seed=config.seed)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     learner = Learner(
@@ -137,11 +142,28 @@ def load(run_dir: str | Path, device: str = "cpu"):
     return agent
 
 
-class MetricsLogger:
-    """Namespaced scalars ("train/return") to metrics.csv and TensorBoard; appends on resume."""
+def _truncate_csv(path: Path, last_step: int) -> None:
+    """Drop the rows a killed run logged after its last checkpoint (they will be logged again)."""
+    with path.open(newline="") as file:
+        rows = list(csv.reader(file))
+    kept = [rows[0]] + [row for row in rows[1:] if row and int(row[0]) <= last_step]
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as file:
+        csv.writer(file).writerows(kept)
+    os.replace(tmp, path)
 
-    def __init__(self, run_dir: Path, tensorboard: bool = True):
+
+class MetricsLogger:
+    """Namespaced scalars ("train/return") to metrics.csv and TensorBoard.
+
+    `resume_step` continues a run from its checkpoint at that step: later rows are dropped
+    from the CSV and purged from TensorBoard, so nothing is counted twice.
+    """
+
+    def __init__(self, run_dir: Path, tensorboard: bool = True, resume_step: int | None = None):
         path = Path(run_dir) / "metrics.csv"
+        if resume_step is not None and path.exists():
+            _truncate_csv(path, resume_step)
         new = not path.exists()
         self._file = path.open("a", newline="")
         self._csv = csv.writer(self._file)
@@ -152,7 +174,8 @@ class MetricsLogger:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(Path(run_dir) / "tb"))
+            purge = None if resume_step is None else resume_step + 1
+            self._tb = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=purge)
 
     def log(self, step: int, values: dict[str, float]) -> None:
         now = round(time.time() - self._start, 3)

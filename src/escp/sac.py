@@ -120,12 +120,20 @@ class Learner:
             device=self.device,
         )
 
+    def _latents(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """z for s (after H transitions, with gradient) and z' for s' (no gradient needed)."""
+        if self.config.encoder.exact_next_latent:
+            z = self.encoder.last(windows_BTD[:, :-1])
+            with torch.no_grad():
+                return z, self.encoder.last(windows_BTD[:, 1:])
+        latents_BTZ = self.encoder(windows_BTD)
+        return latents_BTZ[:, -2], latents_BTZ[:, -1].detach()
+
     def update(self, batch: Batch, replay_size: int) -> UpdateStats:
         """One gradient update of every part from one batch."""
         cfg, sac = self.config, self.config.sac
         alpha = self.log_alpha.detach().exp()
-        latents_BTZ = self.encoder(batch.windows_BTD)
-        z, next_z = latents_BTZ[:, -2], latents_BTZ[:, -1]
+        z, next_z = self._latents(batch.windows_BTD)
         obj = cfg.objective
         encoder_loss, enc_stats = self.objective(
             z,
@@ -227,5 +235,8 @@ class Learner:
                 f"z_bar has shape {tuple(state['zbar'].shape)}, expected {tuple(self.zbar.shape)}"
             )
         self.zbar, self.seen = state["zbar"].to(self.device), state["seen"].to(self.device)
-        self.generator.set_state(state["generator"])
+        if state["generator"].numel() == self.generator.get_state().numel():
+            self.generator.set_state(state["generator"])
+        else:  # resumed on another device type: its generator has another state layout
+            self.generator.manual_seed(self.config.seed + self.updates)
         self.updates = int(state["updates"])

@@ -69,7 +69,7 @@ class Trainer:
             "replay": self.replay.state_dict(),
             "collector": self.collector.state_dict(),
             "torch_rng": torch.get_rng_state(),
-            "at_episode_start": self.collector.at_episode_start,
+            "cuda_rng": torch.cuda.get_rng_state() if self.device.type == "cuda" else None,
         }
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -78,6 +78,8 @@ class Trainer:
             self.replay.load_state_dict(state["replay"])
             self.collector.load_state_dict(state["collector"])
             torch.set_rng_state(state["torch_rng"])
+            if self.device.type == "cuda" and state.get("cuda_rng") is not None:
+                torch.cuda.set_rng_state(state["cuda_rng"])
             self.step, self.episodes = int(state["step"]), int(state["episodes"])
             self.last_return = float(state["last_return"])
         except (KeyError, ValueError, RuntimeError, TypeError) as error:
@@ -161,11 +163,12 @@ def train(
 ) -> dict[str, dict[str, object]]:
     """Train `config` into `run_dir` (or continue it) and return the final evaluation."""
     run_dir = Path(run_dir)
-    runs.prepare(run_dir, config, resume)
+    runs.check_run_dir(run_dir, config, resume)
     trainer = Trainer(config, run_dir, progress)
     if resume:
-        trainer.restore(runs.load_checkpoint(run_dir, trainer.device))
-    logger = runs.MetricsLogger(run_dir)
+        trainer.restore(runs.load_checkpoint(run_dir))
+    runs.write_config(run_dir, config)  # only once the checkpoint fits
+    logger = runs.MetricsLogger(run_dir, resume_step=trainer.step if resume else None)
     runs.write_status(run_dir, "running", trainer.step)
     started = time.time()
     try:
