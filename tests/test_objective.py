@@ -1,10 +1,12 @@
 """The encoder loss (Eqs. 5-6) and its authors variant, on hand-made numbers."""
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
 
+from escp.config import ObjectiveConfig
 from escp.objectives.escp import (
     escp_authors_loss,
     escp_paper_loss,
@@ -13,8 +15,10 @@ from escp.objectives.escp import (
     task_means,
 )
 
-PAPER = {"variance_weight": 1.0, "rbf_alpha": 80.0, "jitter": 1e-3, "ema": 0.995}
-AUTHORS = {**PAPER, "variance_weight": 50.0, "diversity_weight": 0.025, "std_gate": 0.1}
+PAPER = ObjectiveConfig(variance_weight=1.0, rbf_alpha=80.0, jitter=1e-3, ema=0.995)
+AUTHORS = ObjectiveConfig(
+    variant="authors", variance_weight=50.0, diversity_weight=0.025, std_gate=0.1
+)
 
 
 def test_task_means_match_a_loop():
@@ -56,7 +60,7 @@ def test_paper_loss_prefers_tight_and_separated_tasks():
     collapsed = 0.01 * torch.randn(64, 2)
     zbar, seen = torch.zeros(4, 2), torch.zeros(4, dtype=torch.bool)
     losses = {
-        name: escp_paper_loss(z, task, zbar, seen, **PAPER)[0]
+        name: escp_paper_loss(z, task, zbar, seen, PAPER, True)[0]
         for name, z in (("tight", tight), ("spread", spread), ("collapsed", collapsed))
     }
     assert losses["tight"] < losses["spread"] and losses["tight"] < losses["collapsed"]
@@ -67,7 +71,7 @@ def test_paper_loss_gradient_reaches_z_through_both_terms():
     z = torch.tensor([[0.0, 0.0], [0.1, 0.0], [0.05, 0.0], [0.15, 0.0]], requires_grad=True)
     zbar = torch.tensor([[0.05, 0.0], [0.1, 0.0]])
     seen = torch.tensor([True, True])
-    loss, stats = escp_paper_loss(z, task, zbar, seen, **{**PAPER, "variance_weight": 0.0})
+    loss, stats = escp_paper_loss(z, task, zbar, seen, replace(PAPER, variance_weight=1e-9), True)
     loss.backward()  # log-det alone: gradient through the (1 - eta) batch part of z_bar
     assert z.grad.abs().sum() > 0
     # the log-det pushes the two tasks apart along x
@@ -79,7 +83,7 @@ def test_never_nan_when_all_forty_tasks_coincide():
     task = torch.arange(40).repeat(7)[:256]
     z = torch.zeros(256, 2, requires_grad=True)
     loss, stats = escp_paper_loss(
-        z, task, torch.zeros(40, 2), torch.zeros(40, dtype=torch.bool), **PAPER
+        z, task, torch.zeros(40, 2), torch.zeros(40, dtype=torch.bool), PAPER, True
     )
     loss.backward()
     assert torch.isfinite(loss) and torch.isfinite(z.grad).all() and stats.seen.all()
@@ -89,17 +93,17 @@ def test_authors_variant_gates_and_drops_the_logdet_while_spread_is_large():
     task = torch.arange(4).repeat_interleave(8)
     zbar, seen = torch.zeros(4, 2), torch.zeros(4, dtype=torch.bool)
     wide = torch.randn(32, 2, requires_grad=True)
-    loss, stats = escp_authors_loss(wide, task, zbar, seen, enough_data=True, **AUTHORS)
+    loss, stats = escp_authors_loss(wide, task, zbar, seen, AUTHORS, enough_data=True)
     assert stats.within >= 0.1
     assert loss.item() == pytest.approx(50 * stats.within.item(), rel=1e-5)  # std term only
-    off, _ = escp_authors_loss(wide, task, zbar, seen, enough_data=False, **AUTHORS)
+    off, _ = escp_authors_loss(wide, task, zbar, seen, AUTHORS, enough_data=False)
     assert off.item() == 0.0
     few = task.clone()
     few[:] = 0  # one task of four in the batch: below half, the loss is off
-    gated, _ = escp_authors_loss(wide, few, zbar, seen, enough_data=True, **AUTHORS)
+    gated, _ = escp_authors_loss(wide, few, zbar, seen, AUTHORS, enough_data=True)
     assert gated.item() == 0.0
     narrow = (torch.randn(4, 2)[task] + 0.001 * torch.randn(32, 2)).requires_grad_()
-    loss, stats = escp_authors_loss(narrow, task, zbar, seen, enough_data=True, **AUTHORS)
+    loss, stats = escp_authors_loss(narrow, task, zbar, seen, AUTHORS, enough_data=True)
     assert stats.within < 0.1
     expected = 50 * stats.within - 0.025 * stats.logdet
     assert loss.item() == pytest.approx(expected.item(), rel=1e-4)

@@ -140,12 +140,7 @@ class Learner:
             batch.task_id,
             self.zbar,
             self.seen,
-            variance_weight=obj.variance_weight,
-            rbf_alpha=obj.rbf_alpha,
-            jitter=obj.jitter,
-            ema=obj.ema,
-            diversity_weight=obj.diversity_weight,
-            std_gate=obj.std_gate,
+            obj,
             enough_data=replay_size >= obj.min_transitions,
         )
         self.zbar, self.seen = enc_stats.zbar, enc_stats.seen

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import torch
 
+from escp.config import ObjectiveConfig
+
 
 @dataclass(frozen=True)
 class EncoderStats:
@@ -57,62 +59,39 @@ def rbf_logdet(
     return 2.0 * torch.log(torch.diagonal(chol)).sum()
 
 
-def escp_paper_loss(
-    z_BZ,
-    task_id,
-    zbar_MZ,
-    seen_M,
-    *,
-    variance_weight: float,
-    rbf_alpha: float,
-    jitter: float,
-    ema: float,
-    **_unused,
-):
+def escp_paper_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough_data: bool):
     """Eq. 6: lambda sum_i E||z_i - sg(z_bar_i)||^2 - log det R({z_bar_i}) over seen tasks."""
     means, counts = task_means(z_BZ, task_id, len(zbar_MZ))
-    zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means, counts, ema)
+    zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means, counts, cfg.ema)
     target = zbar_new.detach()[task_id]
     squared = (z_BZ - target).pow(2).sum(-1)
     per_task = torch.zeros_like(counts).index_add(0, task_id, squared) / counts.clamp(min=1)
     variance = per_task.sum()
-    logdet = rbf_logdet(zbar_new[seen_new], rbf_alpha, jitter)
-    loss = variance_weight * variance - logdet
+    logdet = rbf_logdet(zbar_new[seen_new], cfg.rbf_alpha, cfg.jitter)
+    loss = cfg.variance_weight * variance - logdet
     stats = EncoderStats(
         variance.detach(), logdet.detach(), zbar_new.detach(), seen_new, (counts > 0).sum()
     )
     return loss, stats
 
 
-def escp_authors_loss(
-    z_BZ,
-    task_id,
-    zbar_MZ,
-    seen_M,
-    *,
-    variance_weight: float,
-    rbf_alpha: float,
-    jitter: float,
-    ema: float,
-    diversity_weight: float,
-    std_gate: float,
-    enough_data: bool,
-    **_unused,
-):
+def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough_data: bool):
     """The released code's loss: 50 x pooled std + w_div x (-log det) of an element-wise RBF over
     the batch means (z_bar for tasks absent from the batch), the log-det dropped while the std is
     >= 0.1, all of it off until enough data is stored and half the tasks are in the batch."""
     num_tasks = len(zbar_MZ)
     means, counts = task_means(z_BZ, task_id, num_tasks)
     present = counts > 0
-    zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means.detach(), counts, ema)
+    zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means.detach(), counts, cfg.ema)
     squared = (z_BZ - zbar_new[task_id]).pow(2).sum(-1)
     std = torch.sqrt(squared.sum() / z_BZ.numel() + 1e-12)
     rows = torch.where(present.unsqueeze(1), means, zbar_new)[seen_new]
-    logdet = rbf_logdet(rows, rbf_alpha, jitter, element_wise=True)
-    diversity = torch.where(std < std_gate, -diversity_weight * logdet, torch.zeros_like(logdet))
+    logdet = rbf_logdet(rows, cfg.rbf_alpha, cfg.jitter, element_wise=True)
+    diversity = torch.where(
+        std < cfg.std_gate, -cfg.diversity_weight * logdet, torch.zeros_like(logdet)
+    )
     in_batch = present.sum()
     gate = float(enough_data) * (in_batch >= num_tasks // 2).to(z_BZ.dtype)
-    loss = gate * (variance_weight * std + diversity)
+    loss = gate * (cfg.variance_weight * std + diversity)
     stats = EncoderStats(std.detach(), logdet.detach(), zbar_new, seen_new, in_batch)
     return loss, stats
