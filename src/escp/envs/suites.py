@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import warnings
 from dataclasses import dataclass
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.envs.registration import load_env_creator
@@ -82,7 +85,8 @@ class Suite:
         _check_period(period)
         if schedule is None:
             schedule = Periodic(period, repeat) if changing else Stationary()
-        base = gym.make(self.env_id, **env_kwargs)
+        with _model_compile_warnings():
+            base = gym.make(self.env_id, **env_kwargs)
         space = self.space(base)
         task_list = space.sample(split, self.num_tasks(split), seed) if tasks is None else tasks
         return NonstationaryEnv(base, space, task_list, schedule, seed=seed)
@@ -94,6 +98,28 @@ class Suite:
             return env.tasks
         finally:
             env.close()
+
+
+# gymnasium's HalfCheetah XML uses a compiler attribute MuJoCo 3.3+ deprecates; MuJoCo prints it
+# (and appends it to MUJOCO_LOG.TXT in the working directory) at every build of the env.
+_KNOWN_COMPILE_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
+
+
+@contextlib.contextmanager
+def _model_compile_warnings():
+    """Swallow MuJoCo's known deprecation notice while an env compiles; re-raise others as
+    Python warnings. MuJoCo's handler is restored after, so simulation warnings still print."""
+    previous = mujoco.get_mju_user_warning()
+
+    def handle(message: str) -> None:
+        if not message.startswith(_KNOWN_COMPILE_WARNINGS):
+            warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+
+    mujoco.set_mju_user_warning(handle)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 def _mujoco(name: str, env_id: str, params: tuple[str, ...], what: str) -> Suite:

@@ -1,0 +1,90 @@
+"""Updates/s of the ESCP update at the paper's sizes, beside the same SAC update without the
+encoder's gradient, in one run.
+
+    python benchmarks/update_speed.py [--suite halfcheetah-gravity] [--updates 200] [--repeats 3]
+
+"escp" is `Learner.update` as training runs it (encoder pass with gradient, encoder loss, critic,
+actor, temperature, targets). "sac part" is the same learner with the encoder objective switched
+off and the encoder pass under no_grad, i.e. the contextual SAC alone: their ratio is what the
+context encoder costs. Both run on the same pre-filled replay; medians of the repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from escp.config import preset
+from escp.envs import get_suite
+from escp.replay import ReplayBuffer
+from escp.sac import Learner
+
+
+def filled_replay(obs_dim: int, act_dim: int, num_tasks: int, history: int) -> ReplayBuffer:
+    replay = ReplayBuffer(20_000, obs_dim, act_dim, history)
+    rng = np.random.default_rng(0)
+    for i in range(20_000):
+        replay.add(
+            rng.normal(size=obs_dim),
+            rng.uniform(-1, 1, act_dim),
+            rng.normal(),
+            rng.normal(size=obs_dim),
+            False,
+            (i // 1000) % num_tasks,
+            i % 1000 == 0,
+        )
+    return replay
+
+
+def rate(learner: Learner, replay: ReplayBuffer, updates: int) -> float:
+    batches = [
+        replay.sample(learner.config.sac.batch_size, learner.generator) for _ in range(updates)
+    ]
+    start = time.perf_counter()
+    for batch in batches:
+        learner.update(batch, len(replay))
+    return updates / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--suite", default="halfcheetah-gravity")
+    parser.add_argument("--updates", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    suite = get_suite(args.suite)
+    env = suite.make()
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    config = preset("paper", args.suite, **{"objective.min_transitions": 0})
+    escp = Learner(config, obs_dim, act_dim, suite.num_train, torch.device("cpu"))
+    sac_only = Learner(config, obs_dim, act_dim, suite.num_train, torch.device("cpu"))
+    real_latents = sac_only._latents
+
+    def latents_without_gradient(windows):
+        with torch.no_grad():
+            return real_latents(windows)
+
+    sac_only._latents = latents_without_gradient
+    sac_only.objective = lambda z, *a, **k: (torch.zeros(()), escp.objective(z, *a, **k)[1])
+    replay = filled_replay(obs_dim, act_dim, suite.num_train, config.encoder.history)
+    rate(escp, replay, 10), rate(sac_only, replay, 10)  # warm-up
+    results = {"escp": [], "sac part": []}
+    for _ in range(args.repeats):
+        results["escp"].append(rate(escp, replay, args.updates))
+        results["sac part"].append(rate(sac_only, replay, args.updates))
+    medians = {name: statistics.median(values) for name, values in results.items()}
+    print(
+        f"{args.suite}: obs {obs_dim}, act {act_dim}, batch {config.sac.batch_size}, "
+        f"H {config.encoder.history}, torch threads {torch.get_num_threads()}"
+    )
+    for name, value in medians.items():
+        print(f"{name:10s} {value:7.1f} updates/s")
+    print(f"escp / sac part: {medians['escp'] / medians['sac part']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
