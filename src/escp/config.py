@@ -75,14 +75,16 @@ class ObjectiveConfig:
 
     variant: str = "paper"
     """paper: lambda * variance - logdet RBF(z_bar); authors: the released code's loss"""
-    variance_weight: float = 50.0
-    """lambda: weight of the within-task term"""
+    variance_weight: float = 1.0
+    """lambda: weight of the within-task term (docs/escp.md: 1 beat 50 on the grid world)"""
     rbf_alpha: float = 80.0
     """alpha of the relational matrix exp(-alpha ||z_bar_i - z_bar_j||^2)"""
     jitter: float = 1e-3
     """added to the relational matrix's diagonal"""
     ema: float = 0.995
     """eta of the moving-average latents (Eq. 5)"""
+    consistency_weight: float = 50.0
+    """authors variant: weight of the pooled std"""
     diversity_weight: float = 0.025
     """authors variant: weight of the log-det term"""
     std_gate: float = 0.1
@@ -163,7 +165,15 @@ def validate(config: Config) -> None:
         widths = getattr(sac, name)
         _check(len(widths) >= 1 and min(widths) >= 1, f"sac.{name}", "widths >= 1", widths)
     _check(0 <= obj.ema < 1, "objective.ema", "in [0, 1)", obj.ema)
-    for name in ("variance_weight", "rbf_alpha", "jitter", "diversity_weight", "std_gate"):
+    positive = (
+        "variance_weight",
+        "rbf_alpha",
+        "jitter",
+        "consistency_weight",
+        "diversity_weight",
+        "std_gate",
+    )
+    for name in positive:
         _check(getattr(obj, name) > 0, f"objective.{name}", "> 0", getattr(obj, name))
     _check(obj.min_transitions >= 0, "objective.min_transitions", ">= 0", obj.min_transitions)
 
@@ -176,11 +186,13 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
     get_suite(suite)
     if suite == "gridworld":
         # Measured (DESIGN.md): with an auto-tuned temperature the grid world does not learn in
-        # 40k steps; a small fixed one and a short horizon reach near-optimal moves. The
-        # authors' 1e5-transition gate would exceed the whole budget, so it starts with updates.
+        # 40k steps; a small fixed one and a short horizon reach near-optimal moves. H = 8
+        # adapted faster than 16 (docs/escp.md; the paper gives no grid-world H). The authors'
+        # 1e5-transition gate would exceed the whole budget, so it starts with the updates.
         base = Config(
             suite=suite,
             total_steps=25_000,
+            encoder=EncoderConfig(history=8),
             sac=SACConfig(gamma=0.5, init_alpha=0.01, autotune_alpha=False),
             objective=ObjectiveConfig(min_transitions=1_000),
             replay_capacity=300_000,

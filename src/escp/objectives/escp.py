@@ -92,6 +92,6 @@ def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enou
     )
     in_batch = present.sum()
     gate = float(enough_data) * (in_batch >= num_tasks // 2).to(z_BZ.dtype)
-    loss = gate * (cfg.variance_weight * std + diversity)
+    loss = gate * (cfg.consistency_weight * std + diversity)
     stats = EncoderStats(std.detach(), logdet.detach(), zbar_new, seen_new, in_batch)
     return loss, stats
