@@ -17,7 +17,7 @@ from escp.objectives.escp import (
 
 PAPER = ObjectiveConfig(variance_weight=1.0, rbf_alpha=80.0, jitter=1e-3, ema=0.995)
 AUTHORS = ObjectiveConfig(
-    variant="authors", variance_weight=50.0, diversity_weight=0.025, std_gate=0.1
+    variant="authors", consistency_weight=50.0, diversity_weight=0.025, std_gate=0.1
 )
 
 
