@@ -142,7 +142,7 @@ class Trainer:
             ):
                 self.save()  # at an episode boundary, so a resumed run continues exactly
                 runs.write_status(self.run_dir, "running", self.step)
-                next_checkpoint += cfg.checkpoint_every
+                next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
             bar.update(1)
         bar.close()
         self.save()
