@@ -41,15 +41,11 @@ class Agent:
         self._prev_obs: torch.Tensor | None = None  # [E, obs]
         self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
         self.latent: np.ndarray | None = None  # the last context estimate (mean) [E, Z]
+        self.last_action: np.ndarray | None = None
 
-    def reset(self, mask: np.ndarray | None = None) -> None:
-        """Forget the history of all envs, or of those where `mask` [E] is True."""
-        if mask is None or self.windows_ETD is None:
-            self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
-            return
-        rows = torch.as_tensor(np.asarray(mask, dtype=bool), device=self.device)
-        self.windows_ETD[rows] = 0.0
-        self._prev_obs[rows] = float("nan")  # marks "no transition to record" for these envs
+    def reset(self) -> None:
+        """Forget the history: the next act starts from an empty window (a new episode)."""
+        self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
 
     def _observe(self, obs: np.ndarray) -> torch.Tensor:
         obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(
@@ -59,20 +55,16 @@ class Agent:
             self.windows_ETD = torch.zeros(
                 len(obs_t), self.history, self.features, device=self.device
             )
-        elif self._prev_obs is not None:
-            fresh = torch.isnan(self._prev_obs[:, 0])
+        else:  # the transition that led to obs enters the window; the oldest leaves it
             step = torch.cat([self._prev_obs, self._prev_action, obs_t], dim=1)
-            shifted = torch.cat([self.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
-            self.windows_ETD = torch.where(fresh[:, None, None], self.windows_ETD, shifted)
+            self.windows_ETD = torch.cat([self.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
         self._prev_obs = obs_t
         return obs_t
 
     def _remember(self, action_n: torch.Tensor) -> np.ndarray:
         self._prev_action = action_n
-        scaled = self.low + (action_n.cpu().numpy().astype(np.float64) + 1.0) * 0.5 * (
-            self.high - self.low
-        )
-        return scaled
+        self.last_action = action_n.cpu().numpy()  # [E, act] in [-1, 1]: what the replay stores
+        return self.low + (self.last_action.astype(np.float64) + 1.0) * 0.5 * (self.high - self.low)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
@@ -102,8 +94,3 @@ class Agent:
         )
         scaled = self._remember(action)
         return scaled[0] if np.ndim(obs) == 1 else scaled
-
-    @property
-    def last_action(self) -> np.ndarray:
-        """The last action in the actor's [-1, 1] units [E, act] (what the replay stores)."""
-        return self._prev_action.cpu().numpy()

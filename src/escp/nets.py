@@ -46,8 +46,7 @@ class ContextEncoder(nn.Module):
 
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent after the whole window: [B, Z]."""
-        hidden_BTH, _ = self.gru(self.pre(windows_BTD))
-        return torch.tanh(self.head(hidden_BTH[:, -1]))
+        return self(windows_BTD)[:, -1]
 
 
 class Actor(nn.Module):

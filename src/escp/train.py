@@ -58,13 +58,11 @@ class Trainer:
         self.eval_agent = self.learner.agent(obs_dim, low, high, stochastic=False)
         self.step = 0
         self.episodes = 0
-        self.last_return = float("nan")
 
     def checkpoint_state(self) -> dict[str, Any]:
         return {
             "step": self.step,
             "episodes": self.episodes,
-            "last_return": self.last_return,
             "learner": self.learner.state_dict(),
             "replay": self.replay.state_dict(),
             "collector": self.collector.state_dict(),
@@ -81,7 +79,6 @@ class Trainer:
             if self.device.type == "cuda" and state.get("cuda_rng") is not None:
                 torch.cuda.set_rng_state(state["cuda_rng"])
             self.step, self.episodes = int(state["step"]), int(state["episodes"])
-            self.last_return = float(state["last_return"])
         except (KeyError, ValueError, RuntimeError, TypeError) as error:
             raise runs.RunError(
                 f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
@@ -120,7 +117,6 @@ class Trainer:
                     )
             if episode is not None:  # train/ metrics once per episode: rare enough to sync
                 self.episodes += 1
-                self.last_return = episode.ret
                 rate = (self.step - start_step) / max(time.time() - started, 1e-9)
                 values = {
                     "train/episode_return": episode.ret,
