@@ -48,7 +48,9 @@ class Agent:
         self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
 
     def _observe(self, obs: np.ndarray) -> torch.Tensor:
-        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(
+        # A copy, never a view: callers may write the next observation into the same array
+        # (evaluate.rollout does), which would rewrite the window's s_t into s_{t+1}.
+        obs_t = torch.tensor(np.asarray(obs), dtype=torch.float32, device=self.device).reshape(
             -1, self.obs_dim
         )
         if self.windows_ETD is None or len(self.windows_ETD) != len(obs_t):
