@@ -60,16 +60,18 @@ def main() -> None:
     env = suite.make()
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     config = preset("paper", args.suite, **{"objective.min_transitions": 0})
-    escp = Learner(config, obs_dim, act_dim, suite.num_train, torch.device("cpu"))
-    sac_only = Learner(config, obs_dim, act_dim, suite.num_train, torch.device("cpu"))
-    real_latents = sac_only._latents
+    contexts = env.contexts  # only their number matters to escp
+    escp = Learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
+    sac_only = Learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
+    real_latents = sac_only.context._latents
 
     def latents_without_gradient(windows):
         with torch.no_grad():
             return real_latents(windows)
 
-    sac_only._latents = latents_without_gradient
-    sac_only.objective = lambda z, *a, **k: (torch.zeros(()), escp.objective(z, *a, **k)[1])
+    sac_only.context._latents = latents_without_gradient
+    real_objective = sac_only.context.objective
+    sac_only.context.objective = lambda z, *a, **k: (torch.zeros(()), real_objective(z, *a, **k)[1])
     replay = filled_replay(obs_dim, act_dim, suite.num_train, config.encoder.history)
     rate(escp, replay, 10), rate(sac_only, replay, 10)  # warm-up
     results = {"escp": [], "sac part": []}

@@ -98,3 +98,23 @@ def test_bad_winds_are_refused():
         GridWorldEnv(wind=(4, 0))
     with pytest.raises(ConfigError, match="only 25 distinct winds"):
         WindSpace(make("gridworld")).sample("train", 26, seed=0)
+
+
+def test_the_diagonal_world_shares_its_five_winds_between_task_ids_and_trains_on_all():
+    train = make("gridworld-diagonal", split="train", seed=0).tasks
+    test = make("gridworld-diagonal", split="test", seed=0).tasks
+    ood = make("gridworld-diagonal", split="ood", seed=0).tasks
+    assert len(train) == len(test) == len(ood) == 16
+    for tasks in (train, test, ood):
+        assert np.all(tasks[:, 0] == tasks[:, 1])
+    diagonal = {(w, w) for w in range(-2, 3)}
+    assert {tuple(w) for w in train} == diagonal  # every wind is in training
+    assert {tuple(w) for w in test} <= diagonal
+    assert {tuple(w) for w in ood} == {(3, 3), (-3, -3)}
+    with pytest.raises(ConfigError, match="at least 5 tasks"):
+        make("gridworld-diagonal", split="train", num_tasks=4)
+
+
+def test_the_grid_world_can_train_on_all_25_winds():
+    env = make("gridworld", split="train", num_tasks=25)
+    assert {tuple(w) for w in env.tasks} == {(x, y) for x in range(-2, 3) for y in range(-2, 3)}

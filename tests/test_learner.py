@@ -21,7 +21,8 @@ SMALL = {
 
 def _setup(**overrides):
     config = preset("quick", "gridworld", **{**SMALL, **overrides})
-    learner = Learner(config, obs_dim=2, act_dim=2, num_tasks=4, device=torch.device("cpu"))
+    contexts = np.zeros((4, 2))  # only the number of tasks matters to escp
+    learner = Learner(config, 2, 2, contexts, torch.device("cpu"))
     replay = ReplayBuffer(500, 2, 2, 4)
     rng = np.random.default_rng(0)
     for i in range(400):
@@ -52,33 +53,35 @@ def _without_encoder_loss(learner):
         loss, stats = real(*args, **kwargs)
         return 0.0 * loss, stats
 
-    learner.objective = zero
+    learner.context.objective = zero
 
 
 def test_only_the_encoder_loss_moves_the_encoder_when_the_policy_gradient_is_stopped():
     learner, replay = _setup()
     _without_encoder_loss(learner)
-    encoder, actor, critic = (_params(m) for m in (learner.encoder, learner.actor, learner.critic))
+    encoder, actor, critic = (
+        _params(m) for m in (learner.context.encoder, learner.actor, learner.critic)
+    )
     for _ in range(3):
         learner.update(replay.sample(32, learner.generator), len(replay))
-    assert not _changed(encoder, learner.encoder)  # neither actor nor critic reached it
+    assert not _changed(encoder, learner.context.encoder)  # neither actor nor critic reached it
     assert _changed(actor, learner.actor) and _changed(critic, learner.critic)
 
 
 def test_policy_gradient_reaches_the_encoder_when_allowed():
     learner, replay = _setup(**{"sac.stop_policy_gradient": False})
     _without_encoder_loss(learner)
-    encoder = _params(learner.encoder)
+    encoder = _params(learner.context.encoder)
     learner.update(replay.sample(32, learner.generator), len(replay))
-    assert _changed(encoder, learner.encoder)
+    assert _changed(encoder, learner.context.encoder)
 
 
 def test_encoder_loss_moves_the_encoder_and_updates_zbar():
     learner, replay = _setup()
-    encoder = _params(learner.encoder)
+    encoder = _params(learner.context.encoder)
     stats = learner.update(replay.sample(32, learner.generator), len(replay))
-    assert _changed(encoder, learner.encoder)
-    assert learner.seen.all() and torch.isfinite(learner.zbar).all()
+    assert _changed(encoder, learner.context.encoder)
+    assert learner.context.seen.all() and torch.isfinite(learner.context.zbar).all()
     assert np.isfinite(list(stats.as_floats().values())).all()
 
 
@@ -95,11 +98,11 @@ def test_critic_target_follows_by_polyak_averaging():
 def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
     learner, replay = _setup(**{"encoder.exact_next_latent": True})
     batch = replay.sample(32, learner.generator)
-    z, next_z = learner._latents(batch.windows_BTD)
-    torch.testing.assert_close(z, learner.encoder.last(batch.windows_BTD[:, :-1]))
-    torch.testing.assert_close(next_z, learner.encoder.last(batch.windows_BTD[:, 1:]))
+    z, next_z = learner.context._latents(batch.windows_BTD)
+    torch.testing.assert_close(z, learner.context.encoder.last(batch.windows_BTD[:, :-1]))
+    torch.testing.assert_close(next_z, learner.context.encoder.last(batch.windows_BTD[:, 1:]))
     shared, _ = _setup()
-    shared.encoder.load_state_dict(learner.encoder.state_dict())
-    z_shared, next_shared = shared._latents(batch.windows_BTD)
+    shared.context.encoder.load_state_dict(learner.context.encoder.state_dict())
+    z_shared, next_shared = shared.context._latents(batch.windows_BTD)
     torch.testing.assert_close(z_shared, z)  # z is the same either way
     assert not next_shared.requires_grad

@@ -10,8 +10,9 @@ from escp.cli import envs_table, main
 from escp.envs import SUITES, Suite, gym_id, make
 from escp.errors import ConfigError
 
-SEVEN = [
+SUITE_NAMES = [
     "gridworld",
+    "gridworld-diagonal",
     "halfcheetah-gravity",
     "hopper-gravity",
     "walker2d-gravity",
@@ -21,10 +22,10 @@ SEVEN = [
 ]
 
 
-def test_the_seven_suites_have_the_paper_defaults():
-    assert list(SUITES) == SEVEN
+def test_the_suites_have_the_paper_defaults():
+    assert list(SUITES) == SUITE_NAMES
     assert SUITES["gridworld"].num_train == 16 and SUITES["gridworld"].num_test == 16
-    for name in SEVEN[1:]:
+    for name in SUITE_NAMES[2:]:
         s = SUITES[name]
         assert (s.num_train, s.num_test, s.num_ood) == (40, 40, 40)
         assert (s.train_limit, s.ood_limit, s.period) == (3.0, 4.0, 100)
@@ -33,7 +34,7 @@ def test_the_seven_suites_have_the_paper_defaults():
 
 
 @pytest.mark.filterwarnings("ignore:.*different from the unwrapped")  # the wrapper is what we check
-@pytest.mark.parametrize("name", SEVEN)
+@pytest.mark.parametrize("name", SUITE_NAMES)
 @pytest.mark.parametrize("changing", [False, True])
 def test_check_env_passes(name, changing):
     env = make(name, split="test", changing=changing, period=3, seed=0)
@@ -104,7 +105,7 @@ def test_escp_envs_lists_the_seven_suites(capsys):
     assert main(["envs"]) == 0
     out = capsys.readouterr().out
     assert out == envs_table() + "\n"
-    for name in SEVEN:
+    for name in SUITE_NAMES:
         assert f"\n{name} " in out
 
 

@@ -50,22 +50,28 @@ def test_a_run_writes_its_folder(tmp_path):
     assert summary["results"] == json.loads(json.dumps(results))
     changing = results["changing"]
     assert changing["episodes"] == 16 and changing["changes"] == 16 * 2
-    assert 0 <= changing["action_diff_after_change"] <= 4  # (6 + 6) / 3 at worst
-    assert len(changing["action_diff_curve"]) == 300
+    assert 0 <= changing["action_diff"]["all"]["after_change"] <= 4  # (6 + 6) / 3 at worst
+    assert len(changing["action_diff"]["all"]["curve"]) == 300
+    assert len(changing["action_diff"]["all"]["adaptation_curve"]) == 100
     assert "train/critic_loss" in (run / "metrics.csv").read_text()
 
 
-def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path):
-    escp.train(tiny(total_steps=1200), tmp_path / "whole", progress=False)
-    escp.train(tiny(total_steps=600), tmp_path / "split", progress=False)  # ends at an episode end
-    escp.train(tiny(total_steps=1200), tmp_path / "split", resume=True, progress=False)
+@pytest.mark.parametrize("algo", ["escp", "sac", "oracle"])
+def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
+    escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "whole", progress=False)
+    escp.train(tiny(total_steps=600, algo=algo), tmp_path / "split", progress=False)
+    escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "split", resume=True, progress=False)
     whole = runs.load_checkpoint(tmp_path / "whole")
     split = runs.load_checkpoint(tmp_path / "split")
     assert split["step"] == whole["step"] == 1200
-    for name in ("encoder", "actor", "critic"):
+    names = ("encoder", "actor", "critic") if algo == "escp" else ("actor", "critic")
+    for name in names:
         for key, value in whole["learner"][name].items():
             torch.testing.assert_close(split["learner"][name][key], value, rtol=0, atol=0)
-    torch.testing.assert_close(split["learner"]["zbar"], whole["learner"]["zbar"])
+    if algo == "escp":
+        torch.testing.assert_close(split["learner"]["zbar"], whole["learner"]["zbar"])
+    else:
+        assert "encoder" not in whole["learner"]  # the bounds have no encoder to save
 
 
 def test_checkpoint_round_trip_gives_identical_actions(tmp_path):

@@ -1,9 +1,9 @@
-"""Acting with a context encoder: the rolling window of the last H transitions, batched.
+"""Acting with a context: the rolling window of the last H transitions, batched.
 
 The same class acts in training collection, in evaluation and for `escp.load`: it keeps, per
 env, the last H transitions (s, a, s') it took part in (zeros before the episode's first), and
-runs the encoder over them from a zero state at every step, exactly the window the replay
-builds for the same step.
+for a context model that reads history runs the encoder over them from a zero state at every
+step, exactly the window the replay builds for the same step.
 """
 
 from __future__ import annotations
@@ -11,15 +11,17 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from escp.nets import Actor, ContextEncoder, transition_features
+from escp.contexts import ContextModel
+from escp.nets import Actor, transition_features
 
 
 class Agent:
-    """reset(), act(obs, deterministic=True) and `latent` over a batch of envs (or one obs)."""
+    """reset(), act(obs, deterministic=True, context=None) and `latent` over a batch of envs (or
+    one obs). `context` is the env's `info["context"]`; only the oracle reads it."""
 
     def __init__(
         self,
-        encoder: ContextEncoder,
+        context_model: ContextModel,
         actor: Actor,
         *,
         history: int,
@@ -28,19 +30,23 @@ class Agent:
         action_high: np.ndarray,
         latent_std: float = 0.0,
         device: torch.device | str = "cpu",
+        train_contexts: np.ndarray | None = None,
     ):
-        self.encoder, self.actor = encoder, actor
+        """`train_contexts` [M, C]: the contexts of the tasks it was trained on, which tell
+        seen from unseen tasks in evaluation."""
+        self.context_model, self.actor = context_model, actor
         self.history, self.obs_dim = history, obs_dim
         self.act_dim = len(action_low)
         self.low = np.asarray(action_low, dtype=np.float64)
         self.high = np.asarray(action_high, dtype=np.float64)
         self.latent_std = latent_std
+        self.train_contexts = train_contexts
         self.device = torch.device(device)
         self.features = transition_features(obs_dim, self.act_dim)
         self.windows_ETD: torch.Tensor | None = None
         self._prev_obs: torch.Tensor | None = None  # [E, obs]
         self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
-        self.latent: np.ndarray | None = None  # the last context estimate (mean) [E, Z]
+        self.latent: np.ndarray | None = None  # the last context the policy saw (mean) [E, C]
         self.last_action: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -69,12 +75,20 @@ class Agent:
         return self.low + (self.last_action.astype(np.float64) + 1.0) * 0.5 * (self.high - self.low)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+    def act(
+        self, obs: np.ndarray, deterministic: bool = True, context: np.ndarray | None = None
+    ) -> np.ndarray:
         """The env action for `obs` ([obs_dim] or [E, obs_dim]); records the transition that led
-        to it. Deterministic: the latent's mean and tanh(mean); else both are sampled."""
+        to it. Deterministic: the latent's mean and tanh(mean); else both are sampled.
+        `context` ([C] or [E, C]): the true context, for the oracle."""
         single = np.ndim(obs) == 1
         obs_t = self._observe(obs)
-        z = self.encoder.last(self.windows_ETD)
+        true_context = None
+        if context is not None:
+            true_context = torch.tensor(
+                np.asarray(context), dtype=torch.float32, device=self.device
+            ).reshape(len(obs_t), -1)
+        z = self.context_model.for_acting(obs_t, self.windows_ETD, true_context)
         self.latent = z.cpu().numpy()
         if deterministic:
             action = self.actor.mode(obs_t, z)

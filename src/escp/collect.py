@@ -50,8 +50,9 @@ class Collector:
             self.agent.reset()
         if random_action:
             action = self.agent.act_randomly(self.obs, self.rng)
-        else:
-            action = self.agent.act(self.obs, deterministic=False)
+        else:  # the task is fixed within a training episode: its context is the env's
+            context = self.env.contexts[self.task_id]
+            action = self.agent.act(self.obs, deterministic=False, context=context)
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         if info.get("sim_unstable"):
             self.dropped += 1

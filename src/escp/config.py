@@ -103,6 +103,9 @@ class Config:
     """algorithm (registry name)"""
     seed: int = 0
     """seeds the tasks, the networks, the replay sampling and every env"""
+    train_tasks: int = 0
+    """number of training tasks (0: the suite's; 25 on gridworld is every wind, so every test
+    wind is seen in training)"""
     total_steps: int = 25_000
     """environment steps of training"""
     random_steps: int = 1_000
@@ -148,7 +151,14 @@ def validate(config: Config) -> None:
     check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
     for name in ("total_steps", "updates_per_step", "replay_capacity", "eval_envs"):
         _check(getattr(config, name) >= 1, name, "an integer >= 1", getattr(config, name))
-    for name in ("random_steps", "learning_starts", "eval_every", "checkpoint_every", "threads"):
+    for name in (
+        "random_steps",
+        "learning_starts",
+        "eval_every",
+        "checkpoint_every",
+        "threads",
+        "train_tasks",
+    ):
         _check(getattr(config, name) >= 0, name, "an integer >= 0", getattr(config, name))
     enc, sac, obj = config.encoder, config.sac, config.objective
     for name in ("pre_hidden", "gru_hidden", "latent_dim", "history"):
@@ -183,8 +193,7 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
     check_choice("preset", name, PRESETS)
     from escp.envs.suites import get_suite
 
-    get_suite(suite)
-    if suite == "gridworld":
+    if get_suite(suite).is_gridworld:
         # Measured (DESIGN.md): with an auto-tuned temperature the grid world does not learn in
         # 40k steps; a small fixed one and a short horizon reach near-optimal moves. H = 8
         # adapted faster than 16 (docs/escp.md; the paper gives no grid-world H). The authors'

@@ -11,6 +11,7 @@ units, d_t = (|dx| + |dy|) / 3 with (dx, dy) = move - optimal move.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -23,7 +24,8 @@ SETTINGS = {
     "changing": ("test", True),
     "ood_changing": ("ood", True),
 }
-ADAPT_WINDOW = 10  # steps after a change counted as adaptation
+ADAPT_WINDOW = 10  # steps after a change counted as adaptation; the curve is read at +10
+RECOVERY_THRESHOLD = 0.1  # the paper's level of a recovered action difference (Fig. 4)
 
 
 def rollout(
@@ -31,21 +33,23 @@ def rollout(
 ) -> dict[str, np.ndarray]:
     """Run one episode in each of `num_envs` envs (env i starts on task i mod n).
 
-    Returns per-env returns [E], per-step rewards, change flags and (grid world) action
-    differences [E, T] (NaN after an env's episode ended).
+    Returns per-env returns [E]; per-step rewards, change flags, true contexts of the task in
+    force and (grid world) action differences [E, T] (NaN after an env's episode ended). The
+    agent is given the context of the last step's info (only the oracle reads it), so it learns
+    of a change one step after the change took effect, like everyone else.
     """
     envs = [make_env(i) for i in range(num_envs)]
-    obs = np.stack(
-        [
-            env.reset(seed=seed + i, options={"task_id": i % env.num_tasks})[0]
-            for i, env in enumerate(envs)
-        ]
-    )
+    starts = [
+        env.reset(seed=seed + i, options={"task_id": i % env.num_tasks})
+        for i, env in enumerate(envs)
+    ]
+    obs = np.stack([first_obs for first_obs, _ in starts])
+    known_context = np.stack([info["context"] for _, info in starts])
     agent.reset()
     active = np.ones(num_envs, dtype=bool)
-    rewards, changes, diffs, latents = [], [], [], []
+    rewards, changes, diffs, latents, contexts = [], [], [], [], []
     while active.any():
-        actions = agent.act(obs, deterministic=True)
+        actions = agent.act(obs, deterministic=True, context=known_context)
         latents.append(agent.latent.copy())
         step_reward = np.full(num_envs, np.nan)
         step_change = np.zeros(num_envs, dtype=bool)
@@ -57,11 +61,13 @@ def rollout(
             if "optimal_action" in info:
                 step_diff[i] = np.abs(info["move"] - info["optimal_action"]).sum() / 3.0
             obs[i] = next_obs
+            known_context[i] = info["context"]
             if terminated or truncated:
                 active[i] = False
         rewards.append(step_reward)
         changes.append(step_change)
         diffs.append(step_diff)
+        contexts.append(known_context.copy())  # the task that governed this step
     for env in envs:
         env.close()
     rewards_ET = np.stack(rewards, axis=1)
@@ -71,6 +77,7 @@ def rollout(
         "changed": np.stack(changes, axis=1),
         "action_diff": np.stack(diffs, axis=1),
         "latents": np.stack(latents, axis=1),
+        "contexts": np.stack(contexts, axis=1),
         "active": ~np.isnan(rewards_ET),
     }
 
@@ -100,16 +107,98 @@ def adaptation_masks(changed_ET: np.ndarray, window: int = ADAPT_WINDOW):
     """Masks [E, T] of the `window` steps from each change on, and of the settled steps (at least
     `window` steps after the episode start and after the last change)."""
     after = np.zeros_like(changed_ET, dtype=bool)
-    for offset in range(window):
+    for offset in range(min(window, changed_ET.shape[1])):
         after[:, offset:] |= changed_ET[:, : changed_ET.shape[1] - offset]
     settled = ~after
     settled[:, :window] = False
     return after, settled
 
 
-def summarize(result: dict[str, np.ndarray], history: int = 0) -> dict[str, object]:
-    """Means and spreads of one setting, with action-difference metrics where there are any,
-    and (for stationary episodes) how well the latents separate the tasks."""
+def seen_mask(contexts_ETC: np.ndarray, train_contexts_MC: np.ndarray | None) -> np.ndarray:
+    """[E, T]: whether the task in force at each step has a training task's context."""
+    if train_contexts_MC is None or len(train_contexts_MC) == 0:
+        return np.zeros(contexts_ETC.shape[:2], dtype=bool)
+    close = np.isclose(contexts_ETC[:, :, None, :], train_contexts_MC[None, None], atol=1e-6)
+    return close.all(-1).any(-1)
+
+
+def adaptation_curve(diff_ET: np.ndarray, changed_ET: np.ndarray, length: int) -> np.ndarray:
+    """The mean action difference at offsets 0..length-1 after each change, aligned on the
+    change (offset 0 is the step the new task first governs) and averaged over envs and
+    changes; each change's segment ends at the next change or the episode's end."""
+    total, count = np.zeros(length), np.zeros(length)
+    horizon = diff_ET.shape[1]
+    for env, start in zip(*np.nonzero(changed_ET), strict=True):
+        later = np.flatnonzero(changed_ET[env, start + 1 :])
+        end = min(start + 1 + later[0] if len(later) else horizon, start + length)
+        segment = diff_ET[env, start:end]
+        valid = np.isfinite(segment)
+        total[: len(segment)][valid] += segment[valid]
+        count[: len(segment)][valid] += 1
+    with np.errstate(invalid="ignore"):
+        return total / count  # NaN where no segment reaches the offset
+
+
+def recovery_steps(curve: np.ndarray, threshold: float = RECOVERY_THRESHOLD) -> int | None:
+    """The first offset from which the curve stays below `threshold` to the end of the
+    segment; None when it never does."""
+    finite = np.isfinite(curve)
+    above = np.flatnonzero(finite & (curve >= threshold))
+    if not finite.any():
+        return None
+    first = 0 if len(above) == 0 else int(above[-1]) + 1
+    return first if first < len(curve) and finite[first:].any() else None
+
+
+def _number(value: float) -> float | None:
+    """A JSON-safe figure: rounded, and None (null) where it is not finite."""
+    return round(float(value), 4) if np.isfinite(value) else None
+
+
+def _masked_mean(values_ET: np.ndarray, mask_ET: np.ndarray) -> float | None:
+    chosen = values_ET[mask_ET & np.isfinite(values_ET)]
+    return _number(chosen.mean()) if len(chosen) else None
+
+
+def action_diff_summary(
+    result: dict[str, np.ndarray], group_ET: np.ndarray, period: int
+) -> dict[str, object] | None:
+    """The action-difference figures of the steps in `group_ET` (all, seen or unseen tasks):
+    the mean, the settled mean, and for a changing setting the mean of the 10 steps from each
+    change, the curve aligned on changes (changes grouped by their new task), its value at
+    +10 and the recovery steps. None when the group holds no step."""
+    diff, changed = result["action_diff"], result["changed"]
+    steps = group_ET & np.isfinite(diff)
+    if not steps.any():
+        return None
+    after, settled = adaptation_masks(changed)
+    out: dict[str, object] = {
+        "steps": int(steps.sum()),
+        "mean": _masked_mean(diff, steps),
+        "settled": _masked_mean(diff, steps & settled),
+    }
+    group_changes = changed & group_ET
+    if group_changes.any():
+        curve = adaptation_curve(diff, group_changes, period)
+        out["after_change"] = _masked_mean(diff, steps & after)
+        out["at_10"] = _number(curve[ADAPT_WINDOW]) if len(curve) > ADAPT_WINDOW else None
+        out["recovery_steps"] = recovery_steps(curve)
+        out["adaptation_curve"] = [_number(v) for v in curve]
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # steps where no env of the group is
+        out["curve"] = [_number(v) for v in np.nanmean(np.where(steps, diff, np.nan), axis=0)]
+    return out
+
+
+def summarize(
+    result: dict[str, np.ndarray],
+    history: int = 0,
+    train_contexts: np.ndarray | None = None,
+    period: int = 100,
+) -> dict[str, object]:
+    """Means and spreads of one setting; in the grid world the action-difference figures for
+    all test tasks, for seen ones (a training task's context) and for unseen ones; for
+    stationary episodes, how well the latents separate the tasks."""
     returns = result["returns"]
     summary: dict[str, object] = {
         "return_mean": float(returns.mean()),
@@ -117,15 +206,13 @@ def summarize(result: dict[str, np.ndarray], history: int = 0) -> dict[str, obje
         "episodes": len(returns),
         "changes": int(result["changed"].sum()),
     }
-    diff = result["action_diff"]
-    if np.isfinite(diff).any():
-        after, settled = adaptation_masks(result["changed"])
-        summary["action_diff"] = float(np.nanmean(diff))
-        summary["action_diff_settled"] = float(np.nanmean(np.where(settled, diff, np.nan)))
-        if after.any():
-            summary["action_diff_after_change"] = float(np.nanmean(np.where(after, diff, np.nan)))
-        summary["action_diff_curve"] = [round(float(v), 4) for v in np.nanmean(diff, axis=0)]
-    if not result["changed"].any():
+    if np.isfinite(result["action_diff"]).any():
+        seen = seen_mask(result["contexts"], train_contexts)
+        groups = {"all": np.ones_like(seen), "seen": seen, "unseen": ~seen}
+        summary["action_diff"] = {
+            name: action_diff_summary(result, mask, period) for name, mask in groups.items()
+        }
+    if not result["changed"].any() and result["latents"].shape[-1] > 0:
         summary.update(latent_separation(result["latents"], result["active"], skip=history))
     return summary
 
@@ -133,8 +220,10 @@ def summarize(result: dict[str, np.ndarray], history: int = 0) -> dict[str, obje
 def evaluate(
     agent: Agent, suite: str, seed: int, num_envs: int | None = None, period: int | None = None
 ) -> dict[str, dict[str, object]]:
-    """All three settings; `num_envs` defaults to the number of tasks of the split."""
+    """All three settings; `num_envs` defaults to the number of tasks of the split. Seen and
+    unseen tasks are told apart by `agent.train_contexts`."""
     spec = get_suite(suite)
+    period = spec.period if period is None else period
     results = {}
     for setting, (split, changing) in SETTINGS.items():
         count = num_envs or spec.num_tasks(split)
@@ -143,24 +232,58 @@ def evaluate(
             return spec.make(split, changing=changing, period=period, seed=seed)
 
         result = rollout(make_env, count, agent, seed=10_000 + seed)
-        results[setting] = summarize(result, history=agent.history)
+        results[setting] = summarize(result, agent.history, agent.train_contexts, period)
     return results
 
 
+def _figure(value: object) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def _action_diff_rows(r: dict[str, object]) -> list[str]:
+    """One row per task group: steps, mean, settled, value at +10, recovery steps."""
+    rows = []
+    for group, figures in r["action_diff"].items():
+        if figures is None:
+            rows.append(f"{group:7s} {0:6d} {'-':>8s} {'-':>8s} {'-':>8s} {'-':>9s}")
+            continue
+        if "recovery_steps" in figures:
+            steps = figures["recovery_steps"]
+            recovery = "never" if steps is None else str(steps)
+        else:
+            recovery = "-"
+        rows.append(
+            f"{group:7s} {figures['steps']:6d} {_figure(figures['mean']):>8s} "
+            f"{_figure(figures['settled']):>8s} {_figure(figures.get('at_10')):>8s} "
+            f"{recovery:>9s}"
+        )
+    return rows
+
+
 def format_table(results: dict[str, dict[str, object]]) -> str:
-    """The evaluation as a small text table."""
+    """The evaluation as a text table; in the grid world one row per task group (all, seen,
+    unseen) with the action difference overall, settled, at +10 after a change, and the steps
+    after a change until it stays below 0.1."""
     has_diff = any("action_diff" in r for r in results.values())
-    header = f"{'setting':14s} {'return':>18s}"
+    header = f"{'setting':14s} {'return':>17s}"
     if has_diff:
-        header += f" {'act.diff':>9s} {'after chg':>9s} {'settled':>8s}"
+        header += (
+            f"  {'tasks':7s} {'steps':>6s} {'act.diff':>8s} {'settled':>8s} {'at +10':>8s} "
+            f"{'recovery':>9s}"
+        )
     lines = [header, "-" * len(header)]
     for setting, r in results.items():
-        line = f"{setting:14s} {r['return_mean']:10.1f} ± {r['return_std']:6.1f}"
-        if has_diff:
-            after = r.get("action_diff_after_change")
-            line += f" {r['action_diff']:9.3f} {'-' if after is None else f'{after:.3f}':>9s}"
-            line += f" {r['action_diff_settled']:8.3f}"
-        lines.append(line)
+        line = f"{setting:14s} {r['return_mean']:9.1f} ± {r['return_std']:5.1f}"
+        if "action_diff" not in r:
+            lines.append(line)
+            continue
+        for i, row in enumerate(_action_diff_rows(r)):
+            lines.append((line if i == 0 else " " * len(line)) + "  " + row)
+    if has_diff:
+        lines.append(
+            f"action difference to the optimal move; at +10: {ADAPT_WINDOW} steps after a "
+            f"change; recovery: steps after a change until it stays below {RECOVERY_THRESHOLD}"
+        )
     stationary = results.get("stationary", {})
     if "latent_between" in stationary:
         lines.append(

@@ -117,26 +117,23 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
 
 def load(run_dir: str | Path, device: str = "cpu"):
     """The trained agent of a run: `reset()`, `act(obs, deterministic=True)`, `latent`."""
-    from escp.envs.suites import get_suite
     from escp.sac import Learner
+    from escp.train import training_env
 
     run_dir = Path(run_dir)
     config = read_config(run_dir)
     state = load_checkpoint(run_dir)
-    env = get_suite(config.suite).make("test", seed=config.seed)
+    env = training_env(config)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    learner = Learner(
-        config, obs_dim, act_dim, get_suite(config.suite).num_train, torch.device(device)
-    )
-    for name in ("encoder", "actor"):
-        try:
-            getattr(learner, name).load_state_dict(state["learner"][name])
-        except (KeyError, RuntimeError) as error:
-            raise RunError(
-                f"the checkpoint in {run_dir} does not match its config.json: {error}"
-            ) from error
-    learner.encoder.eval()
-    learner.actor.eval()
+    learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device(device))
+    try:
+        learner.load_state_dict(state["learner"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as error:
+        raise RunError(
+            f"the checkpoint in {run_dir} does not match its config.json: {error}"
+        ) from error
+    for module in (learner.actor, *learner.context.modules()):
+        module.eval()
     agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high, stochastic=False)
     env.close()
     return agent

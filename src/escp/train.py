@@ -16,6 +16,7 @@ from tqdm import tqdm
 from escp import runs
 from escp.collect import Collector
 from escp.config import Config
+from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.suites import get_suite
 from escp.evaluate import evaluate, format_table
 from escp.replay import ReplayBuffer
@@ -31,6 +32,13 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def training_env(config: Config) -> NonstationaryEnv:
+    """The stationary env over the run's training tasks."""
+    return get_suite(config.suite).make(
+        "train", changing=False, seed=config.seed, num_tasks=config.train_tasks or None
+    )
+
+
 class Trainer:
     """The state of one run in memory; `run()` drives it to total_steps."""
 
@@ -39,12 +47,11 @@ class Trainer:
         if config.threads:
             torch.set_num_threads(config.threads)
         self.device = resolve_device(config.device)
-        suite = get_suite(config.suite)
-        self.env = suite.make("train", changing=False, seed=config.seed)
+        self.env = training_env(config)
         obs_dim = self.env.observation_space.shape[0]
         act_dim = self.env.action_space.shape[0]
         self.obs_dim = obs_dim
-        self.learner = Learner(config, obs_dim, act_dim, self.env.num_tasks, self.device)
+        self.learner = Learner(config, obs_dim, act_dim, self.env.contexts, self.device)
         self.replay = ReplayBuffer(
             config.replay_capacity, obs_dim, act_dim, config.encoder.history, self.device
         )
@@ -145,13 +152,15 @@ class Trainer:
         return self.evaluate(None)
 
 
-def _eval_scalars(results: dict[str, dict[str, object]]) -> dict[str, float]:
-    return {
-        f"eval/{setting}/{key}": float(value)
-        for setting, r in results.items()
-        for key, value in r.items()
-        if isinstance(value, (int, float))
-    }
+def _eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
+    """The numbers of an evaluation (nested dicts flattened to a/b/c keys; curves left out)."""
+    scalars: dict[str, float] = {}
+    for key, value in results.items():
+        if isinstance(value, dict):
+            scalars.update(_eval_scalars(value, f"{prefix}/{key}"))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            scalars[f"{prefix}/{key}"] = float(value)
+    return scalars
 
 
 def train(

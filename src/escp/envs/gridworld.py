@@ -103,12 +103,21 @@ def _winds(limit: int) -> np.ndarray:
 class WindSpace(TaskSpace):
     """The grid world's tasks: integer winds. Train and test each draw distinct winds from the 25
     with |w| <= 2 (independently, so they may overlap); OOD draws distinct winds with at least one
-    component of magnitude 3."""
+    component of magnitude 3.
+
+    `diagonal`: the authors' world, winds (w, w) only (their `set_task` read the first component
+    twice). Its 5 in-range winds are shared by many task ids, as in their code: each split draws
+    its ids with replacement after taking every wind of its pool once, so every test wind is a
+    training wind; OOD holds (3, 3) and (-3, -3)."""
 
     names = ("wind_x", "wind_y")
 
     def __init__(
-        self, env: gym.Env, train_limit: float = WIND_LIMIT, ood_limit: float = OOD_WIND_LIMIT
+        self,
+        env: gym.Env,
+        train_limit: float = WIND_LIMIT,
+        ood_limit: float = OOD_WIND_LIMIT,
+        diagonal: bool = False,
     ):
         check_limits(train_limit, ood_limit)
         base = env.unwrapped
@@ -121,17 +130,30 @@ class WindSpace(TaskSpace):
             )
         self._env = base
         self.train_limit, self.ood_limit = int(train_limit), int(ood_limit)
+        self.diagonal = diagonal
 
     def pool(self, split: str) -> np.ndarray:
         """All winds a split may draw from."""
         if split != "ood":
-            return _winds(self.train_limit)
-        broad = _winds(self.ood_limit)
-        return broad[np.abs(broad).max(axis=1) > self.train_limit]
+            pool = _winds(self.train_limit)
+        else:
+            broad = _winds(self.ood_limit)
+            pool = broad[np.abs(broad).max(axis=1) > self.train_limit]
+        return pool[pool[:, 0] == pool[:, 1]] if self.diagonal else pool
 
     def sample(self, split: str, n: int, seed: int) -> np.ndarray:
         rng = split_rng(seed, split)
         pool = self.pool(split)
+        if self.diagonal:
+            if n < len(pool):
+                raise ConfigError(
+                    f"the diagonal world's {split} split needs at least {len(pool)} tasks (one "
+                    f"per wind), {n} requested"
+                )
+            index = np.concatenate(
+                [np.arange(len(pool)), rng.integers(len(pool), size=n - len(pool))]
+            )
+            return pool[rng.permutation(index)]
         if n > len(pool):
             raise ConfigError(
                 f"the {split} split has only {len(pool)} distinct winds, {n} requested"

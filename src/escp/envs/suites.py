@@ -27,7 +27,7 @@ class Suite:
 
     name: str
     env_id: str  # a gymnasium id: a MuJoCo v5 task, or the escp grid world
-    params: tuple[str, ...]  # MuJoCo parameter names; ("wind",) for the grid world
+    params: tuple[str, ...]  # MuJoCo parameter names; ("wind",) or ("wind_diagonal",) for grids
     num_train: int = 40
     num_test: int = 40
     num_ood: int = 40
@@ -59,7 +59,8 @@ class Suite:
     def space(self, env: gym.Env) -> TaskSpace:
         """The task space of this suite bound to a built base env."""
         if self.is_gridworld:
-            return WindSpace(env, self.train_limit, self.ood_limit)
+            diagonal = self.params == ("wind_diagonal",)
+            return WindSpace(env, self.train_limit, self.ood_limit, diagonal=diagonal)
         return MujocoParams(env, self.params, self.train_limit, self.ood_limit)
 
     def make(
@@ -72,13 +73,15 @@ class Suite:
         schedule: Schedule | None = None,
         repeat: bool = False,
         tasks: np.ndarray | None = None,
+        num_tasks: int | None = None,
         **env_kwargs,
     ) -> NonstationaryEnv:
         """Build the env of one split.
 
-        The task list is fixed by (suite, split, seed). `changing` switches every `period` steps
-        (the suite's by default); `repeat` lets a change draw the task in force; `schedule`
-        replaces both (e.g. `RandomIntervals`, `Explicit`); `tasks` replaces the split's list.
+        The task list is fixed by (suite, split, seed, num_tasks). `changing` switches every
+        `period` steps (the suite's by default); `repeat` lets a change draw the task in force;
+        `schedule` replaces both (e.g. `RandomIntervals`, `Explicit`); `tasks` replaces the
+        split's list; `num_tasks` replaces the split's number of tasks.
         """
         check_choice("split", split, SPLITS)
         period = self.period if period is None else period
@@ -88,12 +91,16 @@ class Suite:
         with _model_compile_warnings():
             base = gym.make(self.env_id, **env_kwargs)
         space = self.space(base)
-        task_list = space.sample(split, self.num_tasks(split), seed) if tasks is None else tasks
+        if num_tasks is None:
+            num_tasks = self.num_tasks(split)
+        elif not isinstance(num_tasks, int) or num_tasks < 1:
+            raise ConfigError(f"num_tasks must be an integer >= 1, got {num_tasks!r}")
+        task_list = space.sample(split, num_tasks, seed) if tasks is None else tasks
         return NonstationaryEnv(base, space, task_list, schedule, seed=seed)
 
-    def tasks(self, split: str, seed: int = 0) -> np.ndarray:
+    def tasks(self, split: str, seed: int = 0, num_tasks: int | None = None) -> np.ndarray:
         """The task list [n, dim] of a split, as `make` would use it."""
-        env = self.make(split, seed=seed)
+        env = self.make(split, seed=seed, num_tasks=num_tasks)
         try:
             return env.tasks
         finally:
@@ -139,6 +146,17 @@ SUITES: dict[str, Suite] = {
             train_limit=2,
             ood_limit=3,
             description="11x11 grid world with a wind in {-2..2}^2",
+        ),
+        Suite(
+            "gridworld-diagonal",
+            GRIDWORLD_ID,
+            ("wind_diagonal",),
+            num_train=16,
+            num_test=16,
+            num_ood=16,
+            train_limit=2,
+            ood_limit=3,
+            description="the authors' grid world: winds (w, w), w in -2..2, all in training",
         ),
         _mujoco("halfcheetah-gravity", "HalfCheetah-v5", ("gravity",), "gravity"),
         _mujoco("hopper-gravity", "Hopper-v5", ("gravity",), "gravity"),

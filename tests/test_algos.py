@@ -1,0 +1,86 @@
+"""The bounds as registry entries: `sac` sees the state alone, `oracle` the true context."""
+
+import numpy as np
+import pytest
+import torch
+
+import escp
+from escp.algos import ALGOS
+from escp.config import preset
+from escp.envs import get_suite
+from escp.evaluate import rollout
+from escp.sac import Learner
+
+SMALL = {"sac.actor_hidden": (16,), "sac.critic_hidden": (16,), "sac.batch_size": 16}
+
+
+def _learner(algo):
+    config = preset("quick", "gridworld", algo=algo, **SMALL)
+    contexts = get_suite("gridworld").tasks("train") / 2
+    return Learner(config, 2, 2, contexts, torch.device("cpu")), contexts
+
+
+def test_registry_holds_escp_and_its_two_bounds():
+    assert {"escp", "sac", "oracle"} <= set(ALGOS)
+
+
+def test_sac_acts_on_the_state_alone():
+    learner, _ = _learner("sac")
+    assert learner.actor.net[0].in_features == 2  # obs only
+    assert learner.critic.q1[0].in_features == 2 + 2  # obs + action
+    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    obs = np.zeros((3, 2), dtype=np.float32)
+    a = agent.act(obs, context=np.zeros((3, 2)))
+    np.testing.assert_array_equal(a, agent.act(obs, context=np.ones((3, 2))))  # ignores it
+    assert agent.latent.shape == (3, 0)
+
+
+def test_oracle_acts_on_the_true_context_and_refuses_to_act_without_it():
+    learner, contexts = _learner("oracle")
+    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    obs = np.zeros(2, dtype=np.float32)
+    agent.act(obs, context=contexts[0])
+    np.testing.assert_array_equal(agent.latent, contexts[0].astype(np.float32))
+    with pytest.raises(ValueError, match="true context"):
+        agent.act(obs)
+
+
+def test_oracle_critic_is_given_the_context_of_each_transitions_task():
+    learner, contexts = _learner("oracle")
+    batch_task = torch.tensor([0, 3, 5])
+    fake = type("B", (), {"task_id": batch_task})
+    ctx = learner.context.for_batch(fake, 0)
+    torch.testing.assert_close(ctx.critic, torch.tensor(contexts[[0, 3, 5]], dtype=torch.float32))
+    assert float(ctx.loss) == 0.0
+
+
+def test_in_evaluation_the_oracle_learns_of_a_change_one_step_late():
+    learner, _ = _learner("oracle")
+    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    seen = []
+    real_act = agent.act
+
+    def act(obs, deterministic=True, context=None):
+        seen.append(np.array(context))
+        return real_act(obs, deterministic, context)
+
+    agent.act = act
+    make = lambda _i: escp.envs.make("gridworld", "test", changing=True, period=10)  # noqa: E731
+    result = rollout(make, 1, agent, seed=0)
+    given = np.stack(seen)[:, 0]  # [T, C] the context each action was chosen with
+    in_force = result["contexts"][0]  # [T, C] the context that governed each step
+    np.testing.assert_array_equal(given[1:], in_force[:-1])
+    change = int(np.flatnonzero(result["changed"][0])[0])
+    assert not np.array_equal(given[change], in_force[change])  # the change step is a surprise
+
+
+@pytest.mark.parametrize("algo", ["sac", "oracle"])
+def test_the_bounds_train_checkpoint_and_load(tmp_path, algo):
+    config = preset(
+        "quick", "gridworld", algo=algo, total_steps=400, learning_starts=200, threads=1, **SMALL
+    )
+    results = escp.train(config, tmp_path / "run", progress=False)
+    assert results["changing"]["action_diff"]["all"]["steps"] == 16 * 300  # every test task
+    agent = escp.load(tmp_path / "run")
+    obs = np.zeros(2, dtype=np.float32)
+    assert agent.act(obs, context=np.zeros(2)).shape == (2,)

@@ -1,0 +1,174 @@
+"""Evaluation sees what acting sees; adaptation metrics aligned on changes; seen vs unseen."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import escp
+from escp.config import preset
+from escp.envs import get_suite
+from escp.evaluate import (
+    adaptation_curve,
+    evaluate,
+    format_table,
+    recovery_steps,
+    rollout,
+    seen_mask,
+    summarize,
+)
+from escp.replay import ReplayBuffer
+from escp.sac import Learner
+
+H = 4
+SMALL = {
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "encoder.history": H,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+}
+
+
+class Recorder(gym.Wrapper):
+    """Keeps (s, s') of every step, copied, as the env produced them."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps: list[tuple[np.ndarray, np.ndarray]] = []
+        self.num_tasks = env.num_tasks
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs.copy()
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps.append((self._obs, obs.copy()))
+        self._obs = obs.copy()
+        return obs, reward, terminated, truncated, info
+
+
+def _agent(algo="escp"):
+    config = preset("quick", "gridworld", algo=algo, **SMALL)
+    contexts = get_suite("gridworld").tasks("train") / 2
+    learner = Learner(config, 2, 2, contexts, torch.device("cpu"))
+    return learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+
+
+def test_every_evaluation_window_is_the_replay_window_of_the_same_trajectory():
+    agent = _agent()
+    recorders, windows, actions = [], [], []
+    real_act = agent.act
+
+    def recording_act(obs, deterministic=True, context=None):
+        scaled = real_act(obs, deterministic, context)
+        windows.append(agent.windows_ETD.clone())  # what the encoder read for this action
+        actions.append(agent.last_action.copy())
+        return scaled
+
+    agent.act = recording_act
+
+    def make_env(_index):
+        recorders.append(Recorder(escp.envs.make("gridworld", "test", changing=True, period=7)))
+        return recorders[-1]
+
+    rollout(make_env, 3, agent, seed=0)  # the loop writes next observations into its buffer
+    windows_TETD = torch.stack(windows)
+    for e, recorder in enumerate(recorders):
+        replay = ReplayBuffer(1000, 2, 2, H)
+        for t, (obs, next_obs) in enumerate(recorder.steps):
+            replay.add(obs, actions[t][e], 0.0, next_obs, False, 0, first=t == 0)
+        expected = replay.windows(torch.arange(len(replay)))[:, :H]  # z_t reads steps < t
+        torch.testing.assert_close(windows_TETD[:, e], expected, rtol=0, atol=0)
+        # and the windows hold real displacements: wind and moves make s' differ from s
+        assert (expected[H:, -1, :2] != expected[H:, -1, 4:]).any()
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("runs") / "run"
+    config = preset(
+        "quick",
+        "gridworld",
+        total_steps=600,
+        random_steps=200,
+        learning_starts=200,
+        threads=1,
+        **{**SMALL, "sac.batch_size": 16, "objective.min_transitions": 0},
+    )
+    escp.train(config, run, progress=False)
+    return run
+
+
+def test_a_loaded_agent_acts_the_same_on_a_reused_buffer_as_on_fresh_arrays(trained_run):
+    env = escp.envs.make("gridworld", split="test", changing=True, period=20)
+    fresh, reused = escp.load(trained_run), escp.load(trained_run)
+    obs, _ = env.reset(seed=5)
+    buffer = obs.copy()
+    fresh.reset()
+    reused.reset()
+    for _ in range(60):
+        action = fresh.act(obs.copy())
+        np.testing.assert_array_equal(action, reused.act(buffer))
+        obs, *_ = env.step(action)
+        buffer[:] = obs  # the caller writes the next observation in place
+    np.testing.assert_array_equal(fresh.windows_ETD.numpy(), reused.windows_ETD.numpy())
+
+
+def test_adaptation_curve_is_aligned_on_each_change_and_ends_at_the_next():
+    diff = np.zeros((2, 12))
+    changed = np.zeros((2, 12), dtype=bool)
+    changed[0, [2, 8]] = True
+    changed[1, 4] = True
+    diff[0, 2:5] = 1.0  # env 0 recovers 3 steps after its first change...
+    diff[0, 8] = 1.0  # ...and 1 step after its second
+    diff[1, 4:6] = 0.5
+    curve = adaptation_curve(diff, changed, length=6)
+    np.testing.assert_allclose(curve, [2.5 / 3, 1.5 / 3, 1 / 3, 0, 0, 0])
+    # env 0's first segment stops at step 8: offsets 6.. belong to its second change
+    long = adaptation_curve(diff, changed, length=9)
+    assert np.isnan(long[-1])  # no segment reaches offset 8 (env 1 ends at step 11)
+    assert recovery_steps(curve) == 3
+    assert recovery_steps(np.array([0.5, 0.05, 0.2, 0.05])) == 3
+    assert recovery_steps(np.array([0.05, 0.2])) is None  # never: above at its last offset
+    assert recovery_steps(np.zeros(5)) == 0
+
+
+def test_seen_tasks_are_those_with_a_training_context():
+    train = np.array([[0.5, 0.5], [-1.0, 0.0]])
+    contexts = np.array([[[0.5, 0.5], [0.5, -0.5]], [[-1.0, 0.0], [1.0, 1.0]]])
+    np.testing.assert_array_equal(seen_mask(contexts, train), [[True, False], [True, False]])
+
+
+def test_summary_splits_seen_and_unseen_and_writes_no_nan():
+    result = {
+        "returns": np.array([1.0, 2.0]),
+        "rewards": np.ones((2, 4)),
+        "changed": np.array([[False, False, True, False], [False] * 4]),
+        "action_diff": np.array([[0.0, 0.0, 1.0, 0.0], [0.5, 0.5, 0.5, 0.5]]),
+        "latents": np.zeros((2, 4, 2)),
+        "contexts": np.array([[[0, 0]] * 4, [[1, 1]] * 4], dtype=float),
+        "active": np.ones((2, 4), dtype=bool),
+    }
+    summary = summarize(result, train_contexts=np.array([[0.0, 0.0]]), period=2)
+    groups = summary["action_diff"]
+    assert groups["seen"]["steps"] == 4 and groups["unseen"]["steps"] == 4
+    assert groups["seen"]["adaptation_curve"] == [1.0, 0.0]
+    assert groups["seen"]["recovery_steps"] == 1
+    assert groups["unseen"]["mean"] == 0.5 and "recovery_steps" not in groups["unseen"]
+    assert groups["seen"]["at_10"] is None  # the segments are shorter than 10 steps
+    table = format_table({"changing": summary})
+    assert "seen" in table and "unseen" in table and "nan" not in table.lower()
+
+
+def test_grid_evaluation_reports_every_group_and_the_recovery(trained_run):
+    results = evaluate(escp.load(trained_run), "gridworld", seed=0, num_envs=4, period=50)
+    changing = results["changing"]["action_diff"]
+    assert set(changing) == {"all", "seen", "unseen"}
+    assert len(changing["all"]["adaptation_curve"]) == 50
+    assert changing["all"]["steps"] == 4 * 300
+    counts = [g["steps"] for g in (changing["seen"], changing["unseen"]) if g is not None]
+    assert sum(counts) == changing["all"]["steps"]
+    assert "recovery" in format_table(results)
