@@ -106,3 +106,17 @@ def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
     z_shared, next_shared = shared.context._latents(batch.windows_BTD)
     torch.testing.assert_close(z_shared, z)  # z is the same either way
     assert not next_shared.requires_grad
+
+
+def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder():
+    learner, replay = _setup(
+        **{"objective.dynamics_weight": 1.0, "objective.dynamics_hidden": (8,)}
+    )
+    _without_encoder_loss(learner)  # only the dynamics term is left to move the encoder
+    encoder, model = _params(learner.context.encoder), _params(learner.context.dynamics)
+    stats = learner.update(replay.sample(32, learner.generator), len(replay))
+    assert _changed(encoder, learner.context.encoder)
+    assert _changed(model, learner.context.dynamics)
+    assert float(stats.model_error) > 0
+    plain, _ = _setup()
+    assert plain.context.dynamics is None  # opt-in

@@ -91,6 +91,11 @@ class ObjectiveConfig:
     """authors variant: the log-det term is dropped while the pooled std is at least this"""
     min_transitions: int = 100_000
     """authors variant: no encoder loss until the replay holds this many transitions"""
+    dynamics_weight: float = 0.0
+    """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model trained
+    through z, which orders the latent by the dynamics (objectives/dynamics.py)"""
+    dynamics_hidden: tuple[int, ...] = (128, 64)
+    """hidden widths of the dynamics model f"""
 
 
 @dataclass(frozen=True)
@@ -186,6 +191,11 @@ def validate(config: Config) -> None:
     for name in positive:
         _check(getattr(obj, name) > 0, f"objective.{name}", "> 0", getattr(obj, name))
     _check(obj.min_transitions >= 0, "objective.min_transitions", ">= 0", obj.min_transitions)
+    _check(obj.dynamics_weight >= 0, "objective.dynamics_weight", ">= 0", obj.dynamics_weight)
+    widths = obj.dynamics_hidden
+    _check(
+        len(widths) >= 1 and min(widths) >= 1, "objective.dynamics_hidden", "widths >= 1", widths
+    )
 
 
 def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
@@ -271,7 +281,7 @@ def from_dict(data: dict[str, Any]) -> Config:
                 cls = {"encoder": EncoderConfig, "sac": SACConfig, "objective": ObjectiveConfig}
                 section = dict(data.get(f.name, {}))
                 _check_names(cls[f.name], section, f.name + ".")
-                for tuple_field in ("actor_hidden", "critic_hidden"):
+                for tuple_field in ("actor_hidden", "critic_hidden", "dynamics_hidden"):
                     if tuple_field in section:
                         section[tuple_field] = tuple(section[tuple_field])
                 sections[f.name] = cls[f.name](**section)

@@ -22,6 +22,7 @@ import torch
 from escp.config import Config
 from escp.nets import ContextEncoder, transition_features
 from escp.objectives import OBJECTIVES
+from escp.objectives.dynamics import DynamicsModel, dynamics_loss
 from escp.replay import Batch
 
 
@@ -35,6 +36,7 @@ class BatchContext:
     loss: torch.Tensor  # scalar; backward() reaches the context's parameters
     within: torch.Tensor  # encoder-loss statistics (0 where there is no encoder loss)
     logdet: torch.Tensor
+    model_error: torch.Tensor  # the dynamics model's error (0 where there is none)
 
 
 class ContextModel(ABC):
@@ -93,7 +95,7 @@ class NoContext(ContextModel):
     def for_batch(self, batch, replay_size):
         empty = batch.obs[:, :0]
         zero = _zero(self.device)
-        return BatchContext(empty, empty, empty, zero, zero, zero)
+        return BatchContext(empty, empty, empty, zero, zero, zero, zero)
 
 
 class TrueContext(ContextModel):
@@ -120,7 +122,7 @@ class TrueContext(ContextModel):
     def for_batch(self, batch, replay_size):
         context = self.table[batch.task_id]
         zero = _zero(context.device)
-        return BatchContext(context, context, context, zero, zero, zero)
+        return BatchContext(context, context, context, zero, zero, zero, zero)
 
 
 class EncoderContext(ContextModel):
@@ -138,7 +140,16 @@ class EncoderContext(ContextModel):
         self.encoder = ContextEncoder(
             transition_features(obs_dim, act_dim), enc.pre_hidden, enc.gru_hidden, enc.latent_dim
         ).to(device)
-        self.optimizer = torch.optim.Adam(self.encoder.parameters(), lr=enc.lr, fused=True)
+        obj = config.objective
+        self.dynamics = None
+        if obj.dynamics_weight > 0:
+            self.dynamics = DynamicsModel(obs_dim, act_dim, enc.latent_dim, obj.dynamics_hidden).to(
+                device
+            )
+        trained = [*self.encoder.parameters()]
+        if self.dynamics is not None:  # f learns with the encoder, from the same loss
+            trained += self.dynamics.parameters()
+        self.optimizer = torch.optim.Adam(trained, lr=enc.lr, fused=True)
         self.policy_dim = self.critic_dim = enc.latent_dim
         self.zbar = torch.zeros(num_tasks, enc.latent_dim, device=device)
         self.seen = torch.zeros(num_tasks, dtype=torch.bool, device=device)
@@ -168,6 +179,12 @@ class EncoderContext(ContextModel):
             enough_data=replay_size >= obj.min_transitions,
         )
         self.zbar, self.seen = stats.zbar, stats.seen
+        model_error = torch.zeros((), device=self.device)
+        if self.dynamics is not None:
+            model_loss, model_error = dynamics_loss(
+                self.dynamics, batch.obs, batch.action, batch.next_obs, z
+            )
+            loss = loss + obj.dynamics_weight * model_loss
         noise = self.config.encoder.latent_std
         return BatchContext(
             policy=z + noise * torch.randn_like(z),
@@ -176,6 +193,7 @@ class EncoderContext(ContextModel):
             loss=loss,
             within=stats.within,
             logdet=stats.logdet,
+            model_error=model_error,
         )
 
     def zero_grad(self) -> None:
@@ -188,15 +206,20 @@ class EncoderContext(ContextModel):
         return [self.encoder]
 
     def state_dict(self) -> dict:
-        return {
+        state = {
             "encoder": self.encoder.state_dict(),
             "encoder_opt": self.optimizer.state_dict(),
             "zbar": self.zbar,
             "seen": self.seen,
         }
+        if self.dynamics is not None:
+            state["dynamics"] = self.dynamics.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.encoder.load_state_dict(state["encoder"])
+        if self.dynamics is not None:
+            self.dynamics.load_state_dict(state["dynamics"])
         self.optimizer.load_state_dict(state["encoder_opt"])
         if state["zbar"].shape != self.zbar.shape:
             raise ValueError(

@@ -40,6 +40,7 @@ class UpdateStats:
     q_mean: torch.Tensor
     within: torch.Tensor
     logdet: torch.Tensor
+    model_error: torch.Tensor
 
     def as_floats(self) -> dict[str, float]:
         return {name: float(value) for name, value in self.__dict__.items()}
@@ -174,6 +175,7 @@ class Learner:
             q_mean,
             ctx.within,
             ctx.logdet,
+            ctx.model_error,
         )
 
     def state_dict(self) -> dict:
