@@ -124,3 +124,47 @@ def test_demo_prints_the_context_changes(capsys):
 
 def test_package_exposes_envs():
     assert escp.envs.make is make
+
+
+def _live_dynamics(env):
+    base = env.unwrapped
+    if hasattr(base, "wind"):
+        return base.wind.astype(float).tolist()
+    return [float(base.model.opt.gravity[2]), *base.model.dof_damping.tolist()]
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped")
+@pytest.mark.parametrize("name", SUITE_NAMES)
+def test_an_env_rebuilt_from_its_spec_keeps_its_physics(name):
+    env = make(name, split="test", changing=True, period=3, seed=2)
+    copies = [gym.make(env.spec), env.spec.make(), gym.make(gym_id(name), **env.spec.kwargs)]
+    for copy in copies:
+        assert copy.spec.kwargs == env.spec.kwargs
+        for e in (env, copy):
+            e.reset(seed=0, options={"task_id": 1})
+        for _ in range(4):  # through a change, drawn by each env's own schedule generator
+            action = env.action_space.sample()
+            _, _, _, _, info = env.step(action)
+            _, _, _, _, copy_info = copy.step(action)
+        assert copy_info["task_id"] == info["task_id"]
+        np.testing.assert_array_equal(copy_info["context"], info["context"])
+        assert _live_dynamics(copy) == _live_dynamics(env)  # the live model follows the task
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped")
+@pytest.mark.filterwarnings("ignore:.*maximum value is infinity")
+@pytest.mark.parametrize("name", SUITE_NAMES)
+def test_gymnasium_checker_passes_on_the_registered_ids(name):
+    env = gym.make(gym_id(name), split="test", changing=True, period=3)
+    check_env(env.unwrapped if env.unwrapped is env else env, skip_render_check=True)
+    check_env(env.spec.make(), skip_render_check=True)
+
+
+def test_a_custom_suite_rebuilds_from_its_spec():
+    custom = Suite("hopper-mass", "Hopper-v5", ("body_mass",), num_train=3)
+    env = custom.make(seed=1)
+    copy = gym.make(env.spec)
+    np.testing.assert_array_equal(copy.tasks, env.tasks)
+    env.reset(options={"task_id": 2})
+    copy.reset(options={"task_id": 2})
+    np.testing.assert_array_equal(copy.unwrapped.model.body_mass, env.unwrapped.model.body_mass)

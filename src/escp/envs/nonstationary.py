@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 
 from escp.envs.params import TaskSpace
 from escp.envs.schedule import Schedule, Stationary
@@ -30,7 +31,7 @@ def _schedule_rng(seed: int | None) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_SCHEDULE_STREAM,)))
 
 
-class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class NonstationaryEnv(gym.Wrapper):
     """Runs `env` under the tasks of `space`, switching between them as `schedule` says.
 
     Args:
@@ -40,6 +41,9 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         schedule: when and to what the task changes; `Stationary()` by default.
         seed: seeds the first reset when it is called without a seed, so that a fresh env is
             reproducible. `reset(options={"task_id": i})` starts an episode on task i.
+        spec: how to build this env again from plain arguments (`Suite.make` gives the suite's
+            gymnasium id and its arguments). The task space is bound to this env's live model,
+            so the wrapper never records it: without a spec, `env.spec` is None.
     """
 
     def __init__(
@@ -49,11 +53,10 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         tasks: np.ndarray,
         schedule: Schedule | None = None,
         seed: int | None = None,
+        spec: EnvSpec | None = None,
     ):
-        gym.utils.RecordConstructorArgs.__init__(
-            self, space=space, tasks=tasks, schedule=schedule, seed=seed
-        )
         gym.Wrapper.__init__(self, env)
+        self._rebuild_spec = spec
         self.space = space
         self.tasks = space.check_tasks(tasks)
         self.schedule = schedule if schedule is not None else Stationary()
@@ -73,6 +76,12 @@ class NonstationaryEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._next_change: int | None = None
         self.task_id = 0
         self.unstable_count = 0  # simulator blow-ups over this env's lifetime
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The spec that `gym.make(env.spec)` rebuilds this env from: a fresh model, a task space
+        bound to it, and the same tasks (None for a wrapper built by hand)."""
+        return self._rebuild_spec
 
     @property
     def num_tasks(self) -> int:

@@ -10,7 +10,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium.envs.mujoco import MujocoEnv
-from gymnasium.envs.registration import load_env_creator
+from gymnasium.envs.registration import EnvSpec, load_env_creator
 
 from escp.envs.gridworld import EPISODE_STEPS, GridWorldEnv, WindSpace
 from escp.envs.nonstationary import NonstationaryEnv
@@ -87,7 +87,20 @@ class Suite:
         period = self.period if period is None else period
         _check_period(period)
         if schedule is None:
-            schedule = Periodic(period, repeat) if changing else Stationary()
+            schedule_in_force = Periodic(period, repeat) if changing else Stationary()
+        else:
+            schedule_in_force = schedule
+        rebuild = self._spec(
+            split=split,
+            changing=changing,
+            period=period,
+            seed=seed,
+            schedule=schedule,
+            repeat=repeat,
+            tasks=None if tasks is None else np.asarray(tasks).tolist(),
+            num_tasks=num_tasks,
+            **env_kwargs,
+        )
         with _model_compile_warnings():
             base = gym.make(self.env_id, **env_kwargs)
         space = self.space(base)
@@ -96,7 +109,20 @@ class Suite:
         elif not isinstance(num_tasks, int) or num_tasks < 1:
             raise ConfigError(f"num_tasks must be an integer >= 1, got {num_tasks!r}")
         task_list = space.sample(split, num_tasks, seed) if tasks is None else tasks
-        return NonstationaryEnv(base, space, task_list, schedule, seed=seed)
+        return NonstationaryEnv(base, space, task_list, schedule_in_force, seed=seed, spec=rebuild)
+
+    def _spec(self, **kwargs) -> EnvSpec:
+        """The gymnasium spec that builds this env again: its plain arguments only (a suite not
+        in SUITES travels as the frozen Suite itself)."""
+        registered = SUITES.get(self.name) == self
+        suite: str | Suite = self.name if registered else self
+        return EnvSpec(
+            id=gym_id(self.name),
+            entry_point=_make_registered,
+            kwargs={"suite": suite, **kwargs},
+            disable_env_checker=True,
+            order_enforce=False,
+        )
 
     def tasks(self, split: str, seed: int = 0, num_tasks: int | None = None) -> np.ndarray:
         """The task list [n, dim] of a split, as `make` would use it."""
@@ -199,8 +225,9 @@ def gym_id(suite: str) -> str:
     return f"escp/{suite}-v0"
 
 
-def _make_registered(suite: str, **kwargs) -> NonstationaryEnv:
-    return make(suite, **kwargs)
+def _make_registered(suite: str | Suite, **kwargs) -> NonstationaryEnv:
+    chosen = suite if isinstance(suite, Suite) else get_suite(suite)
+    return chosen.make(**kwargs)
 
 
 def register_all() -> None:
