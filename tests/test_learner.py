@@ -1,6 +1,7 @@
 """Gradient routing of the contextual SAC update."""
 
 import numpy as np
+import pytest
 import torch
 
 from escp.config import preset
@@ -120,3 +121,13 @@ def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder():
     assert float(stats.model_error) > 0
     plain, _ = _setup()
     assert plain.context.dynamics is None  # opt-in
+
+
+def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error():
+    from escp.sac import TrainingDiverged
+
+    learner, replay = _setup()
+    batch = replay.sample(32, learner.generator)
+    poisoned = batch._replace(windows_BTD=batch.windows_BTD * float("nan"))
+    with pytest.raises(TrainingDiverged, match="non-finite"):
+        learner.update(poisoned, len(replay))

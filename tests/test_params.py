@@ -131,6 +131,29 @@ def test_blow_up_ends_the_episode_as_truncated_without_a_fake_transition(tmp_pat
     assert np.isfinite(next_obs).all()
 
 
+def test_a_non_finite_action_is_refused_and_a_huge_one_is_a_blow_up(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    env = _env(("gravity",), [[0.0]], Stationary())
+    env.reset(seed=0)
+    for bad in (np.full(6, np.nan), np.array([np.inf, 0, 0, 0, 0, 0])):
+        with pytest.raises(ValueError, match="action must be finite numbers"):
+            env.step(bad)
+    with pytest.raises(ValueError, match="action must be inside the action space"):
+        env.step(np.full(6, 1e30))  # MuJoCo clamps it; the reward would be -6e59
+    _, reward, _, _, info = env.step(np.ones(6))  # the bounds themselves are fine
+    assert np.isfinite(reward) and not info.get("sim_unstable")
+
+
+def test_any_simulator_warning_is_a_blow_up(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    env = _env(("gravity",), [[0.0]], Stationary())
+    obs, _ = env.reset(seed=0)
+    env.unwrapped.data.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL].number = 1
+    next_obs, reward, _, truncated, info = env.step(np.zeros(6))
+    assert info["sim_unstable"] and truncated and reward == 0.0
+    np.testing.assert_array_equal(next_obs, obs)
+
+
 def test_unknown_parameter_is_refused_with_the_valid_names():
     base = gym.make("HalfCheetah-v5")
     with pytest.raises(ConfigError, match="unknown parameter 'wind'.*gravity"):

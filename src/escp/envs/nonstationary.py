@@ -3,8 +3,11 @@
 On reset and every step, `info` carries `context` (the true context vector of the task in
 force), `task_id` (its index in the task list) and `changed` (True on the step at which a new
 task took effect). Agents must not read them unless their method allows it (OSI's target,
-evaluation metrics). A simulator blow-up ends the episode as truncated with
-`info["sim_unstable"] = True`; the transition is not real and collectors must drop it.
+evaluation metrics). An action that is not finite or lies outside the action space is a
+ValueError (MuJoCo would clamp it silently while gymnasium's reward uses the raw value: 1e30
+costs -6e59). Any MuJoCo warning during a step (a blow-up, full buffers, a bad control) ends the
+episode as truncated with `info["sim_unstable"] = True` and reward 0; the transition is not real
+and collectors drop it.
 """
 
 from __future__ import annotations
@@ -22,9 +25,6 @@ from escp.envs.schedule import Schedule, Stationary
 from escp.errors import ConfigError
 
 _SCHEDULE_STREAM = 7  # spawn key that separates the schedule's draws from the simulator's
-_BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
-_BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 def _schedule_rng(seed: int | None) -> np.random.Generator:
@@ -70,6 +70,15 @@ class NonstationaryEnv(gym.Wrapper):
         self._context_rows = list(self.contexts)
         data = getattr(env.unwrapped, "data", None)
         self._warnings = data.warning if isinstance(data, mujoco.MjData) else None
+        space_of_actions = env.action_space
+        if not isinstance(space_of_actions, gym.spaces.Box):
+            raise ConfigError(f"the env needs a Box action space, got {space_of_actions}")
+        low, high = (
+            space_of_actions.low.astype(np.float64),
+            space_of_actions.high.astype(np.float64),
+        )
+        self._action_mid = (low + high) / 2
+        self._action_reach = (high - low) / 2 + 1e-6  # float rounding of a scaled tanh action
         self._pending_seed = seed
         self._rng = _schedule_rng(seed)
         self._step = 0
@@ -133,6 +142,8 @@ class NonstationaryEnv(gym.Wrapper):
 
     def step(self, action):
         # The hot path: between changes it costs one comparison and a few dict writes.
+        if not (np.abs(action - self._action_mid) <= self._action_reach).all():  # NaN fails too
+            self._refuse(action)
         changed = False
         if self._step == self._next_change:
             task_id, self._next_change = self.schedule.switch(
@@ -142,16 +153,24 @@ class NonstationaryEnv(gym.Wrapper):
             self._set_task(task_id)
         self._step += 1
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self._warnings is not None:
-            # mj_resetData (every env reset) clears the counters: a count is this episode's.
-            counts = self._warnings.number
-            if counts[_BADQPOS] or counts[_BADQVEL] or counts[_BADQACC]:
-                obs, reward, truncated = self._blow_up(info)
+        if self._warnings is not None and self._warnings.number.any():
+            # Any simulator warning (bad state, bad control such as 1e30, full buffers) means
+            # the step is not a real transition. mj_resetData (every env reset) clears the
+            # counters, so a count is this episode's.
+            obs, reward, truncated = self._blow_up(info)
         self._last_obs = obs
         info["context"] = self._context_rows[self.task_id].copy()
         info["task_id"] = self.task_id
         info["changed"] = changed
         return obs, reward, terminated, truncated, info
+
+    def _refuse(self, action) -> None:
+        values = np.asarray(action, dtype=np.float64)
+        problem = "finite numbers" if not np.isfinite(values).all() else "inside the action space"
+        raise ValueError(
+            f"action must be {problem} {self.action_space}, got {values.tolist()} (MuJoCo "
+            f"would clamp it, but the reward would be computed from the raw value)"
+        )
 
     def _blow_up(self, info: dict) -> tuple[Any, float, bool]:
         # MuJoCo resets the state itself when it blows up; what it returns is not a transition.

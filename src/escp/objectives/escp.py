@@ -48,15 +48,18 @@ def rbf_logdet(
     points_NZ: torch.Tensor, alpha: float, jitter: float, element_wise: bool = False
 ) -> torch.Tensor:
     """log det(R + jitter I), R_ij = exp(-alpha ||p_i - p_j||^2) (or the per-dim mean of 1-D
-    kernels). R is positive semi-definite, so with the jitter Cholesky never fails."""
+    kernels). R is positive semi-definite, so with the jitter Cholesky succeeds for any finite
+    points; for non-finite ones (a diverging run) the result is NaN, which the learner reports
+    as divergence, instead of an exception from inside the factorisation."""
     diff = points_NZ.unsqueeze(0) - points_NZ.unsqueeze(1)
     if element_wise:
         kernel = torch.exp(-alpha * diff.pow(2)).mean(-1)
     else:
         kernel = torch.exp(-alpha * diff.pow(2).sum(-1))
     eye = torch.eye(len(points_NZ), dtype=points_NZ.dtype, device=points_NZ.device)
-    chol = torch.linalg.cholesky(kernel + jitter * eye)
-    return 2.0 * torch.log(torch.diagonal(chol)).sum()
+    chol, info = torch.linalg.cholesky_ex(kernel + jitter * eye)
+    logdet = 2.0 * torch.log(torch.diagonal(chol)).sum()
+    return torch.where(info == 0, logdet, torch.full_like(logdet, float("nan")))
 
 
 def escp_paper_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough_data: bool):
