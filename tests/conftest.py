@@ -10,3 +10,11 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+def pytest_configure(config):
+    # Tiny networks gain nothing from a second thread, and two threads beside any other busy
+    # process run many times slower (DESIGN.md, "Threads").
+    import torch
+
+    torch.set_num_threads(1)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -102,16 +101,20 @@ def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = Non
         period: steps between changes (the suite's by default).
         envs: environments per setting (default: every task of the split).
     """
+    from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
-    from escp.runs import atomic_write_text, load, read_config
+    from escp.runs import load_with_step, read_config, write_json
 
+    if period is not None:
+        check_period(period)
+    if envs is not None and envs < 1:
+        raise ConfigError(f"--envs must be an integer >= 1, got {envs}")
     config = read_config(run_dir)
-    agent = load(run_dir)
+    agent, step = load_with_step(run_dir)
     results = evaluate(agent, config.suite, config.seed, envs, period)
     path = Path(run_dir) / "eval.json"
-    previous = json.loads(path.read_text()) if path.is_file() else {}
-    previous["results"] = results
-    atomic_write_text(path, json.dumps(previous, indent=2) + "\n")
+    # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read.
+    write_json(path, {"step": step, "period": period, "envs": envs, "results": results})
     print(format_table(results))
     print(f"written: {path}")
 

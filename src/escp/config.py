@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -145,11 +146,41 @@ def _check(condition: bool, name: str, accepted: str, value: object) -> None:
         raise ConfigError(f"{name} must be {accepted}, got {value!r}")
 
 
+_TYPE_CHECKS = {
+    "int": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    "float": (
+        lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+        "a finite number",
+    ),
+    "bool": (lambda v: isinstance(v, bool), "true or false"),
+    "str": (lambda v: isinstance(v, str), "a string"),
+    "tuple[int, ...]": (
+        lambda v: (
+            isinstance(v, tuple) and all(isinstance(w, int) and not isinstance(w, bool) for w in v)
+        ),
+        "a list of integers",
+    ),
+}
+
+
+def _check_types(section: object, prefix: str = "") -> None:
+    """Raise ConfigError for the first field whose value has the wrong type (2500.5 steps)."""
+    for f in fields(section):
+        value = getattr(section, f.name)
+        if is_dataclass(value):
+            _check_types(value, f"{prefix}{f.name}.")
+            continue
+        check, accepted = _TYPE_CHECKS[f.type]
+        if not check(value):
+            raise ConfigError(f"{prefix}{f.name} must be {accepted}, got {value!r}")
+
+
 def validate(config: Config) -> None:
     """Raise ConfigError naming the first field whose value is not accepted."""
     from escp.algos import ALGOS
     from escp.envs.suites import SUITES
 
+    _check_types(config)
     check_choice("suite", config.suite, SUITES)
     check_choice("algo", config.algo, ALGOS)
     check_choice("device", config.device, ("auto", "cpu", "cuda"))
@@ -274,15 +305,23 @@ def to_dict(config: Config) -> dict[str, Any]:
 
 def from_dict(data: dict[str, Any]) -> Config:
     """Rebuild a Config from `to_dict` output; unknown or ill-typed keys raise ConfigError."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"a configuration must be a JSON object, got {type(data).__name__}")
     try:
         sections = {}
         for f in fields(Config):
             if f.name in ("encoder", "sac", "objective"):
                 cls = {"encoder": EncoderConfig, "sac": SACConfig, "objective": ObjectiveConfig}
-                section = dict(data.get(f.name, {}))
+                section = data.get(f.name, {})
+                if not isinstance(section, dict):
+                    raise ConfigError(
+                        f"configuration section {f.name!r} must be a JSON object, got "
+                        f"{type(section).__name__}"
+                    )
+                section = dict(section)
                 _check_names(cls[f.name], section, f.name + ".")
                 for tuple_field in ("actor_hidden", "critic_hidden", "dynamics_hidden"):
-                    if tuple_field in section:
+                    if isinstance(section.get(tuple_field), list):
                         section[tuple_field] = tuple(section[tuple_field])
                 sections[f.name] = cls[f.name](**section)
         top = {k: v for k, v in data.items() if k not in sections}

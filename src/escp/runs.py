@@ -2,7 +2,8 @@
 
 A run folder holds:
   config.json      the resolved configuration (the run's only input)
-  status.json      "running", "finished" or "failed" (with the error), and the step reached
+  status.json      "fresh" (config only), "running" (with the step of the last checkpoint),
+                   "killed" or "failed" (with the error), "finished"
   metrics.csv      one row per logged value: step, wall time, key, value
   tb/              TensorBoard event files of the same values
   checkpoint.pt    the latest checkpoint, replaced atomically
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -40,9 +42,11 @@ def read_config(run_dir: Path) -> Config:
     if not path.is_file():
         raise RunError(f"{run_dir} is not an escp run (no config.json)")
     try:
-        return from_dict(json.loads(path.read_text()))
-    except json.JSONDecodeError as error:
-        raise RunError(f"{path} is not valid JSON: {error}") from error
+        return from_dict(json.loads(path.read_text(encoding="utf-8")))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise RunError(f"{path} is not valid UTF-8 JSON: {error}") from error
+    except ConfigError as error:
+        raise RunError(f"{path}: {error}") from error
 
 
 def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
@@ -82,14 +86,31 @@ def write_config(run_dir: Path, config: Config) -> None:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
+    """Write through a temporary file and a rename: a kill leaves the old file or the new."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
+    tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
+
+
+def json_safe(data: Any) -> Any:
+    """`data` with every non-finite float replaced by None, so that the JSON is valid (null)."""
+    if isinstance(data, dict):
+        return {key: json_safe(value) for key, value in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [json_safe(value) for value in data]
+    if isinstance(data, float) and not math.isfinite(data):
+        return None
+    return data
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write valid JSON (null for NaN or inf, never a bare NaN) atomically."""
+    atomic_write_text(Path(path), json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_status(run_dir: Path, state: str, step: int, **extra: Any) -> None:
     data = {"state": state, "step": step, "time": time.time(), **extra}
-    atomic_write_text(Path(run_dir) / "status.json", json.dumps(data, indent=2) + "\n")
+    write_json(Path(run_dir) / "status.json", data)
 
 
 def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
@@ -100,23 +121,38 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def has_checkpoint(run_dir: Path) -> bool:
+    """Whether a run got as far as its first checkpoint (else it is fresh: config only)."""
+    return (Path(run_dir) / "checkpoint.pt").is_file()
+
+
 def load_checkpoint(run_dir: Path) -> dict[str, Any]:
     """Read checkpoint.pt onto the CPU with weights_only loading (no arbitrary pickles); RNG
     states must stay CPU tensors, and load_state_dict moves the rest to the model's device."""
     path = Path(run_dir) / "checkpoint.pt"
     if not path.is_file():
-        raise RunError(f"{run_dir} has no checkpoint.pt to resume or load from")
+        raise RunError(
+            f"{run_dir} is a fresh run: it has no checkpoint yet; continue it with "
+            f"`escp train --resume {run_dir}`"
+        )
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for corrupt or foreign files
         raise RunError(f"{path} is not a readable escp checkpoint: {error}") from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise RunError(f"{path} is not an escp checkpoint of format {CHECKPOINT_FORMAT}")
+    if not isinstance(state.get("step"), int) or not isinstance(state.get("learner"), dict):
+        raise RunError(f"{path} is an escp checkpoint with missing or damaged fields")
     return state
 
 
 def load(run_dir: str | Path, device: str = "cpu"):
     """The trained agent of a run: `reset()`, `act(obs, deterministic=True)`, `latent`."""
+    return load_with_step(run_dir, device)[0]
+
+
+def load_with_step(run_dir: str | Path, device: str = "cpu"):
+    """The trained agent of a run and the training step of its checkpoint."""
     from escp.sac import Learner
     from escp.train import training_env
 
@@ -136,14 +172,26 @@ def load(run_dir: str | Path, device: str = "cpu"):
         module.eval()
     agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high, stochastic=False)
     env.close()
-    return agent
+    return agent, int(state["step"])
+
+
+def _row_step(row: list[str]) -> int | None:
+    """The step of a metrics row, or None for a row that is not one (cut by a kill, edited)."""
+    if len(row) != 4:
+        return None
+    try:
+        return int(row[0])
+    except ValueError:
+        return None
 
 
 def _truncate_csv(path: Path, last_step: int) -> None:
-    """Drop the rows a killed run logged after its last checkpoint (they will be logged again)."""
-    with path.open(newline="") as file:
+    """Drop the rows a killed run logged after its last checkpoint (they will be logged again),
+    and any row that is not a metrics row (a line cut short by the kill)."""
+    with path.open(newline="", encoding="utf-8", errors="replace") as file:
         rows = list(csv.reader(file))
-    kept = [rows[0]] + [row for row in rows[1:] if row and int(row[0]) <= last_step]
+    body = [row for row in rows[1:] if (step := _row_step(row)) is not None and step <= last_step]
+    kept = [["step", "time", "key", "value"], *body]
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", newline="") as file:
         csv.writer(file).writerows(kept)

@@ -5,7 +5,6 @@ envs -> Collector -> ReplayBuffer -> Learner.update -> evaluate -> eval.json / m
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -170,11 +169,12 @@ def train(
     run_dir = Path(run_dir)
     runs.check_run_dir(run_dir, config, resume)
     trainer = Trainer(config, run_dir, progress)
-    if resume:
+    continuing = resume and runs.has_checkpoint(run_dir)  # else fresh: start from step 0
+    if continuing:
         trainer.restore(runs.load_checkpoint(run_dir))
     runs.write_config(run_dir, config)  # only once the checkpoint fits
     logger = runs.MetricsLogger(run_dir, resume_step=trainer.step if resume else None)
-    runs.write_status(run_dir, "running", trainer.step)
+    runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
     started = time.time()
     try:
         results = trainer.run(logger)
@@ -198,7 +198,7 @@ def train(
         "updates": trainer.learner.updates,
         "results": results,
     }
-    runs.atomic_write_text(run_dir / "eval.json", json.dumps(summary, indent=2) + "\n")
+    runs.write_json(run_dir / "eval.json", summary)
     logger = runs.MetricsLogger(run_dir, tensorboard=False)
     logger.log(trainer.step, _eval_scalars(results))
     logger.close()

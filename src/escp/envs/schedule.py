@@ -65,7 +65,7 @@ class Periodic(Schedule):
     repeat: bool = False  # may a change draw the task already in force?
 
     def __post_init__(self):
-        _check_period(self.period)
+        check_period(self.period)
 
     def validate(self, num_tasks: int) -> None:
         _check_can_change(num_tasks, self.repeat)
@@ -133,7 +133,7 @@ class Explicit(Schedule):
         return int(task), self._after(step)
 
 
-def _check_period(period: int) -> None:
+def check_period(period: int) -> None:
     if isinstance(period, bool) or not isinstance(period, (int, np.integer)) or period <= 0:
         raise ConfigError(f"period must be a whole number of steps greater than 0, got {period!r}")
 

@@ -15,7 +15,7 @@ from gymnasium.envs.registration import EnvSpec, load_env_creator
 from escp.envs.gridworld import EPISODE_STEPS, GridWorldEnv, WindSpace
 from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.params import SPLITS, MujocoParams, TaskSpace, check_limits, check_params
-from escp.envs.schedule import Periodic, Schedule, Stationary, _check_period
+from escp.envs.schedule import Periodic, Schedule, Stationary, check_period
 from escp.errors import ConfigError, check_choice
 
 GRIDWORLD_ID = "escp/GridWorld-v0"
@@ -38,7 +38,7 @@ class Suite:
 
     def __post_init__(self):
         check_limits(self.train_limit, self.ood_limit)
-        _check_period(self.period)
+        check_period(self.period)
         if not self.is_gridworld:
             check_params(self.params)
             creator = load_env_creator(gym.spec(self.env_id).entry_point)
@@ -85,7 +85,7 @@ class Suite:
         """
         check_choice("split", split, SPLITS)
         period = self.period if period is None else period
-        _check_period(period)
+        check_period(period)
         if schedule is None:
             schedule_in_force = Periodic(period, repeat) if changing else Stationary()
         else:
