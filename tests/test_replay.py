@@ -3,10 +3,10 @@
 import numpy as np
 import torch
 
-from escp.agent import Agent
+from escp.config import preset
 from escp.envs import make
-from escp.nets import Actor, ContextEncoder
 from escp.replay import ReplayBuffer
+from escp.sac import Learner
 
 H = 4
 
@@ -65,11 +65,9 @@ def test_sampled_batch_holds_the_last_transition_of_its_window():
 
 def test_acting_window_equals_the_training_window_for_the_same_step():
     env = make("gridworld", changing=True, period=7)
-    torch.manual_seed(0)
-    encoder, actor = ContextEncoder(6, 8, 8, 2), Actor(2, 2, 2, (8,))
-    agent = Agent(
-        encoder, actor, history=H, obs_dim=2, action_low=-np.ones(2), action_high=np.ones(2)
-    )
+    small = {"encoder.pre_hidden": 8, "encoder.gru_hidden": 8, "encoder.history": H}
+    learner = Learner(preset("quick", "gridworld", **small), 2, 2, env.contexts, "cpu")
+    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=True)
     replay = ReplayBuffer(1000, 2, 2, H)
     acting_windows = []
     for episode in range(2):

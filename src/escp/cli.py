@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import sys
+import typing
 from pathlib import Path
 from typing import Annotated
 
@@ -147,6 +150,71 @@ def _train_base(known: argparse.Namespace):
     return cfg.preset(known.preset, known.suite), known.out
 
 
+def _settings(base) -> dict[str, tuple[str, object]]:
+    """Every setting as flag name -> (dotted config name, current value)."""
+    from escp.config import flatten, to_dict
+
+    flat = flatten(to_dict(base))
+    return {"--" + name.replace("_", "-"): (name, value) for name, value in flat.items()}
+
+
+def _convert(flag: str, kind: object, values: list[str]) -> object:
+    """One flag's value(s) as the type of the setting, or ConfigError naming what is accepted."""
+    if isinstance(kind, (list, tuple)):
+        try:
+            return tuple(int(v) for v in values)
+        except ValueError:
+            raise ConfigError(f"{flag} takes integers (e.g. {flag} 128 64), got {values}") from None
+    if len(values) != 1:
+        raise ConfigError(f"{flag} takes one value, got {len(values)}: {values}")
+    value = values[0]
+    if isinstance(kind, bool):
+        if value.lower() not in ("true", "false"):
+            raise ConfigError(f"{flag} takes True or False, got {value!r}")
+        return value.lower() == "true"
+    if isinstance(kind, int):
+        try:
+            return int(value)
+        except ValueError:
+            raise ConfigError(f"{flag} takes an integer, got {value!r}") from None
+    if isinstance(kind, float):
+        try:
+            return float(value)
+        except ValueError:
+            raise ConfigError(f"{flag} takes a number, got {value!r}") from None
+    return value
+
+
+def _apply_flags(base, rest: list[str]):
+    """The configuration `base` with the `--setting value ...` flags applied; every problem
+    (unknown flag, missing or ill-typed value, a value out of range) is one ConfigError."""
+    from escp.config import replace
+
+    known = _settings(base)
+    changes: dict[str, object] = {}
+    i = 0
+    while i < len(rest):
+        flag, i = rest[i].replace("_", "-"), i + 1
+        if "=" in flag:
+            flag, first = flag.split("=", 1)
+            values = [first]
+        else:
+            values = []
+        if flag not in known:
+            raise ConfigError(
+                f"unknown setting {rest[i - 1]!r}; `escp train --suite SUITE --out DIR "
+                f"--help-settings` lists them"
+            )
+        while i < len(rest) and not rest[i].startswith("--"):
+            values.append(rest[i])
+            i += 1
+        if not values:
+            raise ConfigError(f"{flag} needs a value")
+        name, current = known[flag]
+        changes[name] = _convert(flag, current, values)
+    return replace(base, **changes) if changes else base
+
+
 def _parse_train(argv: list[str]):
     """Two phases: the preset (or resumed run) first, then every setting as a flag over it.
     Returns (config, run_dir, resume), or None when only help was asked for."""
@@ -164,19 +232,10 @@ def _parse_train(argv: list[str]):
         print(TRAIN_HELP)
         return None
     base, run_dir = _train_base(known)
-    try:
-        config = tyro.cli(
-            Config,
-            default=base,
-            prog="escp train",
-            args=[*rest, "--help"] if known.help_settings else rest,
-            config=(tyro.conf.FlagConversionOff,),
-        )
-    except SystemExit as exit_:
-        if exit_.code not in (0, None):
-            raise ConfigError("invalid train flags (see above)") from None
+    if known.help_settings:
+        tyro.cli(Config, default=base, prog="escp train", args=["--help"])
         return None
-    return config, run_dir, known.resume is not None
+    return _apply_flags(base, rest), run_dir, known.resume is not None
 
 
 def train_command(argv: list[str]) -> None:
@@ -200,10 +259,53 @@ def train_command(argv: list[str]) -> None:
 
 
 def _tyro_command(function):
+    """A subcommand parsed by tyro, whose error panels become one ConfigError line."""
+
     def run(argv: list[str]) -> None:
-        tyro.cli(function, args=argv, prog=f"escp {function.__name__.replace('_run', '')}")
+        prog = f"escp {function.__name__.replace('_run', '')}"
+        captured = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
+                parsed = _parse_with_tyro(function, argv, prog)
+        except SystemExit as exit_:
+            if exit_.code in (0, None):  # --help
+                print(captured.getvalue(), end="")
+                raise
+            raise ConfigError(_first_panel_line(captured.getvalue(), prog)) from None
+        function(*parsed[0], **parsed[1])
 
     return run
+
+
+def _parse_with_tyro(function, argv: list[str], prog: str):
+    """(args, kwargs) of `function` from argv, without calling it (errors raise SystemExit)."""
+    import inspect
+
+    signature = inspect.signature(function)
+    bound: dict[str, object] = {}
+
+    def record(*args, **kwargs):
+        bound["call"] = signature.bind(*args, **kwargs)
+
+    record.__signature__ = signature  # type: ignore[attr-defined]
+    record.__annotations__ = typing.get_type_hints(function, include_extras=True)
+    record.__doc__ = function.__doc__
+    record.__name__ = function.__name__
+    tyro.cli(record, args=argv, prog=prog)
+    call = bound["call"]
+    return call.args, call.kwargs
+
+
+def _first_panel_line(text: str, prog: str) -> str:
+    """The message of tyro's error panel ("Error parsing --envs: ..."), on one line: the first
+    line after the panel's title and rule."""
+    lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
+    lines = [line for line in lines if line]
+    body = [line for line in lines[1:] if not set(line) <= set("-─ ")]
+    if body:
+        message = f"{body[0]} {body[1]}" if body[0].endswith(":") and len(body) > 1 else body[0]
+        return f"{message} (see `{prog} --help`)"
+    return f"{lines[0] if lines else 'invalid arguments'} (see `{prog} --help`)"
 
 
 COMMANDS = {

@@ -58,11 +58,7 @@ def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
     run_dir = Path(run_dir)
     if resume:
         stored = read_config(run_dir)
-        changes = [
-            line
-            for line in diff(stored, config)
-            if not line.startswith(("total_steps:", "device:"))
-        ]
+        changes = [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
         if changes:
             raise RunError(
                 "--resume with a configuration that differs from the run's:\n  "
@@ -121,6 +117,26 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+RESUMABLE_CHANGES = ("total_steps:", "device:")  # what --resume may change
+
+
+def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config) -> None:
+    """Refuse a checkpoint written by a run of another configuration (a file copied from
+    another run folder). Checkpoints from before this check carry no configuration."""
+    if "config" not in state:
+        return
+    try:
+        stored = from_dict(state["config"])
+    except ConfigError as error:
+        raise RunError(f"{run_dir}/checkpoint.pt has a damaged configuration: {error}") from error
+    changes = [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
+    if changes:
+        raise RunError(
+            f"{run_dir}/checkpoint.pt belongs to another run: its configuration differs from "
+            f"config.json ({'; '.join(changes)})"
+        )
+
+
 def has_checkpoint(run_dir: Path) -> bool:
     """Whether a run got as far as its first checkpoint (else it is fresh: config only)."""
     return (Path(run_dir) / "checkpoint.pt").is_file()
@@ -159,6 +175,7 @@ def load_with_step(run_dir: str | Path, device: str = "cpu"):
     run_dir = Path(run_dir)
     config = read_config(run_dir)
     state = load_checkpoint(run_dir)
+    check_checkpoint_config(run_dir, state, config)
     env = training_env(config)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device(device))

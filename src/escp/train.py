@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from escp import runs
 from escp.collect import Collector
-from escp.config import Config
+from escp.config import Config, to_dict
 from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.suites import get_suite
 from escp.evaluate import evaluate, format_table
@@ -67,6 +67,7 @@ class Trainer:
 
     def checkpoint_state(self) -> dict[str, Any]:
         return {
+            "config": to_dict(self.config),  # tells a checkpoint of another run apart
             "step": self.step,
             "episodes": self.episodes,
             "learner": self.learner.state_dict(),
@@ -77,6 +78,7 @@ class Trainer:
         }
 
     def restore(self, state: dict[str, Any]) -> None:
+        runs.check_checkpoint_config(self.run_dir, state, self.config)
         try:
             self.learner.load_state_dict(state["learner"])
             self.replay.load_state_dict(state["replay"])
