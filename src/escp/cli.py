@@ -329,7 +329,8 @@ def main(argv: list[str] | None = None) -> int:
         print(_usage())
         return 0 if argv else 2
     if argv[0] not in COMMANDS:
-        print(f"escp: error: unknown command {argv[0]!r}\n{_usage()}", file=sys.stderr)
+        names = ", ".join(COMMANDS)
+        print(f"escp: error: unknown command {argv[0]!r}; commands: {names}", file=sys.stderr)
         return 2
     try:
         COMMANDS[argv[0]][0](argv[1:])

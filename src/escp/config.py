@@ -194,6 +194,7 @@ def validate(config: Config) -> None:
         "checkpoint_every",
         "threads",
         "train_tasks",
+        "seed",
     ):
         _check(getattr(config, name) >= 0, name, "an integer >= 0", getattr(config, name))
     enc, sac, obj = config.encoder, config.sac, config.objective
@@ -205,6 +206,12 @@ def validate(config: Config) -> None:
     for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "max_alpha"):
         _check(getattr(sac, name) > 0, f"sac.{name}", "> 0", getattr(sac, name))
     _check(sac.batch_size >= 2, "sac.batch_size", "an integer >= 2", sac.batch_size)
+    _check(
+        sac.target_entropy_scale > 0,
+        "sac.target_entropy_scale",
+        "> 0",
+        sac.target_entropy_scale,
+    )
     _check(0 <= sac.gamma < 1, "sac.gamma", "in [0, 1)", sac.gamma)
     _check(0 < sac.tau <= 1, "sac.tau", "in (0, 1]", sac.tau)
     for name in ("actor_hidden", "critic_hidden"):

@@ -154,7 +154,12 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # torch raises many types for corrupt or foreign files
-        raise RunError(f"{path} is not a readable escp checkpoint: {error}") from error
+        lines = str(error).strip().splitlines() or [""]
+        reason = "a pickle that needs an unsafe loader" if "Weights only" in lines[0] else lines[0]
+        raise RunError(
+            f"{path} is not a readable escp checkpoint (damaged, truncated or not written by "
+            f"escp: {type(error).__name__}: {reason[:160]})"
+        ) from error
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise RunError(f"{path} is not an escp checkpoint of format {CHECKPOINT_FORMAT}")
     if not isinstance(state.get("step"), int) or not isinstance(state.get("learner"), dict):

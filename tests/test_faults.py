@@ -1,0 +1,280 @@
+"""Fault injection: kills at every stage, damaged run files, and bad flags.
+
+Every case here is also a row of docs/reliability.md (`test_the_reliability_page_lists_every_case`
+checks that the page and this module name the same cases).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+import escp
+from escp import runs
+from escp.cli import _settings, main
+from escp.config import dumps, preset
+
+TINY = {
+    "encoder.pre_hidden": 8,
+    "encoder.gru_hidden": 8,
+    "encoder.history": 4,
+    "sac.actor_hidden": (8,),
+    "sac.critic_hidden": (8,),
+    "sac.batch_size": 16,
+    "random_steps": 200,
+    "learning_starts": 200,
+    "checkpoint_every": 300,
+    "eval_every": 0,
+    "eval_envs": 2,
+    "replay_capacity": 2_000,
+    "threads": 1,
+    "objective.min_transitions": 0,
+}
+TOTAL = 900  # three 300-step grid episodes: checkpoints at 300, 600 and 900
+
+
+def tiny(seed: int = 0):
+    return preset("quick", "gridworld", total_steps=TOTAL, seed=seed, **TINY)
+
+
+# How each kill point is reached: a patch, in a child process, that sends SIGKILL to itself.
+KILL_POINTS = {
+    "before the first checkpoint": """
+        real = runs.save_checkpoint
+        def save(run_dir, state):
+            os.kill(os.getpid(), signal.SIGKILL)
+        runs.save_checkpoint = save
+    """,
+    "mid-episode, between checkpoints": """
+        real = Collector.step
+        count = {"n": 0}
+        def step(self, random_action):
+            count["n"] += 1
+            if count["n"] == 450:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(self, random_action)
+        Collector.step = step
+    """,
+    "during a checkpoint write": """
+        real = torch.save
+        count = {"n": 0}
+        def save(obj, path, *args, **kwargs):
+            count["n"] += 1
+            if count["n"] == 2:  # half of the checkpoint at step 600 reaches the disk
+                with open(path, "wb") as file:
+                    file.write(b"PK\\x03\\x04 partial")
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(obj, path, *args, **kwargs)
+        runs.torch.save = save
+    """,
+    "during the final evaluation": """
+        def evaluate(*args, **kwargs):
+            os.kill(os.getpid(), signal.SIGKILL)
+        train_module.evaluate = evaluate
+    """,
+}
+
+DRIVER = """
+import importlib, os, signal, sys, json
+import torch
+train_module = importlib.import_module("escp.train")  # the module, not escp.train the function
+from escp import runs
+from escp.collect import Collector
+from escp.config import from_dict
+{patch}
+config = from_dict(json.loads(open(sys.argv[1]).read()))
+train_module.train(config, sys.argv[2], progress=False)
+"""
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run: what every interrupted one must end with."""
+    run = tmp_path_factory.mktemp("reference") / "run"
+    escp.train(tiny(), run, progress=False)
+    return run
+
+
+def _results(run: Path) -> dict:
+    return json.loads((run / "eval.json").read_text())["results"]
+
+
+@pytest.mark.parametrize("point", list(KILL_POINTS))
+def test_a_run_killed_at_any_point_resumes_to_the_uninterrupted_result(tmp_path, reference, point):
+    config_file = tmp_path / "config.json"
+    config_file.write_text(dumps(tiny()))
+    script = DRIVER.format(patch=textwrap.dedent(KILL_POINTS[point]))
+    run = tmp_path / "run"
+    child = subprocess.run(
+        [sys.executable, "-c", script, str(config_file), str(run)], capture_output=True
+    )
+    assert child.returncode == -signal.SIGKILL, child.stderr.decode()[-2000:]
+    assert not (run / "eval.json").exists()
+    assert main(["train", "--resume", str(run)]) == 0
+    assert _results(run) == _results(reference)
+    assert json.loads((run / "status.json").read_text())["state"] == "finished"
+
+
+def _snapshot(run: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
+
+
+def _damage(path: Path, how: str, other: Path) -> None:
+    data = path.read_bytes()
+    if how == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    elif how == "emptied":
+        path.write_bytes(b"")
+    elif how == "junk":
+        path.write_bytes(b"\xff\xfe junk \x00\x81 not what escp wrote")
+    elif how == "JSON of the wrong shape":
+        path.write_text('[1, {"suite": 5}]')
+    elif how == "a file of another run":
+        shutil.copyfile(other / path.name, path)
+
+
+DAMAGES = ["truncated", "emptied", "junk", "JSON of the wrong shape", "a file of another run"]
+NEEDED = ["config.json", "checkpoint.pt"]  # a command refuses the run, changing nothing
+REWRITTEN = ["status.json", "metrics.csv", "eval.json"]  # never trusted: rebuilt or ignored
+COMMANDS = {
+    "escp eval": lambda run: ["eval", str(run), "--envs", "2"],
+    "escp train --resume": lambda run: ["train", "--resume", str(run)],
+}
+
+
+@pytest.fixture(scope="module")
+def other_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("other") / "run"
+    escp.train(tiny(seed=1), run, progress=False)
+    return run
+
+
+def _one_error_line(err: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("escp: error: "), err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.parametrize("damage", DAMAGES)
+@pytest.mark.parametrize("name", NEEDED)
+def test_a_damaged_needed_file_is_refused_in_one_line_and_nothing_changes(
+    tmp_path, reference, other_run, capsys, name, damage, command
+):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    _damage(run / name, damage, other_run)
+    before = _snapshot(run)
+    capsys.readouterr()
+    assert main(COMMANDS[command](run)) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err)
+    assert name in err or "another run" in err
+    assert _snapshot(run) == before
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.parametrize("damage", DAMAGES)
+@pytest.mark.parametrize("name", REWRITTEN)
+def test_a_damaged_record_is_rebuilt_and_the_command_succeeds(
+    tmp_path, reference, other_run, name, damage, command
+):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    _damage(run / name, damage, other_run)
+    assert main(COMMANDS[command](run)) == 0
+    assert _results(run) == _results(reference) or command == "escp eval"
+    json.loads((run / "eval.json").read_text())  # valid JSON again
+    if command == "escp train --resume":
+        assert json.loads((run / "status.json").read_text())["state"] == "finished"
+
+
+def _bad_values(flag: str, current: object) -> list[str]:
+    """Values of the wrong type, sign or range for a setting of this kind."""
+    if isinstance(current, bool):
+        return ["maybe"]
+    if isinstance(current, int):
+        return ["abc", "2.5", "-1"]
+    if isinstance(current, float):
+        bounded = {"--sac.gamma": "1", "--sac.tau": "1.5", "--objective.ema": "1"}
+        return ["abc", "-1", *([bounded[flag]] if flag in bounded else [])]
+    if isinstance(current, tuple):
+        return ["x", "0"]
+    return ["nope"]
+
+
+def _train_flag_cases() -> list[tuple[str, str]]:
+    settings = _settings(tiny())
+    return [(flag, value) for flag, (_, cur) in settings.items() for value in _bad_values(flag, cur)]
+
+
+TRAIN_FLAG_CASES = _train_flag_cases()
+OTHER_FLAG_CASES = [
+    ["eval", "RUN", "--envs", "abc"],
+    ["eval", "RUN", "--envs", "0"],
+    ["eval", "RUN", "--envs", "-1"],
+    ["eval", "RUN", "--period", "abc"],
+    ["eval", "RUN", "--period", "0"],
+    ["eval", "RUN", "--period", "-3"],
+    ["eval", "RUN", "--bogus", "1"],
+    ["demo", "--steps", "x"],
+    ["demo", "--steps", "0"],
+    ["demo", "--steps", "-1"],
+    ["demo", "--period", "0"],
+    ["demo", "--seed", "x"],
+    ["demo", "--split", "nope"],
+    ["demo", "--suite", "nope"],
+    ["train", "--suite", "nope", "--out", "OUT"],
+    ["train", "--suite", "gridworld", "--preset", "nope", "--out", "OUT"],
+    ["train", "--suite", "gridworld"],
+    ["train", "--resume", "OUT"],
+    ["envs", "extra"],
+    ["nope"],
+]
+
+
+@pytest.mark.parametrize(("flag", "value"), TRAIN_FLAG_CASES)
+def test_every_train_flag_with_a_bad_value_fails_in_one_line_writing_nothing(
+    tmp_path, capsys, flag, value
+):
+    out = tmp_path / "out"
+    args = ["train", "--suite", "gridworld", "--preset", "quick", "--out", str(out), flag, value]
+    assert main(args) == 2
+    _one_error_line(capsys.readouterr().err)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args", OTHER_FLAG_CASES, ids=" ".join)
+def test_every_other_command_with_a_bad_value_fails_in_one_line(tmp_path, reference, capsys, args):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    before = _snapshot(run)
+    args = [str(run) if a == "RUN" else str(tmp_path / "out") if a == "OUT" else a for a in args]
+    assert main(args) == 2
+    _one_error_line(capsys.readouterr().err)
+    assert not (tmp_path / "out").exists()
+    assert _snapshot(run) == before
+
+
+def test_a_killed_fresh_folder_is_named_and_resumes_from_zero(tmp_path, capsys):
+    run = tmp_path / "run"
+    runs.write_config(run, tiny())
+    runs.write_status(run, "fresh", 0)
+    assert main(["eval", str(run)]) == 2
+    assert "fresh run" in capsys.readouterr().err
+    assert main(["train", "--suite", "gridworld", "--out", str(run)]) == 2  # use --resume
+
+
+def test_the_reliability_page_lists_every_case():
+    page = (Path(__file__).parents[1] / "docs" / "reliability.md").read_text()
+    for case in [*KILL_POINTS, *DAMAGES, *NEEDED, *REWRITTEN, *COMMANDS]:
+        assert case in page, case
+    assert f"{len(TRAIN_FLAG_CASES)} bad values" in page
+    assert f"{len(OTHER_FLAG_CASES)} bad arguments" in page
