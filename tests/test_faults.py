@@ -212,7 +212,9 @@ def _bad_values(flag: str, current: object) -> list[str]:
 
 def _train_flag_cases() -> list[tuple[str, str]]:
     settings = _settings(tiny())
-    return [(flag, value) for flag, (_, cur) in settings.items() for value in _bad_values(flag, cur)]
+    return [
+        (flag, value) for flag, (_, cur) in settings.items() for value in _bad_values(flag, cur)
+    ]
 
 
 TRAIN_FLAG_CASES = _train_flag_cases()
