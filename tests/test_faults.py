@@ -280,3 +280,44 @@ def test_the_reliability_page_lists_every_case():
         assert case in page, case
     assert f"{len(TRAIN_FLAG_CASES)} bad values" in page
     assert f"{len(OTHER_FLAG_CASES)} bad arguments" in page
+
+
+def _strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("period", [1, 5, 10])
+def test_a_short_period_writes_null_never_nan(tmp_path, reference, period):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    assert main(["eval", str(run), "--envs", "2", "--period", str(period)]) == 0
+    results = _strict_json((run / "eval.json").read_text())["results"]
+    assert results["changing"]["action_diff"]["all"]["at_10"] is None  # no offset +10 exists
+
+
+def test_a_config_json_with_a_fractional_step_count_is_refused(tmp_path, reference):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    data = json.loads((run / "config.json").read_text())
+    data["total_steps"] = 2500.5
+    (run / "config.json").write_text(json.dumps(data))
+    with pytest.raises(runs.RunError, match="total_steps must be an integer, got 2500.5"):
+        runs.read_config(run)
+
+
+def test_a_resume_on_another_device_type_reseeds_the_sampler_after_restoring_the_count():
+    import torch
+
+    from escp.sac import Learner
+
+    config = tiny()
+    learner = Learner(config, 2, 2, escp.envs.make("gridworld").contexts, torch.device("cpu"))
+    state = learner.state_dict()
+    state["updates"] = 1234
+    state["generator"] = torch.zeros(5, dtype=torch.uint8)  # another device's state layout
+    learner.load_state_dict(state)
+    expected = torch.Generator().manual_seed(config.seed + 1234)
+    assert torch.equal(learner.generator.get_state(), expected.get_state())
