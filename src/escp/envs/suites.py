@@ -155,6 +155,21 @@ def _model_compile_warnings():
         mujoco.set_mju_user_warning(previous)
 
 
+def _grid(name: str, winds: str, description: str) -> Suite:
+    """A grid-world suite with the paper's 16 tasks per split, |w| <= 2 and OOD |w| = 3."""
+    return Suite(
+        name,
+        GRIDWORLD_ID,
+        (winds,),
+        num_train=16,
+        num_test=16,
+        num_ood=16,
+        train_limit=2,
+        ood_limit=3,
+        description=description,
+    )
+
+
 def _mujoco(name: str, env_id: str, params: tuple[str, ...], what: str) -> Suite:
     return Suite(name, env_id, params, description=f"{env_id} with {what} varying")
 
@@ -162,27 +177,11 @@ def _mujoco(name: str, env_id: str, params: tuple[str, ...], what: str) -> Suite
 SUITES: dict[str, Suite] = {
     s.name: s
     for s in (
-        Suite(
-            "gridworld",
-            GRIDWORLD_ID,
-            ("wind",),
-            num_train=16,
-            num_test=16,
-            num_ood=16,
-            train_limit=2,
-            ood_limit=3,
-            description="11x11 grid world with a wind in {-2..2}^2",
-        ),
-        Suite(
+        _grid("gridworld", "wind", "11x11 grid world with a wind in {-2..2}^2"),
+        _grid(
             "gridworld-diagonal",
-            GRIDWORLD_ID,
-            ("wind_diagonal",),
-            num_train=16,
-            num_test=16,
-            num_ood=16,
-            train_limit=2,
-            ood_limit=3,
-            description="the authors' grid world: winds (w, w), w in -2..2, all in training",
+            "wind_diagonal",
+            "the authors' grid world: winds (w, w), w in -2..2, all in training",
         ),
         _mujoco("halfcheetah-gravity", "HalfCheetah-v5", ("gravity",), "gravity"),
         _mujoco("hopper-gravity", "Hopper-v5", ("gravity",), "gravity"),
