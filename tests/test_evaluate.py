@@ -172,3 +172,28 @@ def test_grid_evaluation_reports_every_group_and_the_recovery(trained_run):
     counts = [g["steps"] for g in (changing["seen"], changing["unseen"]) if g is not None]
     assert sum(counts) == changing["all"]["steps"]
     assert "recovery" in format_table(results)
+
+
+def test_a_segment_ends_at_the_next_change_of_any_group():
+    diff = np.arange(8, dtype=float)[None]
+    changed = np.zeros((1, 8), dtype=bool)
+    changed[0, [2, 5]] = True
+    starts = np.zeros_like(changed)
+    starts[0, 2] = True  # only the first change is in the group; the second still ends it
+    curve = adaptation_curve(diff, changed, length=5, starts_ET=starts)
+    np.testing.assert_array_equal(curve[:3], [2, 3, 4])
+    assert np.isnan(curve[3:]).all()
+
+
+def test_in_the_diagonal_world_a_change_is_a_change_of_wind():
+    env = escp.envs.make("gridworld-diagonal", "ood", changing=True, period=5, seed=0)
+    _, info = env.reset(seed=0)
+    previous, changes = info["context"], 0
+    for _ in range(200):
+        _, _, _, truncated, info = env.step(env.action_space.sample())
+        assert info["changed"] == (not np.array_equal(info["context"], previous))
+        changes += info["changed"]
+        previous = info["context"]
+        if truncated:
+            break
+    assert changes > 0  # 16 ids over two winds: the others switch ids, not winds

@@ -202,3 +202,27 @@ def test_evaluation_survives_episodes_shorter_than_the_history():
         "latent_between": 0.0,
         "latent_within": 0.0,
     }
+
+
+def test_help_settings_lists_the_flags_the_parser_takes(tmp_path, capsys):
+    assert (
+        main(["train", "--suite", "gridworld", "--out", str(tmp_path / "x"), "--help-settings"])
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "--sac.autotune-alpha" in out and "--sac.no-autotune-alpha" not in out
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_non_finite_action_while_collecting_ends_in_the_diverged_error(tmp_path, monkeypatch):
+    from escp.agent import Agent
+
+    real_act = Agent.act
+
+    def poisoned(self, obs, deterministic=True, context=None):
+        return real_act(self, obs, deterministic, context) * float("nan")
+
+    monkeypatch.setattr(Agent, "act", poisoned)
+    with pytest.raises(TrainingDiverged, match="non-finite action"):
+        escp.train(tiny(), tmp_path / "run", progress=False)
+    assert json.loads((tmp_path / "run" / "status.json").read_text())["state"] == "failed"

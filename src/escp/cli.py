@@ -106,7 +106,7 @@ def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = Non
     """
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
-    from escp.runs import load_with_step, read_config, write_json
+    from escp.runs import load_with_step, read_config, write_eval
 
     if period is not None:
         check_period(period)
@@ -117,7 +117,7 @@ def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = Non
     results = evaluate(agent, config.suite, config.seed, envs, period)
     path = Path(run_dir) / "eval.json"
     # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read.
-    write_json(path, {"step": step, "period": period, "envs": envs, "results": results})
+    write_eval(run_dir, step, results, period=period, envs=envs)
     print(format_table(results))
     print(f"written: {path}")
 
@@ -194,12 +194,12 @@ def _apply_flags(base, rest: list[str]):
     changes: dict[str, object] = {}
     i = 0
     while i < len(rest):
-        flag, i = rest[i].replace("_", "-"), i + 1
+        flag, i = rest[i], i + 1
+        values: list[str] = []
         if "=" in flag:
             flag, first = flag.split("=", 1)
             values = [first]
-        else:
-            values = []
+        flag = flag.replace("_", "-")
         if flag not in known:
             raise ConfigError(
                 f"unknown setting {rest[i - 1]!r}; `escp train --suite SUITE --out DIR "
@@ -233,7 +233,13 @@ def _parse_train(argv: list[str]):
         return None
     base, run_dir = _train_base(known)
     if known.help_settings:
-        tyro.cli(Config, default=base, prog="escp train", args=["--help"])
+        tyro.cli(
+            Config,
+            default=base,
+            prog="escp train",
+            args=["--help"],
+            config=(tyro.conf.FlagConversionOff,),  # --x True|False, as the parser takes them
+        )
         return None
     return _apply_flags(base, rest), run_dir, known.resume is not None
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from escp.agent import Agent
 from escp.envs.nonstationary import NonstationaryEnv
+from escp.errors import TrainingDiverged
 from escp.replay import ReplayBuffer
 
 
@@ -53,6 +54,11 @@ class Collector:
         else:  # the task is fixed within a training episode: its context is the env's
             context = self.env.contexts[self.task_id]
             action = self.agent.act(self.obs, deterministic=False, context=context)
+        if not np.isfinite(action).all():  # weights gone non-finite after a finite loss
+            raise TrainingDiverged(
+                f"the policy produced a non-finite action {action.tolist()}; the run stops and "
+                f"its last checkpoint is kept"
+            )
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         if info.get("sim_unstable"):
             self.dropped += 1

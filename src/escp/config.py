@@ -327,9 +327,10 @@ def from_dict(data: dict[str, Any]) -> Config:
                     )
                 section = dict(section)
                 _check_names(cls[f.name], section, f.name + ".")
-                for tuple_field in ("actor_hidden", "critic_hidden", "dynamics_hidden"):
-                    if isinstance(section.get(tuple_field), list):
-                        section[tuple_field] = tuple(section[tuple_field])
+                for width_field in fields(cls[f.name]):  # JSON has lists, the config tuples
+                    value = section.get(width_field.name)
+                    if width_field.type == "tuple[int, ...]" and isinstance(value, list):
+                        section[width_field.name] = tuple(value)
                 sections[f.name] = cls[f.name](**section)
         top = {k: v for k, v in data.items() if k not in sections}
         _check_names(Config, top, "")

@@ -45,6 +45,7 @@ class ContextModel(ABC):
     policy_dim: int  # width of the policy's context
     critic_dim: int  # width of the critic's context
     reads_history: bool  # whether acting needs the window of the last H transitions
+    latent_noise: bool = False  # whether a stochastic agent perturbs the context (a latent)
 
     @abstractmethod
     def for_acting(
@@ -131,6 +132,7 @@ class EncoderContext(ContextModel):
     objective (Eq. 6) or, with none, by whatever loss reaches z."""
 
     reads_history = True
+    latent_noise = True
 
     def __init__(
         self, config: Config, obs_dim: int, act_dim: int, num_tasks: int, device: torch.device

@@ -9,6 +9,11 @@ class ConfigError(ValueError):
     """A setting, name or value that escp does not accept; the message says what is accepted."""
 
 
+class TrainingDiverged(RuntimeError):
+    """A loss, a latent or an action became NaN or inf; the run stops and keeps its last good
+    checkpoint."""
+
+
 def check_choice(kind: str, value: object, choices: Iterable[object]) -> None:
     """Raise ConfigError unless `value` is one of `choices`, listing them."""
     choices = list(choices)

@@ -122,13 +122,17 @@ def seen_mask(contexts_ETC: np.ndarray, train_contexts_MC: np.ndarray | None) ->
     return close.all(-1).any(-1)
 
 
-def adaptation_curve(diff_ET: np.ndarray, changed_ET: np.ndarray, length: int) -> np.ndarray:
-    """The mean action difference at offsets 0..length-1 after each change, aligned on the
-    change (offset 0 is the step the new task first governs) and averaged over envs and
-    changes; each change's segment ends at the next change or the episode's end."""
+def adaptation_curve(
+    diff_ET: np.ndarray, changed_ET: np.ndarray, length: int, starts_ET: np.ndarray | None = None
+) -> np.ndarray:
+    """The mean action difference at offsets 0..length-1 after each change in `starts_ET`
+    (default: every change), aligned on the change (offset 0 is the step the new task first
+    governs) and averaged over envs and changes; each change's segment ends at the next change
+    of `changed_ET` or the episode's end."""
     total, count = np.zeros(length), np.zeros(length)
     horizon = diff_ET.shape[1]
-    for env, start in zip(*np.nonzero(changed_ET), strict=True):
+    starts_ET = changed_ET if starts_ET is None else starts_ET
+    for env, start in zip(*np.nonzero(starts_ET), strict=True):
         later = np.flatnonzero(changed_ET[env, start + 1 :])
         end = min(start + 1 + later[0] if len(later) else horizon, start + length)
         segment = diff_ET[env, start:end]
@@ -179,7 +183,7 @@ def action_diff_summary(
     }
     group_changes = changed & group_ET
     if group_changes.any():
-        curve = adaptation_curve(diff, group_changes, period)
+        curve = adaptation_curve(diff, changed, period, starts_ET=group_changes)
         out["after_change"] = _masked_mean(diff, steps & after)
         out["at_10"] = _number(curve[ADAPT_WINDOW]) if len(curve) > ADAPT_WINDOW else None
         out["recovery_steps"] = recovery_steps(curve)

@@ -58,7 +58,7 @@ def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
     run_dir = Path(run_dir)
     if resume:
         stored = read_config(run_dir)
-        changes = [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
+        changes = _unresumable_changes(stored, config)
         if changes:
             raise RunError(
                 "--resume with a configuration that differs from the run's:\n  "
@@ -104,6 +104,12 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write_text(Path(path), json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
 
 
+def write_eval(run_dir: Path, step: int, results: dict, **about: Any) -> None:
+    """eval.json: the training step of the evaluated checkpoint, what describes the evaluation
+    (wall time, period, ...) and the results, written whole."""
+    write_json(Path(run_dir) / "eval.json", {"step": step, **about, "results": results})
+
+
 def write_status(run_dir: Path, state: str, step: int, **extra: Any) -> None:
     data = {"state": state, "step": step, "time": time.time(), **extra}
     write_json(Path(run_dir) / "status.json", data)
@@ -120,6 +126,11 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
 RESUMABLE_CHANGES = ("total_steps:", "device:")  # what --resume may change
 
 
+def _unresumable_changes(stored: Config, config: Config) -> list[str]:
+    """The differences 'name: a -> b' that --resume does not allow."""
+    return [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
+
+
 def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config) -> None:
     """Refuse a checkpoint written by a run of another configuration (a file copied from
     another run folder). Checkpoints from before this check carry no configuration."""
@@ -129,7 +140,7 @@ def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config
         stored = from_dict(state["config"])
     except ConfigError as error:
         raise RunError(f"{run_dir}/checkpoint.pt has a damaged configuration: {error}") from error
-    changes = [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
+    changes = _unresumable_changes(stored, config)
     if changes:
         raise RunError(
             f"{run_dir}/checkpoint.pt belongs to another run: its configuration differs from "

@@ -20,12 +20,9 @@ import torch
 from escp.agent import Agent
 from escp.algos import ALGOS
 from escp.config import Config
+from escp.errors import TrainingDiverged
 from escp.nets import Actor, TwinQ
 from escp.replay import Batch
-
-
-class TrainingDiverged(RuntimeError):
-    """A loss became NaN or inf; the run stops and keeps its last good checkpoint."""
 
 
 @dataclass(frozen=True)
@@ -114,7 +111,8 @@ class Learner:
 
     def agent(self, obs_dim: int, action_low, action_high, *, stochastic: bool) -> Agent:
         """An Agent acting with these networks (latent noise only when stochastic)."""
-        std = self.config.encoder.latent_std if stochastic else 0.0
+        noisy = stochastic and self.context.latent_noise
+        std = self.config.encoder.latent_std if noisy else 0.0
         return Agent(
             self.context,
             self.actor,

@@ -194,13 +194,13 @@ def train(
     finally:
         logger.close()
     elapsed = time.time() - started
-    summary = {
-        "step": trainer.step,
-        "wall_seconds": round(elapsed, 1),
-        "updates": trainer.learner.updates,
-        "results": results,
-    }
-    runs.write_json(run_dir / "eval.json", summary)
+    runs.write_eval(
+        run_dir,
+        trainer.step,
+        results,
+        wall_seconds=round(elapsed, 1),
+        updates=trainer.learner.updates,
+    )
     logger = runs.MetricsLogger(run_dir, tensorboard=False)
     logger.log(trainer.step, _eval_scalars(results))
     logger.close()

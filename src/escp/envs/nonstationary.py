@@ -149,7 +149,9 @@ class NonstationaryEnv(gym.Wrapper):
             task_id, self._next_change = self.schedule.switch(
                 self._step, self.task_id, self._rng, self.num_tasks
             )
-            changed = task_id != self.task_id
+            # a change is one of the dynamics: ids that share a context (the diagonal world's
+            # winds) switch without one
+            changed = not np.array_equal(self.contexts[task_id], self.contexts[self.task_id])
             self._set_task(task_id)
         self._step += 1
         obs, reward, terminated, truncated, info = self.env.step(action)
