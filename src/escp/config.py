@@ -93,8 +93,8 @@ class ObjectiveConfig:
     min_transitions: int = 100_000
     """authors variant: no encoder loss until the replay holds this many transitions"""
     dynamics_weight: float = 0.0
-    """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model trained
-    through z, which orders the latent by the dynamics (objectives/dynamics.py)"""
+    """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model affine in z
+    trained through z, which orders the latent by the dynamics (objectives/dynamics.py)"""
     dynamics_hidden: tuple[int, ...] = (128, 64)
     """hidden widths of the dynamics model f"""
 

@@ -1,9 +1,13 @@
-"""A dynamics term for the encoder: z must let a model f(s, a, z) predict the next state.
+"""A dynamics term for the encoder: z must let a model predict the next state, linearly in z.
 
 ESCP's loss separates the training tasks but gives their latents no order, so an unseen task can
-land near an unrelated code. Predicting s' - s from (s, a, z) through z ties the latent to what
-the task does to the dynamics (the idea of DM / CaDM baselines), so tasks with similar dynamics
-get similar latents. z at s_t reads transitions before t only: a prediction, never a copy.
+land near an unrelated code. Predicting s' - s through z ties the latent to what the task does
+to the dynamics (the idea of DM / CaDM baselines). The model is affine in z for each (s, a),
+f(s, a, z) = h(s, a) + M(s, a) z: an MLP that took z as one more input could decode any
+injective code, ordered or not (measured: it left the grid world's codes scrambled), while an
+affine map makes z a linear coordinate of the dynamics wherever the task acts linearly (a wind
+adds to the move; gravity adds to the acceleration). z at s_t reads transitions before t only: a
+prediction, never a copy.
 """
 
 from __future__ import annotations
@@ -15,14 +19,18 @@ from escp.nets import mlp
 
 
 class DynamicsModel(nn.Module):
-    """f(s, a, z) -> predicted s' - s."""
+    """f(s, a, z) = h(s, a) + M(s, a) z -> predicted s' - s; M is [obs, Z] per (s, a)."""
 
     def __init__(self, obs_dim: int, act_dim: int, latent_dim: int, hidden: tuple[int, ...]):
         super().__init__()
-        self.net = mlp(obs_dim + act_dim + latent_dim, hidden, obs_dim)
+        self.obs_dim, self.latent_dim = obs_dim, latent_dim
+        self.net = mlp(obs_dim + act_dim, hidden, obs_dim * (1 + latent_dim))
 
     def forward(self, obs, action, z) -> torch.Tensor:
-        return self.net(torch.cat([obs, action, z], dim=-1))
+        out = self.net(torch.cat([obs, action], dim=-1))
+        base, slope = out[:, : self.obs_dim], out[:, self.obs_dim :]
+        slope_BOZ = slope.reshape(-1, self.obs_dim, self.latent_dim)
+        return base + (slope_BOZ @ z.unsqueeze(-1)).squeeze(-1)
 
 
 def dynamics_loss(
