@@ -226,3 +226,13 @@ def test_a_non_finite_action_while_collecting_ends_in_the_diverged_error(tmp_pat
     with pytest.raises(TrainingDiverged, match="non-finite action"):
         escp.train(tiny(), tmp_path / "run", progress=False)
     assert json.loads((tmp_path / "run" / "status.json").read_text())["state"] == "failed"
+
+
+def test_train_tasks_sets_the_number_of_training_tasks_and_is_checked_before_writing(tmp_path):
+    from escp.train import Trainer
+
+    trainer = Trainer(tiny(train_tasks=25), tmp_path / "all", progress=False)
+    assert trainer.env.num_tasks == 25 and trainer.learner.context.zbar.shape == (25, 2)
+    with pytest.raises(escp.ConfigError, match="only 25 distinct winds, 26 requested"):
+        escp.train(tiny(train_tasks=26), tmp_path / "too-many", progress=False)
+    assert not (tmp_path / "too-many").exists()
