@@ -321,3 +321,21 @@ def test_a_resume_on_another_device_type_reseeds_the_sampler_after_restoring_the
     learner.load_state_dict(state)
     expected = torch.Generator().manual_seed(config.seed + 1234)
     assert torch.equal(learner.generator.get_state(), expected.get_state())
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ('{"sac": 5}', "section 'sac' must be a JSON object"),
+        ("[1, 2]", "must be a JSON object, got list"),
+        ('"gridworld"', "must be a JSON object, got str"),
+    ],
+)
+def test_a_config_json_of_the_wrong_shape_names_the_problem(tmp_path, capsys, text, problem):
+    run = tmp_path / "run"
+    runs.write_config(run, tiny())
+    (run / "config.json").write_text(text)
+    assert main(["train", "--resume", str(run)]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err)
+    assert problem in err
