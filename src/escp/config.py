@@ -244,14 +244,18 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
     if get_suite(suite).is_gridworld:
         # Measured (DESIGN.md): with an auto-tuned temperature the grid world does not learn in
         # 40k steps; a small fixed one and a short horizon reach near-optimal moves. H = 8
-        # adapted faster than 16 (docs/escp.md; the paper gives no grid-world H). The authors'
-        # 1e5-transition gate would exceed the whole budget, so it starts with the updates.
+        # adapted faster than 16 (docs/escp.md; the paper gives no grid-world H). lambda = 0.1
+        # lowered the settled error on seen winds from 0.185 to 0.117 and on unseen ones from
+        # 0.403 to 0.301 (3 seeds each, docs/escp.md): the variance term holds z near the
+        # lagging z_bar and so resists what the log-det asks.
+        # The authors' 1e5-transition gate would exceed the whole budget, so it starts with the
+        # updates.
         base = Config(
             suite=suite,
             total_steps=25_000,
             encoder=EncoderConfig(history=8),
             sac=SACConfig(gamma=0.5, init_alpha=0.01, autotune_alpha=False),
-            objective=ObjectiveConfig(min_transitions=1_000),
+            objective=ObjectiveConfig(variance_weight=0.1, min_transitions=1_000),
             replay_capacity=300_000,
         )
     else:
