@@ -244,10 +244,12 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
     if get_suite(suite).is_gridworld:
         # Measured (DESIGN.md): with an auto-tuned temperature the grid world does not learn in
         # 40k steps; a small fixed one and a short horizon reach near-optimal moves. H = 8
-        # adapted faster than 16 (docs/escp.md; the paper gives no grid-world H). lambda = 0.1
-        # lowered the settled error on seen winds from 0.185 to 0.117 and on unseen ones from
-        # 0.403 to 0.301 (3 seeds each, docs/escp.md): the variance term holds z near the
-        # lagging z_bar and so resists what the log-det asks.
+        # adapted faster than 16 (docs/escp.md; the paper gives no grid-world H). On `gridworld`
+        # lambda = 0.1 lowered the settled error on seen winds from 0.185 to 0.117 and on unseen
+        # ones from 0.403 to 0.301 (3 seeds each, docs/escp.md): the variance term holds z near
+        # the lagging z_bar and so resists what the log-det asks. In the diagonal world, where
+        # task ids share a wind, it did worse (0.071 -> 0.157): there the variance term is what
+        # keeps the ids of one wind together, so it keeps lambda = 1.
         # The authors' 1e5-transition gate would exceed the whole budget, so it starts with the
         # updates.
         base = Config(
@@ -255,7 +257,9 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
             total_steps=25_000,
             encoder=EncoderConfig(history=8),
             sac=SACConfig(gamma=0.5, init_alpha=0.01, autotune_alpha=False),
-            objective=ObjectiveConfig(variance_weight=0.1, min_transitions=1_000),
+            objective=ObjectiveConfig(
+                variance_weight=0.1 if suite == "gridworld" else 1.0, min_transitions=1_000
+            ),
             replay_capacity=300_000,
         )
     else:
