@@ -26,7 +26,8 @@ def test_escp_learns_the_grid_world_and_separates_the_winds(tmp_path):
 
 
 def test_the_sac_core_uses_the_context_it_is_given_and_cannot_do_without_it(tmp_path):
-    # Measured (seed 0, 3000 steps, batch 128): oracle 0.07, sac 0.56.
+    # Measured (seeds 0, 1, 2; 3000 steps, batch 128, one thread each): oracle 0.067, 0.140,
+    # 0.048; sac 0.530, 0.548, 0.598.
     oracle = _train(tmp_path, "oracle", 3_000, **{"sac.batch_size": 128})
     blind = _train(tmp_path, "sac", 3_000, **{"sac.batch_size": 128})
     oracle_error = oracle["changing"]["action_diff"]["seen"]["settled"]

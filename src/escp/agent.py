@@ -59,6 +59,8 @@ class Agent:
         obs_t = torch.tensor(np.asarray(obs), dtype=torch.float32, device=self.device).reshape(
             -1, self.obs_dim
         )
+        if not self.context_model.reads_history:  # sac, oracle: no window to keep
+            return obs_t
         if self.windows_ETD is None or len(self.windows_ETD) != len(obs_t):
             self.windows_ETD = torch.zeros(
                 len(obs_t), self.history, self.features, device=self.device
@@ -83,12 +85,7 @@ class Agent:
         `context` ([C] or [E, C]): the true context, for the oracle."""
         single = np.ndim(obs) == 1
         obs_t = self._observe(obs)
-        true_context = None
-        if context is not None:
-            true_context = torch.tensor(
-                np.asarray(context), dtype=torch.float32, device=self.device
-            ).reshape(len(obs_t), -1)
-        z = self.context_model.for_acting(obs_t, self.windows_ETD, true_context)
+        z = self.context_model.for_acting(obs_t, self.windows_ETD, context)
         self.latent = z.cpu().numpy()
         if deterministic:
             action = self.actor.mode(obs_t, z)

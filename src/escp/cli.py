@@ -158,9 +158,10 @@ def _settings(base) -> dict[str, tuple[str, object]]:
     return {"--" + name.replace("_", "-"): (name, value) for name, value in flat.items()}
 
 
-def _convert(flag: str, kind: object, values: list[str]) -> object:
-    """One flag's value(s) as the type of the setting, or ConfigError naming what is accepted."""
-    if isinstance(kind, (list, tuple)):
+def _convert(flag: str, kind: str, values: list[str]) -> object:
+    """One flag's value(s) as the setting's declared type, or ConfigError naming what is
+    accepted (ranges are the config's own checks)."""
+    if kind == "tuple[int, ...]":
         try:
             return tuple(int(v) for v in values)
         except ValueError:
@@ -168,16 +169,16 @@ def _convert(flag: str, kind: object, values: list[str]) -> object:
     if len(values) != 1:
         raise ConfigError(f"{flag} takes one value, got {len(values)}: {values}")
     value = values[0]
-    if isinstance(kind, bool):
+    if kind == "bool":
         if value.lower() not in ("true", "false"):
             raise ConfigError(f"{flag} takes True or False, got {value!r}")
         return value.lower() == "true"
-    if isinstance(kind, int):
+    if kind == "int":
         try:
             return int(value)
         except ValueError:
             raise ConfigError(f"{flag} takes an integer, got {value!r}") from None
-    if isinstance(kind, float):
+    if kind == "float":
         try:
             return float(value)
         except ValueError:
@@ -188,9 +189,9 @@ def _convert(flag: str, kind: object, values: list[str]) -> object:
 def _apply_flags(base, rest: list[str]):
     """The configuration `base` with the `--setting value ...` flags applied; every problem
     (unknown flag, missing or ill-typed value, a value out of range) is one ConfigError."""
-    from escp.config import replace
+    from escp.config import replace, setting_types
 
-    known = _settings(base)
+    known, types = _settings(base), setting_types()
     changes: dict[str, object] = {}
     i = 0
     while i < len(rest):
@@ -210,8 +211,8 @@ def _apply_flags(base, rest: list[str]):
             i += 1
         if not values:
             raise ConfigError(f"{flag} needs a value")
-        name, current = known[flag]
-        changes[name] = _convert(flag, current, values)
+        name = known[flag][0]
+        changes[name] = _convert(flag, types[name], values)
     return replace(base, **changes) if changes else base
 
 

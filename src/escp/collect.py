@@ -54,12 +54,15 @@ class Collector:
         else:  # the task is fixed within a training episode: its context is the env's
             context = self.env.contexts[self.task_id]
             action = self.agent.act(self.obs, deterministic=False, context=context)
-        if not np.isfinite(action).all():  # weights gone non-finite after a finite loss
+        try:
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
+        except ValueError:  # the wrapper refuses non-finite actions: weights gone non-finite
+            if np.isfinite(action).all():
+                raise
             raise TrainingDiverged(
                 f"the policy produced a non-finite action {action.tolist()}; the run stops and "
                 f"its last checkpoint is kept"
-            )
-        next_obs, reward, terminated, truncated, info = self.env.step(action)
+            ) from None
         if info.get("sim_unstable"):
             self.dropped += 1
         else:

@@ -163,6 +163,17 @@ _TYPE_CHECKS = {
 }
 
 
+def setting_types(section: object = Config, prefix: str = "") -> dict[str, str]:
+    """Every setting's dotted name -> its declared type ("int", "float", "tuple[int, ...]")."""
+    types: dict[str, str] = {}
+    for f in fields(section):
+        if f.type in _TYPE_CHECKS:
+            types[prefix + f.name] = f.type
+        else:  # a section: its dataclass is the field's default factory
+            types.update(setting_types(f.default_factory, f"{prefix}{f.name}."))
+    return types
+
+
 def _check_types(section: object, prefix: str = "") -> None:
     """Raise ConfigError for the first field whose value has the wrong type (2500.5 steps)."""
     for f in fields(section):

@@ -17,6 +17,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from escp.config import Config
@@ -52,9 +53,10 @@ class ContextModel(ABC):
         self,
         obs_EO: torch.Tensor,
         windows_ETD: torch.Tensor | None,
-        true_context_EC: torch.Tensor | None,
+        true_context: np.ndarray | None,
     ) -> torch.Tensor:
-        """The policy's context [E, C] while acting, before any latent noise."""
+        """The policy's context [E, C] while acting, before any latent noise; `true_context`
+        ([C] or [E, C], the env's info["context"]) is read only by the oracle."""
 
     @abstractmethod
     def for_batch(self, batch: Batch, replay_size: int) -> BatchContext:
@@ -77,10 +79,6 @@ class ContextModel(ABC):
         pass
 
 
-def _zero(device: torch.device) -> torch.Tensor:
-    return torch.zeros((), device=device)
-
-
 class NoContext(ContextModel):
     """Plain SAC: the policy and the critic see the state alone (a zero-width context)."""
 
@@ -88,14 +86,13 @@ class NoContext(ContextModel):
     reads_history = False
 
     def __init__(self, device: torch.device):
-        self.device = device
+        self.zero = torch.zeros((), device=device)  # the losses and statistics it has not
 
-    def for_acting(self, obs_EO, windows_ETD, true_context_EC):
+    def for_acting(self, obs_EO, windows_ETD, true_context):
         return obs_EO[:, :0]
 
     def for_batch(self, batch, replay_size):
-        empty = batch.obs[:, :0]
-        zero = _zero(self.device)
+        empty, zero = batch.obs[:, :0], self.zero
         return BatchContext(empty, empty, empty, zero, zero, zero, zero)
 
 
@@ -112,17 +109,18 @@ class TrueContext(ContextModel):
     def __init__(self, task_contexts_MC: torch.Tensor):
         self.table = task_contexts_MC
         self.policy_dim = self.critic_dim = task_contexts_MC.shape[1]
+        self.zero = torch.zeros((), device=task_contexts_MC.device)
 
-    def for_acting(self, obs_EO, windows_ETD, true_context_EC):
-        if true_context_EC is None:
+    def for_acting(self, obs_EO, windows_ETD, true_context):
+        if true_context is None:
             raise ValueError(
                 "the oracle acts on the true context: call act(obs, context=info['context'])"
             )
-        return true_context_EC
+        context = torch.tensor(np.asarray(true_context), dtype=torch.float32, device=obs_EO.device)
+        return context.reshape(len(obs_EO), -1)
 
     def for_batch(self, batch, replay_size):
-        context = self.table[batch.task_id]
-        zero = _zero(context.device)
+        context, zero = self.table[batch.task_id], self.zero
         return BatchContext(context, context, context, zero, zero, zero, zero)
 
 
@@ -156,8 +154,9 @@ class EncoderContext(ContextModel):
         self.zbar = torch.zeros(num_tasks, enc.latent_dim, device=device)
         self.seen = torch.zeros(num_tasks, dtype=torch.bool, device=device)
         self.objective = OBJECTIVES[config.objective.variant]
+        self.zero = torch.zeros((), device=device)  # the model error without a dynamics term
 
-    def for_acting(self, obs_EO, windows_ETD, true_context_EC):
+    def for_acting(self, obs_EO, windows_ETD, true_context):
         return self.encoder.last(windows_ETD)
 
     def _latents(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -181,7 +180,7 @@ class EncoderContext(ContextModel):
             enough_data=replay_size >= obj.min_transitions,
         )
         self.zbar, self.seen = stats.zbar, stats.seen
-        model_error = torch.zeros((), device=self.device)
+        model_error = self.zero
         if self.dynamics is not None:
             model_loss, model_error = dynamics_loss(
                 self.dynamics, batch.obs, batch.action, batch.next_obs, z

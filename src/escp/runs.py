@@ -26,6 +26,7 @@ from escp.config import Config, diff, dumps, from_dict
 from escp.errors import ConfigError
 
 CHECKPOINT_FORMAT = 1
+METRICS_HEADER = ["step", "time", "key", "value"]
 
 
 class RunError(ConfigError):
@@ -210,7 +211,7 @@ def load_with_step(run_dir: str | Path, device: str = "cpu"):
 
 def _row_step(row: list[str]) -> int | None:
     """The step of a metrics row, or None for a row that is not one (cut by a kill, edited)."""
-    if len(row) != 4:
+    if len(row) != len(METRICS_HEADER):
         return None
     try:
         return int(row[0])
@@ -224,7 +225,7 @@ def _truncate_csv(path: Path, last_step: int) -> None:
     with path.open(newline="", encoding="utf-8", errors="replace") as file:
         rows = list(csv.reader(file))
     body = [row for row in rows[1:] if (step := _row_step(row)) is not None and step <= last_step]
-    kept = [["step", "time", "key", "value"], *body]
+    kept = [METRICS_HEADER, *body]
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", newline="") as file:
         csv.writer(file).writerows(kept)
@@ -246,7 +247,7 @@ class MetricsLogger:
         self._file = path.open("a", newline="")
         self._csv = csv.writer(self._file)
         if new:
-            self._csv.writerow(["step", "time", "key", "value"])
+            self._csv.writerow(METRICS_HEADER)
         self._start = time.time()
         self._tb = None
         if tensorboard:
