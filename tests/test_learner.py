@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from escp.config import preset
-from escp.objectives import OBJECTIVES
+from escp.objectives import ESCP_LOSSES
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 
@@ -47,19 +47,20 @@ def _changed(before, module):
     return any(not torch.equal(a, b) for a, b in zip(before, module.parameters(), strict=True))
 
 
-def _without_encoder_loss(learner):
-    real = OBJECTIVES["paper"]
+def _without_encoder_loss(monkeypatch):
+    """ESCP's loss times zero (its statistics and z_bar as usual)."""
+    real = ESCP_LOSSES["paper"]
 
     def zero(*args, **kwargs):
         loss, stats = real(*args, **kwargs)
         return 0.0 * loss, stats
 
-    learner.context.objective = zero
+    monkeypatch.setitem(ESCP_LOSSES, "paper", zero)
 
 
-def test_only_the_encoder_loss_moves_the_encoder_when_the_policy_gradient_is_stopped():
+def test_only_the_encoder_loss_moves_the_encoder_when_the_policy_gradient_is_stopped(monkeypatch):
     learner, replay = _setup()
-    _without_encoder_loss(learner)
+    _without_encoder_loss(monkeypatch)
     encoder, actor, critic = (
         _params(m) for m in (learner.context.encoder, learner.actor, learner.critic)
     )
@@ -69,9 +70,9 @@ def test_only_the_encoder_loss_moves_the_encoder_when_the_policy_gradient_is_sto
     assert _changed(actor, learner.actor) and _changed(critic, learner.critic)
 
 
-def test_policy_gradient_reaches_the_encoder_when_allowed():
+def test_policy_gradient_reaches_the_encoder_when_allowed(monkeypatch):
     learner, replay = _setup(**{"sac.stop_policy_gradient": False})
-    _without_encoder_loss(learner)
+    _without_encoder_loss(monkeypatch)
     encoder = _params(learner.context.encoder)
     learner.update(replay.sample(32, learner.generator), len(replay))
     assert _changed(encoder, learner.context.encoder)
@@ -109,18 +110,18 @@ def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
     assert not next_shared.requires_grad
 
 
-def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder():
+def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder(monkeypatch):
     learner, replay = _setup(
         **{"objective.dynamics_weight": 1.0, "objective.dynamics_hidden": (8,)}
     )
-    _without_encoder_loss(learner)  # only the dynamics term is left to move the encoder
-    encoder, model = _params(learner.context.encoder), _params(learner.context.dynamics)
+    _without_encoder_loss(monkeypatch)  # only the dynamics term is left to move the encoder
+    encoder, model = _params(learner.context.encoder), _params(learner.context.objective.dynamics)
     stats = learner.update(replay.sample(32, learner.generator), len(replay))
     assert _changed(encoder, learner.context.encoder)
-    assert _changed(model, learner.context.dynamics)
-    assert float(stats.model_error) > 0
+    assert _changed(model, learner.context.objective.dynamics)
+    assert stats.as_floats()["model_error"] > 0
     plain, _ = _setup()
-    assert plain.context.dynamics is None  # opt-in
+    assert plain.context.objective.dynamics is None  # opt-in
 
 
 def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error():

@@ -8,9 +8,10 @@ import torch
 
 import escp
 from escp import runs
+from escp.algos import ALGOS
 from escp.cli import main
 from escp.config import preset
-from escp.objectives import OBJECTIVES
+from escp.objectives import ESCP_LOSSES
 from escp.sac import TrainingDiverged
 
 TINY = {
@@ -56,7 +57,7 @@ def test_a_run_writes_its_folder(tmp_path):
     assert "train/critic_loss" in (run / "metrics.csv").read_text()
 
 
-@pytest.mark.parametrize("algo", ["escp", "sac", "oracle"])
+@pytest.mark.parametrize("algo", list(ALGOS))
 def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
     escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "whole", progress=False)
     escp.train(tiny(total_steps=600, algo=algo), tmp_path / "split", progress=False)
@@ -64,11 +65,12 @@ def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
     whole = runs.load_checkpoint(tmp_path / "whole")
     split = runs.load_checkpoint(tmp_path / "split")
     assert split["step"] == whole["step"] == 1200
-    names = ("encoder", "actor", "critic") if algo == "escp" else ("actor", "critic")
-    for name in names:
+    has_encoder = algo not in ("sac", "oracle")
+    names = ("encoder", "objective", "actor", "critic") if has_encoder else ("actor", "critic")
+    for name in names:  # the objective's own state too (dm's model, curl's key encoder)
         for key, value in whole["learner"][name].items():
             torch.testing.assert_close(split["learner"][name][key], value, rtol=0, atol=0)
-    if algo == "escp":
+    if has_encoder:
         torch.testing.assert_close(split["learner"]["zbar"], whole["learner"]["zbar"])
     else:
         assert "encoder" not in whole["learner"]  # the bounds have no encoder to save
@@ -118,14 +120,14 @@ def test_corrupt_or_foreign_checkpoints_give_an_error(tmp_path):
 
 
 def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
-    real, calls = OBJECTIVES["paper"], {"n": 0}
+    real, calls = ESCP_LOSSES["paper"], {"n": 0}
 
     def poisoned(*args, **kwargs):
         loss, stats = real(*args, **kwargs)
         calls["n"] += 1
         return (loss * float("nan") if calls["n"] > 250 else loss), stats
 
-    monkeypatch.setitem(OBJECTIVES, "paper", poisoned)
+    monkeypatch.setitem(ESCP_LOSSES, "paper", poisoned)
     with pytest.raises(TrainingDiverged, match="non-finite"):
         escp.train(tiny(), tmp_path / "run", progress=False)
     status = json.loads((tmp_path / "run" / "status.json").read_text())

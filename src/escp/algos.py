@@ -1,20 +1,31 @@
 """Algorithms as registry entries over the one contextual-SAC core.
 
 An entry says what the policy and the critic are given as context and what trains it (a context
-model, escp.contexts); the SAC update is shared. Baselines add entries here; they never copy
-the training loop.
+model, escp.contexts, built from an encoder and an encoder objective, escp.objectives); the SAC
+update is shared. Baselines add entries here; they never copy the training loop. Each entry also
+names the settings it does not read, so that passing one is an error rather than a silent no-op.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 
-from escp.config import Config
+from escp.config import Config, EncoderConfig, ObjectiveConfig, SACConfig
 from escp.contexts import ContextModel, EncoderContext, NoContext, TrueContext
+from escp.errors import ConfigError
+from escp.nets import ContextEncoder, transition_features
+from escp.objectives import (
+    ContextRegression,
+    ContrastiveObjective,
+    DynamicsObjective,
+    EncoderObjective,
+    EscpObjective,
+    NoObjective,
+)
 
 # (config, obs_dim, act_dim, training tasks' contexts [M, C], device) -> the context model
 ContextFactory = Callable[[Config, int, int, np.ndarray, torch.device], ContextModel]
@@ -22,15 +33,112 @@ ContextFactory = Callable[[Config, int, int, np.ndarray, torch.device], ContextM
 
 @dataclass(frozen=True)
 class AlgoSpec:
-    """One algorithm: its context model and a line for listings."""
+    """One algorithm: its context model, a line for listings, the settings it does not read."""
 
     name: str
     context: ContextFactory
     description: str
+    ignores: tuple[str, ...] = ()
 
 
-def _encoder(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    return EncoderContext(config, obs_dim, act_dim, len(task_contexts), device)
+def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple[str, ...]:
+    return tuple(f"{prefix}.{f.name}" for f in fields(section) if f.name not in keep)
+
+
+NO_ENCODER = _section(EncoderConfig, "encoder") + _section(ObjectiveConfig, "objective")
+ESCP_LOSS = _section(ObjectiveConfig, "objective", keep=("ema", "contrastive_momentum"))
+CURL_ONLY = ("objective.contrastive_momentum",)
+SECTIONS = {"encoder": EncoderConfig, "objective": ObjectiveConfig, "sac": SACConfig}
+
+
+def _encoder(
+    config: Config, obs_dim: int, act_dim: int, latent_dim: int | None = None, bounded=True
+) -> ContextEncoder:
+    enc = config.encoder
+    return ContextEncoder(
+        transition_features(obs_dim, act_dim),
+        enc.pre_hidden,
+        enc.gru_hidden,
+        enc.latent_dim if latent_dim is None else latent_dim,
+        bounded,
+    )
+
+
+def _encoder_context(
+    config: Config,
+    encoder: ContextEncoder,
+    objective: EncoderObjective,
+    task_contexts: np.ndarray,
+    device: torch.device,
+    *,
+    actor_gradient: bool | None = None,
+    critic_reads_task_mean: bool,
+) -> EncoderContext:
+    if actor_gradient is None:  # the run's setting, for entries that let it choose
+        actor_gradient = not config.sac.stop_policy_gradient
+    return EncoderContext(
+        config,
+        encoder,
+        objective,
+        len(task_contexts),
+        device,
+        actor_gradient=actor_gradient,
+        critic_reads_task_mean=critic_reads_task_mean,
+    )
+
+
+def _escp(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    objective = EscpObjective(config.objective, obs_dim, act_dim, config.encoder.latent_dim)
+    encoder = _encoder(config, obs_dim, act_dim)
+    return _encoder_context(
+        config, encoder, objective, task_contexts, device, critic_reads_task_mean=True
+    )
+
+
+def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    encoder, objective = _encoder(config, obs_dim, act_dim), NoObjective(config.objective.ema)
+    return _encoder_context(
+        config,
+        encoder,
+        objective,
+        task_contexts,
+        device,
+        actor_gradient=True,
+        critic_reads_task_mean=True,
+    )
+
+
+def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    encoder = _encoder(config, obs_dim, act_dim)
+    objective = ContrastiveObjective(
+        encoder,
+        config.encoder.latent_dim,
+        config.objective.contrastive_momentum,
+        config.objective.ema,
+    )
+    return _encoder_context(
+        config, encoder, objective, task_contexts, device, critic_reads_task_mean=True
+    )
+
+
+def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    contexts = torch.tensor(np.array(task_contexts), dtype=torch.float32)
+    encoder = _encoder(config, obs_dim, act_dim, latent_dim=contexts.shape[1], bounded=False)
+    objective = ContextRegression(contexts, config.objective.ema)
+    return _encoder_context(
+        config, encoder, objective, task_contexts, device, critic_reads_task_mean=False
+    )
+
+
+def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    latent_dim = config.encoder.latent_dim
+    encoder = _encoder(config, obs_dim, act_dim)
+    objective = DynamicsObjective(
+        obs_dim, act_dim, latent_dim, config.objective.dynamics_hidden, config.objective.ema
+    )
+    return _encoder_context(
+        config, encoder, objective, task_contexts, device, critic_reads_task_mean=False
+    )
 
 
 def _true(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -46,14 +154,67 @@ ALGOS: dict[str, AlgoSpec] = {
     for spec in (
         AlgoSpec(
             "escp",
-            _encoder,
+            _escp,
             "ESCP: variance + log-det encoder loss; policy sees z, critic z_bar",
+            CURL_ONLY,
         ),
-        AlgoSpec("sac", _none, "SAC on the state alone: the lower bound"),
+        AlgoSpec(
+            "sac",
+            _none,
+            "SAC on the state alone: the lower bound",
+            (*NO_ENCODER, "sac.stop_policy_gradient"),
+        ),
         AlgoSpec(
             "oracle",
             _true,
             "SAC given the true context in place of z and z_bar: the upper bound",
+            (*NO_ENCODER, "sac.stop_policy_gradient"),
+        ),
+        AlgoSpec(
+            "osi",
+            _osi,
+            "OSI: the encoder regresses the true context; policy and critic see the prediction",
+            ("encoder.latent_dim", *_section(ObjectiveConfig, "objective")),
+        ),
+        AlgoSpec(
+            "dm",
+            _dm,
+            "DM: the encoder and a model f(s, a, z) predict s' - s; policy and critic see z",
+            _section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
+        ),
+        AlgoSpec(
+            "escp-no-ce",
+            _escp_no_ce,
+            "ESCP without its encoder loss: the policy gradient trains the encoder",
+            (*ESCP_LOSS, *CURL_ONLY, "sac.stop_policy_gradient"),
+        ),
+        AlgoSpec(
+            "escp-curl",
+            _escp_curl,
+            "ESCP with a contrastive encoder loss (same task = positive pair)",
+            ESCP_LOSS,
         ),
     )
 }
+
+
+def check_settings(algo: str, names: list[str]) -> None:
+    """ConfigError for the first setting in `names` (dotted) that `algo` does not read, listing
+    the ones of that section it does read."""
+    ignored = ALGOS[algo].ignores
+    for name in names:
+        if name in ignored:
+            section = name.split(".")[0]
+            read = [
+                "--" + n.replace("_", "-")
+                for n in (f"{section}.{f.name}" for f in fields(SECTIONS[section]))
+                if n not in ignored
+            ]
+            takes = (
+                f"of the {section} settings it takes {', '.join(read)}"
+                if read
+                else f"it takes no {section}.* settings"
+            )
+            raise ConfigError(
+                f"--{name.replace('_', '-')} is not a setting of --algo {algo}; {takes}"
+            )

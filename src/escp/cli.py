@@ -52,6 +52,15 @@ def envs() -> None:
     print(envs_table())
 
 
+def algos() -> None:
+    """List the algorithms."""
+    from escp.algos import ALGOS
+
+    width = max(len(name) for name in ALGOS)
+    for spec in ALGOS.values():
+        print(f"{spec.name:{width}s}  {spec.description}")
+
+
 def demo(
     suite: str = "halfcheetah-gravity",
     split: Annotated[str, tyro.conf.arg(help="train, test or ood")] = "test",
@@ -189,6 +198,7 @@ def _convert(flag: str, kind: str, values: list[str]) -> object:
 def _apply_flags(base, rest: list[str]):
     """The configuration `base` with the `--setting value ...` flags applied; every problem
     (unknown flag, missing or ill-typed value, a value out of range) is one ConfigError."""
+    from escp.algos import check_settings
     from escp.config import replace, setting_types
 
     known, types = _settings(base), setting_types()
@@ -213,7 +223,9 @@ def _apply_flags(base, rest: list[str]):
             raise ConfigError(f"{flag} needs a value")
         name = known[flag][0]
         changes[name] = _convert(flag, types[name], values)
-    return replace(base, **changes) if changes else base
+    config = replace(base, **changes) if changes else base
+    check_settings(config.algo, list(changes))
+    return config
 
 
 def _parse_train(argv: list[str]):
@@ -317,6 +329,7 @@ def _first_panel_line(text: str, prog: str) -> str:
 
 COMMANDS = {
     "envs": (_tyro_command(envs), "list the task suites"),
+    "algos": (_tyro_command(algos), "list the algorithms"),
     "demo": (_tyro_command(demo), "roll out a changing env with random actions"),
     "train": (train_command, "train an algorithm into a run folder"),
     "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),

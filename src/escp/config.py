@@ -72,7 +72,8 @@ class SACConfig:
 
 @dataclass(frozen=True)
 class ObjectiveConfig:
-    """The encoder loss (Eq. 6) and its `authors` variant."""
+    """The encoder objectives: ESCP's loss (Eq. 6) and its `authors` variant, and the settings of
+    the baselines' objectives (dm's model, escp-curl's momentum encoder)."""
 
     variant: str = "paper"
     """paper: lambda * variance - logdet RBF(z_bar); authors: the released code's loss"""
@@ -96,7 +97,9 @@ class ObjectiveConfig:
     """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model affine in z
     trained through z, which orders the latent by the dynamics (objectives/dynamics.py)"""
     dynamics_hidden: tuple[int, ...] = (128, 64)
-    """hidden widths of the dynamics model f"""
+    """hidden widths of the dynamics model f (ESCP's opt-in term and the dm baseline)"""
+    contrastive_momentum: float = 0.05
+    """escp-curl: step of the momentum key encoder toward the online one (CURL's 0.05)"""
 
 
 @dataclass(frozen=True)
@@ -127,6 +130,8 @@ class Config:
     eval_envs: int = 16
     """environments per setting in the evaluations during training (the final one uses all test
     tasks)"""
+    final_eval_envs: int = 0
+    """environments per setting in the final evaluation (0: every task of the split)"""
     checkpoint_every: int = 5_000
     """steps between checkpoints (each written at the next episode end)"""
     device: str = "auto"
@@ -204,6 +209,7 @@ def validate(config: Config) -> None:
         "eval_every",
         "checkpoint_every",
         "threads",
+        "final_eval_envs",
         "train_tasks",
         "seed",
     ):
@@ -229,6 +235,12 @@ def validate(config: Config) -> None:
         widths = getattr(sac, name)
         _check(len(widths) >= 1 and min(widths) >= 1, f"sac.{name}", "widths >= 1", widths)
     _check(0 <= obj.ema < 1, "objective.ema", "in [0, 1)", obj.ema)
+    _check(
+        0 < obj.contrastive_momentum <= 1,
+        "objective.contrastive_momentum",
+        "in (0, 1]",
+        obj.contrastive_momentum,
+    )
     positive = (
         "variance_weight",
         "rbf_alpha",

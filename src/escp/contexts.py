@@ -7,8 +7,8 @@ update (sac.py) is the same for all of them. Each model answers two questions:
 - learning: for a replay batch, the policy's context for s and s', the critic's context, and the
   loss that trains the context (zero when nothing does).
 
-Models: `EncoderContext` (ESCP: a history-truncated GRU, its encoder objective, and the
-moving-average latents z_bar for the critic), `TrueContext` (the oracle: `info["context"]` in
+Models: `EncoderContext` (a history-truncated GRU trained by an encoder objective: ESCP, OSI, DM,
+the ablations; the critic reads z_bar or z), `TrueContext` (the oracle: `info["context"]` in
 place of z and z_bar) and `NoContext` (plain SAC: the state alone).
 """
 
@@ -21,9 +21,8 @@ import numpy as np
 import torch
 
 from escp.config import Config
-from escp.nets import ContextEncoder, transition_features
-from escp.objectives import OBJECTIVES
-from escp.objectives.dynamics import DynamicsModel, dynamics_loss
+from escp.nets import ContextEncoder
+from escp.objectives import EncoderObjective
 from escp.replay import Batch
 
 
@@ -31,13 +30,11 @@ from escp.replay import Batch
 class BatchContext:
     """The contexts of one replay batch and the loss that trains them."""
 
-    policy: torch.Tensor  # [B, C] for s, with gradient where the context is learned
+    policy: torch.Tensor  # [B, C] for s; with gradient only where the actor's loss may train it
     next_policy: torch.Tensor  # [B, C] for s', no gradient
     critic: torch.Tensor  # [B, Cq] for both s and s' (the transition's task), no gradient
     loss: torch.Tensor  # scalar; backward() reaches the context's parameters
-    within: torch.Tensor  # encoder-loss statistics (0 where there is no encoder loss)
-    logdet: torch.Tensor
-    model_error: torch.Tensor  # the dynamics model's error (0 where there is none)
+    stats: dict[str, torch.Tensor]  # what its objective reports (logged as train/<name>)
 
 
 class ContextModel(ABC):
@@ -92,8 +89,8 @@ class NoContext(ContextModel):
         return obs_EO[:, :0]
 
     def for_batch(self, batch, replay_size):
-        empty, zero = batch.obs[:, :0], self.zero
-        return BatchContext(empty, empty, empty, zero, zero, zero, zero)
+        empty = batch.obs[:, :0]
+        return BatchContext(empty, empty, empty, self.zero, {})
 
 
 class TrueContext(ContextModel):
@@ -120,41 +117,42 @@ class TrueContext(ContextModel):
         return context.reshape(len(obs_EO), -1)
 
     def for_batch(self, batch, replay_size):
-        context, zero = self.table[batch.task_id], self.zero
-        return BatchContext(context, context, context, zero, zero, zero, zero)
+        context = self.table[batch.task_id]
+        return BatchContext(context, context, context, self.zero, {})
 
 
 class EncoderContext(ContextModel):
-    """ESCP: z from the GRU encoder over the last H transitions for the policy, the moving
-    average z_bar of the transition's training task for the critic, trained by an encoder
-    objective (Eq. 6) or, with none, by whatever loss reaches z."""
+    """A windowed encoder's latent z for the policy, trained by an encoder objective.
+
+    The entries differ in three choices (algos.py): the objective (ESCP's loss, OSI's regression,
+    DM's dynamics model, a contrastive loss, or none), whether the actor's loss reaches z, and
+    what the critic is given: the moving-average latent z_bar of the transition's training task
+    (ESCP, Eq. 5) or the sample's own z, detached.
+    """
 
     reads_history = True
     latent_noise = True
 
     def __init__(
-        self, config: Config, obs_dim: int, act_dim: int, num_tasks: int, device: torch.device
+        self,
+        config: Config,
+        encoder: ContextEncoder,
+        objective: EncoderObjective,
+        num_tasks: int,
+        device: torch.device,
+        *,
+        actor_gradient: bool,
+        critic_reads_task_mean: bool,
     ):
-        enc = config.encoder
         self.config, self.device = config, device
-        self.encoder = ContextEncoder(
-            transition_features(obs_dim, act_dim), enc.pre_hidden, enc.gru_hidden, enc.latent_dim
-        ).to(device)
-        obj = config.objective
-        self.dynamics = None
-        if obj.dynamics_weight > 0:
-            self.dynamics = DynamicsModel(obs_dim, act_dim, enc.latent_dim, obj.dynamics_hidden).to(
-                device
-            )
+        self.encoder, self.objective = encoder.to(device), objective.to(device)
+        self.actor_gradient, self.critic_reads_task_mean = actor_gradient, critic_reads_task_mean
         trained = [*self.encoder.parameters()]
-        if self.dynamics is not None:  # f learns with the encoder, from the same loss
-            trained += self.dynamics.parameters()
-        self.optimizer = torch.optim.Adam(trained, lr=enc.lr, fused=True)
-        self.policy_dim = self.critic_dim = enc.latent_dim
-        self.zbar = torch.zeros(num_tasks, enc.latent_dim, device=device)
+        trained += [p for p in self.objective.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(trained, lr=config.encoder.lr, fused=True)
+        self.policy_dim = self.critic_dim = encoder.latent_dim
+        self.zbar = torch.zeros(num_tasks, encoder.latent_dim, device=device)
         self.seen = torch.zeros(num_tasks, dtype=torch.bool, device=device)
-        self.objective = OBJECTIVES[config.objective.variant]
-        self.zero = torch.zeros((), device=device)  # the model error without a dynamics term
 
     def for_acting(self, obs_EO, windows_ETD, true_context):
         return self.encoder.last(windows_ETD)
@@ -169,32 +167,17 @@ class EncoderContext(ContextModel):
         return latents_BTZ[:, -2], latents_BTZ[:, -1].detach()
 
     def for_batch(self, batch, replay_size):
-        obj = self.config.objective
         z, next_z = self._latents(batch.windows_BTD)
-        loss, stats = self.objective(
-            z,
-            batch.task_id,
-            self.zbar,
-            self.seen,
-            obj,
-            enough_data=replay_size >= obj.min_transitions,
-        )
-        self.zbar, self.seen = stats.zbar, stats.seen
-        model_error = self.zero
-        if self.dynamics is not None:
-            model_loss, model_error = dynamics_loss(
-                self.dynamics, batch.obs, batch.action, batch.next_obs, z
-            )
-            loss = loss + obj.dynamics_weight * model_loss
+        out = self.objective(z, batch, self.zbar, self.seen, replay_size)
+        self.zbar, self.seen = out.zbar, out.seen
         noise = self.config.encoder.latent_std
+        policy = z + noise * torch.randn_like(z)
         return BatchContext(
-            policy=z + noise * torch.randn_like(z),
+            policy=policy if self.actor_gradient else policy.detach(),
             next_policy=next_z + noise * torch.randn_like(next_z),
-            critic=self.zbar[batch.task_id],
-            loss=loss,
-            within=stats.within,
-            logdet=stats.logdet,
-            model_error=model_error,
+            critic=self.zbar[batch.task_id] if self.critic_reads_task_mean else z.detach(),
+            loss=out.loss,
+            stats=out.stats,
         )
 
     def zero_grad(self) -> None:
@@ -202,25 +185,23 @@ class EncoderContext(ContextModel):
 
     def step(self) -> None:
         self.optimizer.step()
+        self.objective.after_step(self.encoder)
 
     def modules(self) -> list[torch.nn.Module]:
         return [self.encoder]
 
     def state_dict(self) -> dict:
-        state = {
+        return {
             "encoder": self.encoder.state_dict(),
             "encoder_opt": self.optimizer.state_dict(),
+            "objective": self.objective.state_dict(),
             "zbar": self.zbar,
             "seen": self.seen,
         }
-        if self.dynamics is not None:
-            state["dynamics"] = self.dynamics.state_dict()
-        return state
 
     def load_state_dict(self, state: dict) -> None:
         self.encoder.load_state_dict(state["encoder"])
-        if self.dynamics is not None:
-            self.dynamics.load_state_dict(state["dynamics"])
+        self.objective.load_state_dict(state["objective"])
         self.optimizer.load_state_dict(state["encoder_opt"])
         if state["zbar"].shape != self.zbar.shape:
             raise ValueError(

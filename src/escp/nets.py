@@ -31,10 +31,21 @@ def transition_features(obs_dim: int, act_dim: int) -> int:
 
 
 class ContextEncoder(nn.Module):
-    """z from transitions: Linear -> LeakyReLU -> GRU (zero initial state) -> Linear -> tanh."""
+    """z from transitions: Linear -> LeakyReLU -> GRU (zero initial state) -> Linear -> tanh.
 
-    def __init__(self, features: int, pre_hidden: int, gru_hidden: int, latent_dim: int):
+    `bounded=False` drops the tanh, for a latent that predicts a quantity (OSI's context, which
+    leaves [-1, 1] out of distribution)."""
+
+    def __init__(
+        self,
+        features: int,
+        pre_hidden: int,
+        gru_hidden: int,
+        latent_dim: int,
+        bounded: bool = True,
+    ):
         super().__init__()
+        self.latent_dim, self.bounded = latent_dim, bounded
         self.pre = nn.Sequential(nn.Linear(features, pre_hidden), nn.LeakyReLU())
         self.gru = nn.GRU(pre_hidden, gru_hidden, batch_first=True)
         self.head = nn.Linear(gru_hidden, latent_dim)
@@ -42,7 +53,8 @@ class ContextEncoder(nn.Module):
     def forward(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """Latents after each step of the windows: [B, T, Z] from [B, T, D]."""
         hidden_BTH, _ = self.gru(self.pre(windows_BTD))
-        return torch.tanh(self.head(hidden_BTH))
+        out = self.head(hidden_BTH)
+        return torch.tanh(out) if self.bounded else out
 
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent after the whole window: [B, Z]."""

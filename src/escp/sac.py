@@ -3,9 +3,10 @@
 Per update, in order: the algorithm's context model (escp.contexts) gives the contexts of the
 batch (for ESCP the encoder reads each window once, z for s and z' for s', and its objective
 updates the moving-average latents z_bar, Eq. 5, and gives its loss, Eq. 6); the critic learns
-Q(s, a, c) against the target networks (c = z_bar_i for ESCP); the actor learns pi(a | s, z) (z
-detached unless the algorithm lets policy gradients reach the encoder); the context steps on its
-own loss; the temperature follows the target entropy; the targets move by polyak averaging.
+Q(s, a, c) against the target networks (c = z_bar_i for ESCP); the actor learns pi(a | s, z) (the
+context model gives z detached unless its algorithm lets policy gradients reach the encoder); the
+context steps on its own loss; the temperature follows the target entropy; the targets move by
+polyak averaging.
 """
 
 from __future__ import annotations
@@ -35,12 +36,11 @@ class UpdateStats:
     alpha: torch.Tensor
     entropy: torch.Tensor
     q_mean: torch.Tensor
-    within: torch.Tensor
-    logdet: torch.Tensor
-    model_error: torch.Tensor
+    context: dict[str, torch.Tensor]  # what the context's objective reports (within, logdet, ...)
 
     def as_floats(self) -> dict[str, float]:
-        return {name: float(value) for name, value in self.__dict__.items()}
+        values = {name: float(v) for name, v in self.__dict__.items() if name != "context"}
+        return values | {name: float(v) for name, v in self.context.items()}
 
 
 def critic_loss(critic: TwinQ, batch: Batch, context, target_q: torch.Tensor):
@@ -139,9 +139,10 @@ class Learner:
         q_loss.backward()
         self.critic_opt.step()
 
-        z_policy = ctx.policy.detach() if sac.stop_policy_gradient else ctx.policy
         self.critic.requires_grad_(False)  # the actor's loss only moves the actor (and encoder)
-        pi_loss, logp = actor_loss(self.actor, self.critic, batch.obs, z_policy, ctx.critic, alpha)
+        pi_loss, logp = actor_loss(
+            self.actor, self.critic, batch.obs, ctx.policy, ctx.critic, alpha
+        )
         self.critic.requires_grad_(True)
         self.actor_opt.zero_grad(set_to_none=True)
         self.context.zero_grad()
@@ -171,9 +172,7 @@ class Learner:
             alpha,
             -logp.mean(),
             q_mean,
-            ctx.within,
-            ctx.logdet,
-            ctx.model_error,
+            ctx.stats,
         )
 
     def state_dict(self) -> dict:

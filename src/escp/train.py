@@ -150,7 +150,7 @@ class Trainer:
             bar.update(1)
         bar.close()
         self.save()
-        return self.evaluate(None)
+        return self.evaluate(cfg.final_eval_envs or None)
 
 
 def _eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:

@@ -1,7 +1,25 @@
-"""Encoder objectives, one file each; `OBJECTIVES` maps a registry name to its loss."""
+"""Encoder objectives, one file each: what trains a context encoder (objectives/base.py).
 
-from escp.objectives.escp import EncoderStats, escp_authors_loss, escp_paper_loss
+escp: ESCP's variance + log-det loss (Eq. 6) or the authors' variant, `ESCP_LOSSES`; osi: the
+true context regressed; dynamics: a model of s' - s through z (dm); curl: contrastive, same task
+= positive pair; none: no loss of its own (the RL losses train the encoder).
+"""
 
-OBJECTIVES = {"paper": escp_paper_loss, "authors": escp_authors_loss}
+from escp.objectives.base import EncoderObjective, ObjectiveOutput
+from escp.objectives.curl import ContrastiveObjective
+from escp.objectives.dynamics import DynamicsObjective
+from escp.objectives.escp import ESCP_LOSSES, EncoderStats, EscpObjective
+from escp.objectives.none import NoObjective
+from escp.objectives.osi import ContextRegression
 
-__all__ = ["OBJECTIVES", "EncoderStats", "escp_authors_loss", "escp_paper_loss"]
+__all__ = [
+    "ESCP_LOSSES",
+    "ContextRegression",
+    "ContrastiveObjective",
+    "DynamicsObjective",
+    "EncoderObjective",
+    "EncoderStats",
+    "EscpObjective",
+    "NoObjective",
+    "ObjectiveOutput",
+]

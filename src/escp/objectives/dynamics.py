@@ -1,13 +1,13 @@
-"""A dynamics term for the encoder: z must let a model predict the next state, linearly in z.
+"""Dynamics terms: z must let a model predict the next state.
 
-ESCP's loss separates the training tasks but gives their latents no order, so an unseen task can
-land near an unrelated code. Predicting s' - s through z ties the latent to what the task does
-to the dynamics (the idea of DM / CaDM baselines). The model is affine in z for each (s, a),
-f(s, a, z) = h(s, a) + M(s, a) z: an MLP that took z as one more input could decode any
-injective code, ordered or not (measured: it left the grid world's codes scrambled), while an
-affine map makes z a linear coordinate of the dynamics wherever the task acts linearly (a wind
-adds to the move; gravity adds to the acceleration). z at s_t reads transitions before t only: a
-prediction, never a copy.
+Two uses. The `dm` baseline (CaDM / EPI style) trains its encoder by this loss alone, with an MLP
+f(s, a, z) -> s' - s. ESCP's opt-in term (`objective.dynamics_weight`) adds it to ESCP's loss with
+a model affine in z, f(s, a, z) = h(s, a) + M(s, a) z: ESCP's loss separates the training tasks
+but gives their latents no order, and an MLP that takes z as one more input decodes any injective
+code, ordered or not (measured: it left the grid world's codes scrambled), while an affine map
+makes z a linear coordinate of the dynamics wherever the task acts linearly (a wind adds to the
+move; gravity adds to the acceleration). z at s_t reads transitions before t only: a prediction,
+never a copy.
 """
 
 from __future__ import annotations
@@ -16,9 +16,10 @@ import torch
 from torch import nn
 
 from escp.nets import mlp
+from escp.objectives.base import EncoderObjective, ObjectiveOutput, tracked_task_latents
 
 
-class DynamicsModel(nn.Module):
+class AffineDynamics(nn.Module):
     """f(s, a, z) = h(s, a) + M(s, a) z -> predicted s' - s; M is [obs, Z] per (s, a)."""
 
     def __init__(self, obs_dim: int, act_dim: int, latent_dim: int, hidden: tuple[int, ...]):
@@ -33,10 +34,35 @@ class DynamicsModel(nn.Module):
         return base + (slope_BOZ @ z.unsqueeze(-1)).squeeze(-1)
 
 
+class MlpDynamics(nn.Module):
+    """f(s, a, z) -> predicted s' - s, an MLP over [s, a, z] (CaDM's forward model)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, latent_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim + latent_dim, hidden, obs_dim)
+
+    def forward(self, obs, action, z) -> torch.Tensor:
+        return self.net(torch.cat([obs, action, z], dim=-1))
+
+
 def dynamics_loss(
-    model: DynamicsModel, obs: torch.Tensor, action: torch.Tensor, next_obs, z: torch.Tensor
+    model: nn.Module, obs: torch.Tensor, action: torch.Tensor, next_obs, z: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean squared error of the predicted displacement [B, obs]: (loss, loss detached)."""
     error = model(obs, action, z) - (next_obs - obs)
     loss = error.pow(2).sum(-1).mean()
     return loss, loss.detach()
+
+
+class DynamicsObjective(EncoderObjective):
+    """The `dm` baseline: the encoder and an MLP model learn to predict s' - s from (s, a, z)."""
+
+    def __init__(self, obs_dim, act_dim, latent_dim, hidden: tuple[int, ...], ema: float):
+        super().__init__()
+        self.model = MlpDynamics(obs_dim, act_dim, latent_dim, hidden)
+        self.ema = ema
+
+    def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
+        loss, error = dynamics_loss(self.model, batch.obs, batch.action, batch.next_obs, z_BZ)
+        zbar, seen = tracked_task_latents(z_BZ, batch.task_id, zbar_MZ, seen_M, self.ema)
+        return ObjectiveOutput(loss, {"model_error": error}, zbar, seen)

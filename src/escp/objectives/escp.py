@@ -11,6 +11,13 @@ from dataclasses import dataclass
 import torch
 
 from escp.config import ObjectiveConfig
+from escp.objectives.base import (
+    EncoderObjective,
+    ObjectiveOutput,
+    moving_average,
+    task_means,
+)
+from escp.objectives.dynamics import AffineDynamics, dynamics_loss
 
 
 @dataclass(frozen=True)
@@ -22,26 +29,6 @@ class EncoderStats:
     zbar: torch.Tensor  # [M, Z], detached
     seen: torch.Tensor  # [M] bool: tasks that have appeared in some batch
     tasks_in_batch: torch.Tensor
-
-
-def task_means(z_BZ: torch.Tensor, task_id: torch.Tensor, num_tasks: int):
-    """Per-task batch means [M, Z] (zero where absent) and counts [M], without a loop."""
-    sums = torch.zeros(num_tasks, z_BZ.shape[1], dtype=z_BZ.dtype, device=z_BZ.device)
-    sums = sums.index_add(0, task_id, z_BZ)
-    counts = torch.bincount(task_id, minlength=num_tasks).to(z_BZ.dtype)
-    return sums / counts.clamp(min=1).unsqueeze(1), counts
-
-
-def moving_average(zbar_MZ, seen_M, means_MZ, counts_M, eta: float):
-    """Eq. 5: z_bar_i <- eta sg(z_bar_i) + (1 - eta) mean_i, for tasks in the batch.
-
-    The result keeps the gradient of the (1 - eta) batch part; a task seen for the first time
-    starts from its batch mean (else every z_bar would start at 0 and the log-det at its floor).
-    """
-    present = counts_M > 0
-    base = torch.where(seen_M.unsqueeze(1), zbar_MZ, means_MZ.detach())
-    updated = eta * base + (1.0 - eta) * means_MZ
-    return torch.where(present.unsqueeze(1), updated, zbar_MZ), seen_M | present
 
 
 def rbf_logdet(
@@ -98,3 +85,31 @@ def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enou
     loss = gate * (cfg.consistency_weight * std + diversity)
     stats = EncoderStats(std.detach(), logdet.detach(), zbar_new, seen_new, in_batch)
     return loss, stats
+
+
+ESCP_LOSSES = {"paper": escp_paper_loss, "authors": escp_authors_loss}
+
+
+class EscpObjective(EncoderObjective):
+    """ESCP's encoder loss (`objective.variant`), plus the opt-in dynamics term affine in z
+    when `objective.dynamics_weight` > 0 (objectives/dynamics.py)."""
+
+    def __init__(self, cfg: ObjectiveConfig, obs_dim: int, act_dim: int, latent_dim: int):
+        super().__init__()
+        self.cfg = cfg
+        self.dynamics = None
+        if cfg.dynamics_weight > 0:
+            self.dynamics = AffineDynamics(obs_dim, act_dim, latent_dim, cfg.dynamics_hidden)
+
+    def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
+        enough = replay_size >= self.cfg.min_transitions
+        loss, stats = ESCP_LOSSES[self.cfg.variant](
+            z_BZ, batch.task_id, zbar_MZ, seen_M, self.cfg, enough
+        )
+        logged = {"within": stats.within, "logdet": stats.logdet}
+        if self.dynamics is not None:
+            model_loss, logged["model_error"] = dynamics_loss(
+                self.dynamics, batch.obs, batch.action, batch.next_obs, z_BZ
+            )
+            loss = loss + self.cfg.dynamics_weight * model_loss
+        return ObjectiveOutput(loss, logged, stats.zbar, stats.seen)

@@ -1,0 +1,205 @@
+"""The baselines and ablations as registry entries: each trains, resumes and evaluates from the
+CLI on a grid world and on MuJoCo, its objective does what it is for, and its gradients go where
+its docs page says."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from escp import runs
+from escp.algos import ALGOS
+from escp.cli import main
+from escp.config import preset
+from escp.sac import actor_loss, critic_loss, td_target
+from escp.train import Trainer
+
+ENCODER_ALGOS = [name for name in ALGOS if name not in ("sac", "oracle")]
+SMALL = {
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "encoder.history": 4,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+    "sac.batch_size": 32,
+    "objective.min_transitions": 0,
+    "objective.dynamics_hidden": (16,),
+}
+CLI_SMALL = [
+    "--sac.actor-hidden",
+    "16",
+    "--sac.critic-hidden",
+    "16",
+    "--sac.batch-size",
+    "16",
+    "--random-steps",
+    "100",
+    "--learning-starts",
+    "100",
+    "--checkpoint-every",
+    "100",
+    "--final-eval-envs",
+    "1",
+    "--preset",
+    "quick",
+    "--threads",
+    "1",
+]
+
+
+@pytest.mark.parametrize("suite", ["gridworld", "halfcheetah-gravity"])
+@pytest.mark.parametrize("algo", list(ALGOS))
+def test_every_algorithm_trains_resumes_and_evaluates_from_the_cli(tmp_path, algo, suite):
+    out = str(tmp_path / "run")
+    args = ["train", "--suite", suite, "--algo", algo, "--out", out, *CLI_SMALL]
+    if algo in ENCODER_ALGOS:
+        args += ["--encoder.history", "4", "--encoder.pre-hidden", "8", "--encoder.gru-hidden", "8"]
+    assert main([*args, "--total-steps", "200"]) == 0
+    assert runs.load_checkpoint(out)["step"] == 200
+    assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
+    assert runs.load_checkpoint(out)["step"] == 300
+    assert main(["eval", out, "--envs", "1"]) == 0
+    results = json.loads((tmp_path / "run" / "eval.json").read_text())["results"]
+    assert all(np.isfinite(results[s]["return_mean"]) for s in results)
+    assert json.loads((tmp_path / "run" / "status.json").read_text())["state"] == "finished"
+
+
+def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_written(
+    tmp_path, capsys
+):
+    cases = {
+        ("sac", "--encoder.history"): "it takes no encoder.* settings",
+        ("oracle", "--objective.rbf-alpha"): "it takes no objective.* settings",
+        ("osi", "--encoder.latent-dim"): "--encoder.history",  # what it does take
+        ("escp-no-ce", "--objective.variance-weight"): "not a setting of --algo escp-no-ce",
+        ("escp", "--objective.contrastive-momentum"): "not a setting of --algo escp",
+    }
+    values = {"--encoder.history": "8", "--encoder.latent-dim": "3"}
+    for (algo, flag), message in cases.items():
+        out = tmp_path / algo
+        argv = ["train", "--suite", "gridworld", "--algo", algo, flag, values.get(flag, "0.5")]
+        assert main([*argv, "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+        assert not out.exists()
+    assert main(["train", "--suite", "gridworld", "--algo", "pearl2", "--out", str(out)]) == 2
+    assert "valid choices: escp, sac, oracle, osi, dm" in capsys.readouterr().err
+
+
+def _trainer(tmp_path, algo, steps=600, **overrides):
+    """A trainer whose replay holds `steps` random transitions of the grid world's training
+    tasks, and a fixed batch of it."""
+    config = preset("quick", "gridworld", algo=algo, seed=0, **{**SMALL, **overrides})
+    trainer = Trainer(config, tmp_path / algo, progress=False)
+    for _ in range(steps):
+        trainer.collector.step(random_action=True)
+    batch = trainer.replay.sample(256, torch.Generator().manual_seed(1))
+    return trainer, batch
+
+
+def _train(trainer, updates: int) -> None:
+    for _ in range(updates):
+        batch = trainer.replay.sample(32, trainer.learner.generator)
+        trainer.learner.update(batch, len(trainer.replay))
+
+
+def _objective_stat(trainer, batch, name: str) -> float:
+    with torch.no_grad():
+        context = trainer.learner.context
+        z = context.encoder.last(batch.windows_BTD[:, :-1])
+        out = context.objective(z, batch, context.zbar, context.seen, len(trainer.replay))
+    return float(out.stats[name])
+
+
+def test_osi_prediction_error_on_fixed_windows_falls_as_it_trains(tmp_path):
+    trainer, batch = _trainer(tmp_path, "osi")
+    assert trainer.learner.context.policy_dim == 2  # the grid world's context (wind / 2)
+    before = _objective_stat(trainer, batch, "context_error")
+    _train(trainer, 300)
+    after = _objective_stat(trainer, batch, "context_error")
+    assert after < 0.5 * before
+
+
+def test_dm_model_error_on_fixed_windows_falls_as_it_trains(tmp_path):
+    trainer, batch = _trainer(tmp_path, "dm")
+    before = _objective_stat(trainer, batch, "model_error")
+    _train(trainer, 300)
+    after = _objective_stat(trainer, batch, "model_error")
+    assert after < 0.5 * before
+
+
+def test_curl_tells_the_tasks_apart_as_it_trains(tmp_path):
+    trainer, batch = _trainer(tmp_path, "escp-curl", **{"encoder.latent_dim": 4})
+    before = _objective_stat(trainer, batch, "contrastive_accuracy")
+    _train(trainer, 300)
+    after = _objective_stat(trainer, batch, "contrastive_accuracy")
+    assert after > before + 0.1  # 16 tasks: chance is about 1/16
+    key, online = trainer.learner.context.objective.key_encoder, trainer.learner.context.encoder
+    assert not any(p.requires_grad for p in key.parameters())  # moved by momentum only
+    assert any(
+        not torch.equal(k, o) for k, o in zip(key.parameters(), online.parameters(), strict=True)
+    )
+
+
+# Which loss reaches the encoder, per entry (the docs pages say the same).
+ROUTES = {
+    "escp": {"objective"},
+    "escp-no-ce": {"actor"},
+    "escp-curl": {"objective"},
+    "osi": {"objective"},
+    "dm": {"objective"},
+}
+
+
+@pytest.mark.parametrize("algo", ENCODER_ALGOS)
+def test_each_loss_reaches_the_encoder_only_where_the_entry_says(tmp_path, algo):
+    assert set(ROUTES) == set(ENCODER_ALGOS)
+    trainer, batch = _trainer(tmp_path, algo, steps=200)
+    learner = trainer.learner
+    ctx = learner.context.for_batch(batch, len(trainer.replay))
+    alpha = learner.log_alpha.detach().exp()
+    target = td_target(
+        learner.actor, learner.critic_target, batch, ctx.next_policy, ctx.critic, alpha, 0.99
+    )
+    losses = {
+        "critic": critic_loss(learner.critic, batch, ctx.critic, target)[0],
+        "actor": actor_loss(
+            learner.actor, learner.critic, batch.obs, ctx.policy, ctx.critic, alpha
+        )[0],
+        "objective": ctx.loss,
+    }
+    encoder = list(learner.context.encoder.parameters())
+    reached = set()
+    for name, loss in losses.items():
+        if not loss.requires_grad:  # a constant (no encoder loss)
+            continue
+        grads = torch.autograd.grad(loss, encoder, retain_graph=True, allow_unused=True)
+        if any(g is not None and g.abs().sum() > 0 for g in grads):
+            reached.add(name)
+    assert reached == ROUTES[algo]
+    own = [p for p in learner.context.objective.parameters() if p.requires_grad]
+    if own:  # the objective's own parameters (dm's model, curl's W) learn from its loss
+        grads = torch.autograd.grad(ctx.loss, own, retain_graph=True, allow_unused=True)
+        assert all(g is not None and g.abs().sum() > 0 for g in grads)
+
+
+def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean(tmp_path):
+    for algo, reads_task_mean in (("osi", False), ("dm", False), ("escp", True)):
+        trainer, batch = _trainer(tmp_path, algo, steps=200)
+        context = trainer.learner.context
+        ctx = context.for_batch(batch, len(trainer.replay))
+        if reads_task_mean:
+            torch.testing.assert_close(ctx.critic, context.zbar[batch.task_id])
+        else:
+            z = context.encoder.last(batch.windows_BTD[:, :-1])
+            torch.testing.assert_close(ctx.critic, z.detach())
+
+
+def test_every_algorithm_has_a_docs_page_and_a_row_in_the_index():
+    docs = Path(__file__).parents[1] / "docs"
+    index = (docs / "algorithms" / "README.md").read_text()
+    for name in ALGOS:
+        page = docs / "escp.md" if name == "escp" else docs / "algorithms" / f"{name}.md"
+        assert page.is_file(), page
+        assert f"| `{name}` |" in index
