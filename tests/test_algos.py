@@ -28,7 +28,7 @@ def test_sac_acts_on_the_state_alone():
     learner, _ = _learner("sac")
     assert learner.actor.net[0].in_features == 2  # obs only
     assert learner.critic.q1[0].in_features == 2 + 2  # obs + action
-    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    agent = learner.agent(2, -np.ones(2), np.ones(2))
     obs = np.zeros((3, 2), dtype=np.float32)
     a = agent.act(obs, context=np.zeros((3, 2)))
     np.testing.assert_array_equal(a, agent.act(obs, context=np.ones((3, 2))))  # ignores it
@@ -37,7 +37,7 @@ def test_sac_acts_on_the_state_alone():
 
 def test_oracle_acts_on_the_true_context_and_refuses_to_act_without_it():
     learner, contexts = _learner("oracle")
-    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    agent = learner.agent(2, -np.ones(2), np.ones(2))
     obs = np.zeros(2, dtype=np.float32)
     agent.act(obs, context=contexts[0])
     np.testing.assert_array_equal(agent.latent, contexts[0].astype(np.float32))
@@ -56,7 +56,7 @@ def test_oracle_critic_is_given_the_context_of_each_transitions_task():
 
 def test_in_evaluation_the_oracle_learns_of_a_change_one_step_late():
     learner, _ = _learner("oracle")
-    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    agent = learner.agent(2, -np.ones(2), np.ones(2))
     seen = []
     real_act = agent.act
 

@@ -2,6 +2,7 @@
 CLI on a grid world and on MuJoCo, its objective does what it is for, and its gradients go where
 its docs page says."""
 
+import itertools
 import json
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from escp.config import preset
 from escp.sac import actor_loss, critic_loss, td_target
 from escp.train import Trainer
 
-ENCODER_ALGOS = [name for name in ALGOS if name not in ("sac", "oracle")]
+WINDOWED = ["escp", "osi", "dm", "escp-no-ce", "escp-curl"]  # a GRU over the last H transitions
 SMALL = {
     "encoder.pre_hidden": 16,
     "encoder.gru_hidden": 16,
@@ -54,8 +55,10 @@ CLI_SMALL = [
 def test_every_algorithm_trains_resumes_and_evaluates_from_the_cli(tmp_path, algo, suite):
     out = str(tmp_path / "run")
     args = ["train", "--suite", suite, "--algo", algo, "--out", out, *CLI_SMALL]
-    if algo in ENCODER_ALGOS:
+    if algo in WINDOWED:
         args += ["--encoder.history", "4", "--encoder.pre-hidden", "8", "--encoder.gru-hidden", "8"]
+    if algo == "pearl":
+        args += ["--encoder.set-hidden", "16", "--encoder.set-samples", "4"]
     assert main([*args, "--total-steps", "200"]) == 0
     assert runs.load_checkpoint(out)["step"] == 200
     assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
@@ -152,9 +155,9 @@ ROUTES = {
 }
 
 
-@pytest.mark.parametrize("algo", ENCODER_ALGOS)
+@pytest.mark.parametrize("algo", WINDOWED)
 def test_each_loss_reaches_the_encoder_only_where_the_entry_says(tmp_path, algo):
-    assert set(ROUTES) == set(ENCODER_ALGOS)
+    assert set(ROUTES) == set(WINDOWED)
     trainer, batch = _trainer(tmp_path, algo, steps=200)
     learner = trainer.learner
     ctx = learner.context.for_batch(batch, len(trainer.replay))
@@ -203,3 +206,68 @@ def test_every_algorithm_has_a_docs_page_and_a_row_in_the_index():
         page = docs / "escp.md" if name == "escp" else docs / "algorithms" / f"{name}.md"
         assert page.is_file(), page
         assert f"| `{name}` |" in index
+
+
+def test_pearl_posterior_narrows_as_transitions_arrive_and_ignores_their_order(tmp_path):
+    trainer, _ = _trainer(tmp_path, "pearl", steps=300, **{"encoder.set_hidden": (16,)})
+    context = trainer.learner.context
+    assert context.history == 300  # the grid world's whole episode by default
+    episode = trainer.replay.transitions[:300].unsqueeze(0)  # the first episode, in order
+    stds = []
+    for filled in (0, 1, 10, 100, 300):
+        window = torch.cat(
+            [torch.zeros(1, 300 - filled, episode.shape[-1]), episode[:, :filled]], 1
+        )
+        stds.append(context.posterior(window, filled)[1].sqrt())
+    torch.testing.assert_close(stds[0], torch.ones_like(stds[0]))  # no transition: the prior
+    assert all((later < earlier).all() for earlier, later in itertools.pairwise(stds))
+    shuffled = episode[:, torch.randperm(300)]
+    torch.testing.assert_close(context.posterior(shuffled, 300), context.posterior(episode, 300))
+
+
+def test_pearl_draws_its_training_context_from_the_same_episode_before_the_transition(tmp_path):
+    trainer, _ = _trainer(tmp_path, "pearl", steps=700, **{"encoder.set_samples": 64})
+    replay = trainer.replay
+    index = torch.tensor([0, 1, 150, 299, 300, 450])  # episodes start at 0, 300, 600
+    rows, valid, count = replay.episode_context(index, torch.Generator().manual_seed(0))
+    assert count.tolist() == [0, 1, 150, 299, 0, 150]
+    assert not valid[0].any() and not valid[4].any()  # the first step has no context
+    for b, i in enumerate(index.tolist()):
+        start = i - int(count[b])
+        allowed = replay.transitions[start:i]
+        for k in valid[b].nonzero().flatten().tolist():
+            assert (allowed == rows[b, k]).all(-1).any()  # one of the earlier transitions
+    assert valid[2].all() and valid[3].all()
+
+
+def test_pearl_scaled_factors_stand_for_every_transition_they_were_drawn_from():
+    from escp.objectives.pearl import gaussian_posterior
+
+    mu, var = torch.full((1, 4, 2), 0.5), torch.full((1, 4, 2), 2.0)  # 4 drawn of 40 alike
+    drawn = gaussian_posterior(mu, var, torch.ones(1, 4), torch.tensor([10.0]))
+    every = gaussian_posterior(mu.repeat(1, 10, 1), var.repeat(1, 10, 1), torch.ones(1, 40))
+    torch.testing.assert_close(drawn, every)
+
+
+def test_pearl_trains_its_encoder_through_the_critic_and_the_kl_never_the_actor(tmp_path):
+    trainer, batch = _trainer(tmp_path, "pearl", steps=400)
+    learner = trainer.learner
+    ctx = learner.context.for_batch(batch, len(trainer.replay))
+    alpha = learner.log_alpha.detach().exp()
+    target = td_target(
+        learner.actor, learner.critic_target, batch, ctx.next_policy, ctx.next_critic, alpha, 0.99
+    )
+    losses = {
+        "critic": critic_loss(learner.critic, batch, ctx.critic, target)[0],
+        "actor": actor_loss(
+            learner.actor, learner.critic, batch.obs, ctx.policy, ctx.critic.detach(), alpha
+        )[0],
+        "kl": ctx.loss,
+    }
+    factors = list(learner.context.factors.parameters())
+    reached = set()
+    for name, loss in losses.items():
+        grads = torch.autograd.grad(loss, factors, retain_graph=True, allow_unused=True)
+        if any(g is not None and g.abs().sum() > 0 for g in grads):
+            reached.add(name)
+    assert reached == {"critic", "kl"}

@@ -54,7 +54,7 @@ def _agent(algo="escp"):
     config = preset("quick", "gridworld", algo=algo, **SMALL)
     contexts = get_suite("gridworld").tasks("train") / 2
     learner = Learner(config, 2, 2, contexts, torch.device("cpu"))
-    return learner.agent(2, -np.ones(2), np.ones(2), stochastic=False)
+    return learner.agent(2, -np.ones(2), np.ones(2))
 
 
 def test_every_evaluation_window_is_the_replay_window_of_the_same_trajectory():

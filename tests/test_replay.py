@@ -67,7 +67,7 @@ def test_acting_window_equals_the_training_window_for_the_same_step():
     env = make("gridworld", changing=True, period=7)
     small = {"encoder.pre_hidden": 8, "encoder.gru_hidden": 8, "encoder.history": H}
     learner = Learner(preset("quick", "gridworld", **small), 2, 2, env.contexts, "cpu")
-    agent = learner.agent(2, -np.ones(2), np.ones(2), stochastic=True)
+    agent = learner.agent(2, -np.ones(2), np.ones(2))
     replay = ReplayBuffer(1000, 2, 2, H)
     acting_windows = []
     for episode in range(2):

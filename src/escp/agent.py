@@ -28,7 +28,6 @@ class Agent:
         obs_dim: int,
         action_low: np.ndarray,
         action_high: np.ndarray,
-        latent_std: float = 0.0,
         device: torch.device | str = "cpu",
         train_contexts: np.ndarray | None = None,
     ):
@@ -39,11 +38,11 @@ class Agent:
         self.act_dim = len(action_low)
         self.low = np.asarray(action_low, dtype=np.float64)
         self.high = np.asarray(action_high, dtype=np.float64)
-        self.latent_std = latent_std
         self.train_contexts = train_contexts
         self.device = torch.device(device)
         self.features = transition_features(obs_dim, self.act_dim)
         self.windows_ETD: torch.Tensor | None = None
+        self.filled = 0  # transitions of this episode in the window (at most `history`)
         self._prev_obs: torch.Tensor | None = None  # [E, obs]
         self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
         self.latent: np.ndarray | None = None  # the last context the policy saw (mean) [E, C]
@@ -52,6 +51,7 @@ class Agent:
     def reset(self) -> None:
         """Forget the history: the next act starts from an empty window (a new episode)."""
         self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
+        self.filled = 0
 
     def _observe(self, obs: np.ndarray) -> torch.Tensor:
         # A copy, never a view: callers may write the next observation into the same array
@@ -65,9 +65,11 @@ class Agent:
             self.windows_ETD = torch.zeros(
                 len(obs_t), self.history, self.features, device=self.device
             )
+            self.filled = 0
         else:  # the transition that led to obs enters the window; the oldest leaves it
             step = torch.cat([self._prev_obs, self._prev_action, obs_t], dim=1)
             self.windows_ETD = torch.cat([self.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
+            self.filled = min(self.filled + 1, self.history)
         self._prev_obs = obs_t
         return obs_t
 
@@ -81,16 +83,18 @@ class Agent:
         self, obs: np.ndarray, deterministic: bool = True, context: np.ndarray | None = None
     ) -> np.ndarray:
         """The env action for `obs` ([obs_dim] or [E, obs_dim]); records the transition that led
-        to it. Deterministic: the latent's mean and tanh(mean); else both are sampled.
+        to it. Deterministic: the context's mean and tanh(mean); else both are sampled.
         `context` ([C] or [E, C]): the true context, for the oracle."""
         single = np.ndim(obs) == 1
         obs_t = self._observe(obs)
-        z = self.context_model.for_acting(obs_t, self.windows_ETD, context)
+        z = self.context_model.for_acting(
+            obs_t, self.windows_ETD, context, filled=self.filled, sample=not deterministic
+        )
         self.latent = z.cpu().numpy()
         if deterministic:
             action = self.actor.mode(obs_t, z)
         else:
-            action, _ = self.actor.sample(obs_t, z + self.latent_std * torch.randn_like(z))
+            action, _ = self.actor.sample(obs_t, z)
         scaled = self._remember(action)
         if single:
             self.latent = self.latent[0]

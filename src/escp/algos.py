@@ -15,7 +15,8 @@ import numpy as np
 import torch
 
 from escp.config import Config, EncoderConfig, ObjectiveConfig, SACConfig
-from escp.contexts import ContextModel, EncoderContext, NoContext, TrueContext
+from escp.contexts import ContextModel, EncoderContext, NoContext, PearlContext, TrueContext
+from escp.envs.suites import get_suite
 from escp.errors import ConfigError
 from escp.nets import ContextEncoder, transition_features
 from escp.objectives import (
@@ -48,6 +49,8 @@ def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple
 NO_ENCODER = _section(EncoderConfig, "encoder") + _section(ObjectiveConfig, "objective")
 ESCP_LOSS = _section(ObjectiveConfig, "objective", keep=("ema", "contrastive_momentum"))
 CURL_ONLY = ("objective.contrastive_momentum",)
+PEARL_ONLY = ("encoder.set_hidden", "encoder.set_history", "encoder.set_samples")
+PEARL_READS = ("latent_dim", "lr", "set_hidden", "set_history", "set_samples")
 SECTIONS = {"encoder": EncoderConfig, "objective": ObjectiveConfig, "sac": SACConfig}
 
 
@@ -141,6 +144,10 @@ def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     )
 
 
+def _pearl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    return PearlContext(config, obs_dim, act_dim, get_suite(config.suite).episode_steps, device)
+
+
 def _true(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return TrueContext(torch.tensor(np.array(task_contexts), dtype=torch.float32, device=device))
 
@@ -156,7 +163,7 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp",
             _escp,
             "ESCP: variance + log-det encoder loss; policy sees z, critic z_bar",
-            CURL_ONLY,
+            (*CURL_ONLY, *PEARL_ONLY, "objective.kl_weight"),
         ),
         AlgoSpec(
             "sac",
@@ -174,25 +181,35 @@ ALGOS: dict[str, AlgoSpec] = {
             "osi",
             _osi,
             "OSI: the encoder regresses the true context; policy and critic see the prediction",
-            ("encoder.latent_dim", *_section(ObjectiveConfig, "objective")),
+            ("encoder.latent_dim", *PEARL_ONLY, *_section(ObjectiveConfig, "objective")),
         ),
         AlgoSpec(
             "dm",
             _dm,
             "DM: the encoder and a model f(s, a, z) predict s' - s; policy and critic see z",
-            _section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
+            (*PEARL_ONLY, *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",))),
         ),
         AlgoSpec(
             "escp-no-ce",
             _escp_no_ce,
             "ESCP without its encoder loss: the policy gradient trains the encoder",
-            (*ESCP_LOSS, *CURL_ONLY, "sac.stop_policy_gradient"),
+            (*ESCP_LOSS, *CURL_ONLY, *PEARL_ONLY, "sac.stop_policy_gradient"),
         ),
         AlgoSpec(
             "escp-curl",
             _escp_curl,
             "ESCP with a contrastive encoder loss (same task = positive pair)",
-            ESCP_LOSS,
+            (*ESCP_LOSS, *PEARL_ONLY),
+        ),
+        AlgoSpec(
+            "pearl",
+            _pearl,
+            "PEARL: a posterior over the episode's transitions, trained through the critic + KL",
+            (
+                *_section(EncoderConfig, "encoder", keep=PEARL_READS),
+                *_section(ObjectiveConfig, "objective", keep=("kl_weight",)),
+                "sac.stop_policy_gradient",
+            ),
         ),
     )
 }

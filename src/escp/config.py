@@ -36,6 +36,12 @@ class EncoderConfig:
     exact_next_latent: bool = False
     """give the target policy z' from a second, gradient-free pass over exactly H transitions (as
     when acting); off: z' is the shared pass's output after H+1 transitions (one pass fewer)"""
+    set_hidden: tuple[int, ...] = (128, 128)
+    """pearl: hidden widths of the MLP that maps one transition to its Gaussian factor"""
+    set_history: int = 0
+    """pearl: the most recent transitions of the episode it reads (0: every one so far)"""
+    set_samples: int = 32
+    """pearl: transitions drawn from that history for each context in a training batch"""
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,8 @@ class ObjectiveConfig:
     """hidden widths of the dynamics model f (ESCP's opt-in term and the dm baseline)"""
     contrastive_momentum: float = 0.05
     """escp-curl: step of the momentum key encoder toward the online one (CURL's 0.05)"""
+    kl_weight: float = 0.1
+    """pearl: weight of KL(posterior || N(0, I)) in the encoder's loss"""
 
 
 @dataclass(frozen=True)
@@ -235,6 +243,15 @@ def validate(config: Config) -> None:
         widths = getattr(sac, name)
         _check(len(widths) >= 1 and min(widths) >= 1, f"sac.{name}", "widths >= 1", widths)
     _check(0 <= obj.ema < 1, "objective.ema", "in [0, 1)", obj.ema)
+    _check(obj.kl_weight >= 0, "objective.kl_weight", ">= 0", obj.kl_weight)
+    _check(enc.set_history >= 0, "encoder.set_history", "an integer >= 0", enc.set_history)
+    _check(enc.set_samples >= 1, "encoder.set_samples", "an integer >= 1", enc.set_samples)
+    _check(
+        len(enc.set_hidden) >= 1 and min(enc.set_hidden) >= 1,
+        "encoder.set_hidden",
+        "widths >= 1",
+        enc.set_hidden,
+    )
     _check(
         0 < obj.contrastive_momentum <= 1,
         "objective.contrastive_momentum",

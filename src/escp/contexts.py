@@ -8,7 +8,8 @@ update (sac.py) is the same for all of them. Each model answers two questions:
   loss that trains the context (zero when nothing does).
 
 Models: `EncoderContext` (a history-truncated GRU trained by an encoder objective: ESCP, OSI, DM,
-the ablations; the critic reads z_bar or z), `TrueContext` (the oracle: `info["context"]` in
+the ablations; the critic reads z_bar or z), `PearlContext` (a posterior over the episode's
+transitions, trained through the critic), `TrueContext` (the oracle: `info["context"]` in
 place of z and z_bar) and `NoContext` (plain SAC: the state alone).
 """
 
@@ -21,8 +22,9 @@ import numpy as np
 import torch
 
 from escp.config import Config
-from escp.nets import ContextEncoder
+from escp.nets import ContextEncoder, GaussianFactors, transition_features
 from escp.objectives import EncoderObjective
+from escp.objectives.pearl import add_factor, gaussian_posterior, kl_to_unit_gaussian
 from escp.replay import Batch
 
 
@@ -32,7 +34,8 @@ class BatchContext:
 
     policy: torch.Tensor  # [B, C] for s; with gradient only where the actor's loss may train it
     next_policy: torch.Tensor  # [B, C] for s', no gradient
-    critic: torch.Tensor  # [B, Cq] for both s and s' (the transition's task), no gradient
+    critic: torch.Tensor  # [B, Cq] for s; with gradient only where the critic's loss trains it
+    next_critic: torch.Tensor  # [B, Cq] for s' in the TD target, no gradient
     loss: torch.Tensor  # scalar; backward() reaches the context's parameters
     stats: dict[str, torch.Tensor]  # what its objective reports (logged as train/<name>)
 
@@ -42,8 +45,14 @@ class ContextModel(ABC):
 
     policy_dim: int  # width of the policy's context
     critic_dim: int  # width of the critic's context
-    reads_history: bool  # whether acting needs the window of the last H transitions
-    latent_noise: bool = False  # whether a stochastic agent perturbs the context (a latent)
+    reads_history: bool  # whether acting needs the window of the last transitions
+    history: int = 0  # transitions in that window
+    episode_samples: int = 0  # transitions the replay draws from each episode so far (pearl)
+
+    @property
+    def batch_history(self) -> int:
+        """Transitions before each sampled one in the replay's windows (the acting window's)."""
+        return self.history
 
     @abstractmethod
     def for_acting(
@@ -51,9 +60,13 @@ class ContextModel(ABC):
         obs_EO: torch.Tensor,
         windows_ETD: torch.Tensor | None,
         true_context: np.ndarray | None,
+        *,
+        filled: int,
+        sample: bool,
     ) -> torch.Tensor:
-        """The policy's context [E, C] while acting, before any latent noise; `true_context`
-        ([C] or [E, C], the env's info["context"]) is read only by the oracle."""
+        """The policy's context [E, C] while acting: its mean, or a sample when `sample`.
+        `windows_ETD` ends with the last `filled` transitions of the episode (zeros before);
+        `true_context` ([C] or [E, C], the env's info["context"]) is read only by the oracle."""
 
     @abstractmethod
     def for_batch(self, batch: Batch, replay_size: int) -> BatchContext:
@@ -85,12 +98,12 @@ class NoContext(ContextModel):
     def __init__(self, device: torch.device):
         self.zero = torch.zeros((), device=device)  # the losses and statistics it has not
 
-    def for_acting(self, obs_EO, windows_ETD, true_context):
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
         return obs_EO[:, :0]
 
     def for_batch(self, batch, replay_size):
         empty = batch.obs[:, :0]
-        return BatchContext(empty, empty, empty, self.zero, {})
+        return BatchContext(empty, empty, empty, empty, self.zero, {})
 
 
 class TrueContext(ContextModel):
@@ -108,7 +121,7 @@ class TrueContext(ContextModel):
         self.policy_dim = self.critic_dim = task_contexts_MC.shape[1]
         self.zero = torch.zeros((), device=task_contexts_MC.device)
 
-    def for_acting(self, obs_EO, windows_ETD, true_context):
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
         if true_context is None:
             raise ValueError(
                 "the oracle acts on the true context: call act(obs, context=info['context'])"
@@ -118,7 +131,7 @@ class TrueContext(ContextModel):
 
     def for_batch(self, batch, replay_size):
         context = self.table[batch.task_id]
-        return BatchContext(context, context, context, self.zero, {})
+        return BatchContext(context, context, context, context, self.zero, {})
 
 
 class EncoderContext(ContextModel):
@@ -131,7 +144,6 @@ class EncoderContext(ContextModel):
     """
 
     reads_history = True
-    latent_noise = True
 
     def __init__(
         self,
@@ -151,11 +163,13 @@ class EncoderContext(ContextModel):
         trained += [p for p in self.objective.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(trained, lr=config.encoder.lr, fused=True)
         self.policy_dim = self.critic_dim = encoder.latent_dim
+        self.history = config.encoder.history
         self.zbar = torch.zeros(num_tasks, encoder.latent_dim, device=device)
         self.seen = torch.zeros(num_tasks, dtype=torch.bool, device=device)
 
-    def for_acting(self, obs_EO, windows_ETD, true_context):
-        return self.encoder.last(windows_ETD)
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+        z = self.encoder.last(windows_ETD)
+        return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
 
     def _latents(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """z for s (after H transitions, with gradient) and z' for s' (no gradient needed)."""
@@ -172,10 +186,12 @@ class EncoderContext(ContextModel):
         self.zbar, self.seen = out.zbar, out.seen
         noise = self.config.encoder.latent_std
         policy = z + noise * torch.randn_like(z)
+        critic = self.zbar[batch.task_id] if self.critic_reads_task_mean else z.detach()
         return BatchContext(
             policy=policy if self.actor_gradient else policy.detach(),
             next_policy=next_z + noise * torch.randn_like(next_z),
-            critic=self.zbar[batch.task_id] if self.critic_reads_task_mean else z.detach(),
+            critic=critic,
+            next_critic=critic,  # the transition's task, or its own latent: the same for s'
             loss=out.loss,
             stats=out.stats,
         )
@@ -201,10 +217,88 @@ class EncoderContext(ContextModel):
 
     def load_state_dict(self, state: dict) -> None:
         self.encoder.load_state_dict(state["encoder"])
-        self.objective.load_state_dict(state["objective"])
+        if "objective" in state:
+            self.objective.load_state_dict(state["objective"])
+        else:  # a checkpoint from before objectives were modules: only ESCP's dynamics model
+            legacy = state.get("dynamics", {})
+            self.objective.load_state_dict({f"dynamics.{k}": v for k, v in legacy.items()})
         self.optimizer.load_state_dict(state["encoder_opt"])
         if state["zbar"].shape != self.zbar.shape:
             raise ValueError(
                 f"z_bar has shape {tuple(state['zbar'].shape)}, expected {tuple(self.zbar.shape)}"
             )
         self.zbar, self.seen = state["zbar"].to(self.device), state["seen"].to(self.device)
+
+
+class PearlContext(ContextModel):
+    """PEARL: z sampled from a Gaussian posterior over the episode's transitions so far.
+
+    Acting, the posterior reads every transition of the episode in the window (the last
+    `encoder.set_history`, or all of them); in training, the replay draws `encoder.set_samples`
+    of the transitions that preceded each sampled one in its episode, and their factors stand for
+    all of them (objectives/pearl.py). The critic is given the sample z with its gradient, which
+    with the KL term trains the factor network; the actor is given z detached.
+    """
+
+    reads_history = True
+    batch_history = 0  # training reads transitions drawn from the episode, not a window
+
+    def __init__(
+        self, config: Config, obs_dim: int, act_dim: int, episode_steps: int, device: torch.device
+    ):
+        enc = config.encoder
+        self.config, self.device = config, device
+        self.factors = GaussianFactors(
+            transition_features(obs_dim, act_dim), enc.set_hidden, enc.latent_dim
+        ).to(device)
+        self.optimizer = torch.optim.Adam(self.factors.parameters(), lr=enc.lr, fused=True)
+        self.policy_dim = self.critic_dim = enc.latent_dim
+        self.history = enc.set_history or episode_steps
+        self.episode_samples = enc.set_samples
+
+    def posterior(self, windows_ETD: torch.Tensor, filled: int):
+        """(mean, var) [E, Z] from the last `filled` transitions of the windows."""
+        recent = windows_ETD[:, windows_ETD.shape[1] - filled :]
+        mu, var = self.factors(recent)
+        return gaussian_posterior(mu, var, torch.ones(recent.shape[:2], device=self.device))
+
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+        mean, var = self.posterior(windows_ETD, filled)
+        return mean + var.sqrt() * torch.randn_like(mean) if sample else mean
+
+    def for_batch(self, batch, replay_size):
+        mu, var = self.factors(batch.context_BKD)
+        drawn = batch.context_mask_BK.sum(1).clamp(min=1)
+        mean, post_var = gaussian_posterior(
+            mu, var, batch.context_mask_BK, batch.context_count_B / drawn
+        )
+        z = mean + post_var.sqrt() * torch.randn_like(mean)
+        with torch.no_grad():  # at s' the sampled transition itself has joined the context
+            transition = torch.cat([batch.obs, batch.action, batch.next_obs], dim=-1)
+            next_mean, next_var = add_factor(mean, post_var, *self.factors(transition))
+            next_z = next_mean + next_var.sqrt() * torch.randn_like(next_mean)
+        kl = kl_to_unit_gaussian(mean, post_var)
+        return BatchContext(
+            policy=z.detach(),
+            next_policy=next_z,
+            critic=z,
+            next_critic=next_z,
+            loss=self.config.objective.kl_weight * kl,
+            stats={"kl": kl.detach(), "posterior_std": post_var.sqrt().mean().detach()},
+        )
+
+    def zero_grad(self) -> None:
+        self.optimizer.zero_grad(set_to_none=True)
+
+    def step(self) -> None:
+        self.optimizer.step()
+
+    def modules(self) -> list[torch.nn.Module]:
+        return [self.factors]
+
+    def state_dict(self) -> dict:
+        return {"encoder": self.factors.state_dict(), "encoder_opt": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.factors.load_state_dict(state["encoder"])
+        self.optimizer.load_state_dict(state["encoder_opt"])

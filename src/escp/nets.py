@@ -98,3 +98,16 @@ class TwinQ(nn.Module):
     def forward(self, obs, context, action) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([obs, context, action], dim=-1)
         return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
+
+
+class GaussianFactors(nn.Module):
+    """PEARL's per-transition encoder: one transition -> a Gaussian factor N(mu, var) [.., Z]."""
+
+    def __init__(self, features: int, hidden: tuple[int, ...], latent_dim: int):
+        super().__init__()
+        self.latent_dim = latent_dim
+        self.net = mlp(features, hidden, 2 * latent_dim)
+
+    def forward(self, transitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, raw = self.net(transitions).chunk(2, dim=-1)
+        return mu, F.softplus(raw).clamp(min=1e-7)  # PEARL's variance floor

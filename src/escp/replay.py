@@ -25,6 +25,11 @@ class Batch(NamedTuple):
     next_obs: torch.Tensor
     terminated: torch.Tensor
     task_id: torch.Tensor
+    # pearl: K transitions drawn from those before each sampled one in its episode [B, K, D],
+    # which of them exist [B, K], and how many there were to draw from [B]
+    context_BKD: torch.Tensor | None = None
+    context_mask_BK: torch.Tensor | None = None
+    context_count_B: torch.Tensor | None = None
 
 
 class ReplayBuffer:
@@ -37,8 +42,14 @@ class ReplayBuffer:
         act_dim: int,
         history: int,
         device: torch.device | str = "cpu",
+        *,
+        episode_samples: int = 0,
+        episode_history: int = 0,
     ):
+        """`episode_samples` > 0: each batch also draws that many of the transitions before each
+        sampled one in its episode (the last `episode_history` of them; 0: all)."""
         self.capacity, self.history = capacity, history
+        self.episode_samples, self.episode_history = episode_samples, episode_history
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.device = torch.device(device)
         zeros = lambda *shape, dtype=torch.float32: torch.zeros(  # noqa: E731
@@ -101,11 +112,28 @@ class ReplayBuffer:
         rows, valid = self.window_rows(index)
         return self.transitions[rows] * valid.unsqueeze(-1)
 
+    def episode_context(self, index: torch.Tensor, generator: torch.Generator):
+        """K rows drawn uniformly, with replacement, from the transitions before `index` [B] in
+        its episode: (rows [B, K, D] zeroed where missing, mask [B, K], how many there were [B])."""
+        before = self.step[index]  # transitions of its episode before it
+        if self.episode_history:
+            before = before.clamp(max=self.episode_history)
+        draw = torch.rand(
+            (len(index), self.episode_samples), generator=generator, device=self.device
+        )
+        back = 1 + (draw * before[:, None]).long()  # 1 .. before
+        rows = (index[:, None] - back) % self.capacity
+        valid = (before[:, None] > 0) & (self.episode[rows] == self.episode[index][:, None])
+        valid &= self.step[rows] == self.step[index][:, None] - back  # not overwritten
+        return self.transitions[rows] * valid.unsqueeze(-1), valid, before.to(torch.float32)
+
     def sample(self, batch_size: int, generator: torch.Generator) -> Batch:
-        """B transitions uniformly from those stored, each with its window."""
+        """B transitions uniformly from those stored, each with its window (and its episode's
+        drawn context when configured)."""
         index = torch.randint(self.size, (batch_size,), generator=generator, device=self.device)
         row = self.transitions[index]
         o, a = self.obs_dim, self.act_dim
+        context = self.episode_context(index, generator) if self.episode_samples else (None,) * 3
         return Batch(
             windows_BTD=self.windows(index),
             obs=row[:, :o],
@@ -114,6 +142,9 @@ class ReplayBuffer:
             next_obs=row[:, o + a :],
             terminated=self.terminated[index],
             task_id=self.task_id[index],
+            context_BKD=context[0],
+            context_mask_BK=context[1],
+            context_count_B=context[2],
         )
 
     def state_dict(self) -> dict:

@@ -204,7 +204,7 @@ def load_with_step(run_dir: str | Path, device: str = "cpu"):
         ) from error
     for module in (learner.actor, *learner.context.modules()):
         module.eval()
-    agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high, stochastic=False)
+    agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high)
     env.close()
     return agent, int(state["step"])
 

@@ -109,18 +109,15 @@ class Learner:
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
 
-    def agent(self, obs_dim: int, action_low, action_high, *, stochastic: bool) -> Agent:
-        """An Agent acting with these networks (latent noise only when stochastic)."""
-        noisy = stochastic and self.context.latent_noise
-        std = self.config.encoder.latent_std if noisy else 0.0
+    def agent(self, obs_dim: int, action_low, action_high) -> Agent:
+        """An Agent acting with these networks (and their context model)."""
         return Agent(
             self.context,
             self.actor,
-            history=self.config.encoder.history,
+            history=self.context.history,
             obs_dim=obs_dim,
             action_low=action_low,
             action_high=action_high,
-            latent_std=std,
             device=self.device,
             train_contexts=self.task_contexts,
         )
@@ -130,22 +127,30 @@ class Learner:
         sac = self.config.sac
         alpha = self.log_alpha.detach().exp()
         ctx = self.context.for_batch(batch, replay_size)
+        self.context.zero_grad()  # the context's gradients gather over the critic's and actor's
 
         target_q = td_target(
-            self.actor, self.critic_target, batch, ctx.next_policy, ctx.critic, alpha, sac.gamma
+            self.actor,
+            self.critic_target,
+            batch,
+            ctx.next_policy,
+            ctx.next_critic,
+            alpha,
+            sac.gamma,
         )
         q_loss, q_mean = critic_loss(self.critic, batch, ctx.critic, target_q)
         self.critic_opt.zero_grad(set_to_none=True)
-        q_loss.backward()
+        # A critic context with gradient (pearl) shares its graph with the context's own loss.
+        q_loss.backward(retain_graph=ctx.critic.requires_grad)
         self.critic_opt.step()
 
+        critic_context = ctx.critic.detach()  # the actor's loss never trains the critic's input
         self.critic.requires_grad_(False)  # the actor's loss only moves the actor (and encoder)
         pi_loss, logp = actor_loss(
-            self.actor, self.critic, batch.obs, ctx.policy, ctx.critic, alpha
+            self.actor, self.critic, batch.obs, ctx.policy, critic_context, alpha
         )
         self.critic.requires_grad_(True)
         self.actor_opt.zero_grad(set_to_none=True)
-        self.context.zero_grad()
         (pi_loss + ctx.loss).backward()
         self.actor_opt.step()
         self.context.step()

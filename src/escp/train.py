@@ -51,17 +51,24 @@ class Trainer:
         act_dim = self.env.action_space.shape[0]
         self.obs_dim = obs_dim
         self.learner = Learner(config, obs_dim, act_dim, self.env.contexts, self.device)
+        context = self.learner.context
         self.replay = ReplayBuffer(
-            config.replay_capacity, obs_dim, act_dim, config.encoder.history, self.device
+            config.replay_capacity,
+            obs_dim,
+            act_dim,
+            context.batch_history,
+            self.device,
+            episode_samples=context.episode_samples,
+            episode_history=context.history,
         )
         low, high = self.env.action_space.low, self.env.action_space.high
         self.collector = Collector(
             self.env,
-            self.learner.agent(obs_dim, low, high, stochastic=True),
+            self.learner.agent(obs_dim, low, high),
             self.replay,
             config.seed,
         )
-        self.eval_agent = self.learner.agent(obs_dim, low, high, stochastic=False)
+        self.eval_agent = self.learner.agent(obs_dim, low, high)
         self.step = 0
         self.episodes = 0
 

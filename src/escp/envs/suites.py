@@ -52,6 +52,11 @@ class Suite:
     def is_gridworld(self) -> bool:
         return self.env_id == GRIDWORLD_ID
 
+    @property
+    def episode_steps(self) -> int:
+        """The base task's time limit: the longest history one episode can give."""
+        return int(gym.spec(self.env_id).max_episode_steps)
+
     def num_tasks(self, split: str) -> int:
         check_choice("split", split, SPLITS)
         return {"train": self.num_train, "test": self.num_test, "ood": self.num_ood}[split]
