@@ -65,15 +65,13 @@ def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
     whole = runs.load_checkpoint(tmp_path / "whole")
     split = runs.load_checkpoint(tmp_path / "split")
     assert split["step"] == whole["step"] == 1200
-    has_encoder = algo not in ("sac", "oracle")
-    names = ("encoder", "objective", "actor", "critic") if has_encoder else ("actor", "critic")
+    names = [n for n in ("encoder", "objective", "actor", "critic") if n in whole["learner"]]
     for name in names:  # the objective's own state too (dm's model, curl's key encoder)
         for key, value in whole["learner"][name].items():
             torch.testing.assert_close(split["learner"][name][key], value, rtol=0, atol=0)
-    if has_encoder:
+    assert ("encoder" in names) == (algo not in ("sac", "oracle"))  # the bounds have none
+    if "zbar" in whole["learner"]:
         torch.testing.assert_close(split["learner"]["zbar"], whole["learner"]["zbar"])
-    else:
-        assert "encoder" not in whole["learner"]  # the bounds have no encoder to save
 
 
 def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
