@@ -20,6 +20,7 @@ import torch
 
 from escp.config import preset
 from escp.envs import get_suite
+from escp.objectives import NoObjective
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 
@@ -70,8 +71,7 @@ def main() -> None:
             return real_latents(windows)
 
     sac_only.context._latents = latents_without_gradient
-    real_objective = sac_only.context.objective
-    sac_only.context.objective = lambda z, *a, **k: (torch.zeros(()), real_objective(z, *a, **k)[1])
+    sac_only.context.objective = NoObjective(config.objective.ema)  # z_bar only, no loss
     replay = filled_replay(obs_dim, act_dim, suite.num_train, config.encoder.history)
     rate(escp, replay, 10), rate(sac_only, replay, 10)  # warm-up
     results = {"escp": [], "sac part": []}
