@@ -40,8 +40,9 @@ class EncoderConfig:
     """pearl: hidden widths of the MLP that maps one transition to its Gaussian factor"""
     set_history: int = 0
     """pearl: the most recent transitions of the episode it reads (0: every one so far)"""
-    set_samples: int = 32
-    """pearl: transitions drawn from that history for each context in a training batch"""
+    set_samples: int = 16
+    """pearl: transitions drawn from that history for each context in a training batch (an update
+    evaluates batch x this many factors)"""
 
 
 @dataclass(frozen=True)
