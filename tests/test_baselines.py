@@ -147,44 +147,49 @@ def test_curl_tells_the_tasks_apart_as_it_trains(tmp_path):
 
 # Which loss reaches the encoder, per entry (the docs pages say the same).
 ROUTES = {
-    "escp": {"objective"},
+    "escp": {"own"},
     "escp-no-ce": {"actor"},
-    "escp-curl": {"objective"},
-    "osi": {"objective"},
-    "dm": {"objective"},
+    "escp-curl": {"own"},
+    "osi": {"own"},
+    "dm": {"own"},
 }
+
+
+def _losses_that_reach(trainer, batch, parameters) -> set[str]:
+    """Which of the update's losses (critic, actor, the context's own) send a non-zero
+    gradient to `parameters`, computed from the contexts exactly as the update uses them."""
+    learner = trainer.learner
+    ctx = learner.context.for_batch(batch, len(trainer.replay))
+    alpha = learner.log_alpha.detach().exp()
+    target = td_target(
+        learner.actor, learner.critic_target, batch, ctx.next_policy, ctx.next_critic, alpha, 0.99
+    )
+    losses = {
+        "critic": critic_loss(learner.critic, batch, ctx.critic, target)[0],
+        "actor": actor_loss(
+            learner.actor, learner.critic, batch.obs, ctx.policy, ctx.critic.detach(), alpha
+        )[0],
+        "own": ctx.loss,
+    }
+    reached = set()
+    for name, loss in losses.items():
+        if not loss.requires_grad:  # a constant (no loss of its own)
+            continue
+        grads = torch.autograd.grad(loss, parameters, retain_graph=True, allow_unused=True)
+        if any(g is not None and g.abs().sum() > 0 for g in grads):
+            reached.add(name)
+    return reached
 
 
 @pytest.mark.parametrize("algo", WINDOWED)
 def test_each_loss_reaches_the_encoder_only_where_the_entry_says(tmp_path, algo):
     assert set(ROUTES) == set(WINDOWED)
     trainer, batch = _trainer(tmp_path, algo, steps=200)
-    learner = trainer.learner
-    ctx = learner.context.for_batch(batch, len(trainer.replay))
-    alpha = learner.log_alpha.detach().exp()
-    target = td_target(
-        learner.actor, learner.critic_target, batch, ctx.next_policy, ctx.critic, alpha, 0.99
-    )
-    losses = {
-        "critic": critic_loss(learner.critic, batch, ctx.critic, target)[0],
-        "actor": actor_loss(
-            learner.actor, learner.critic, batch.obs, ctx.policy, ctx.critic, alpha
-        )[0],
-        "objective": ctx.loss,
-    }
-    encoder = list(learner.context.encoder.parameters())
-    reached = set()
-    for name, loss in losses.items():
-        if not loss.requires_grad:  # a constant (no encoder loss)
-            continue
-        grads = torch.autograd.grad(loss, encoder, retain_graph=True, allow_unused=True)
-        if any(g is not None and g.abs().sum() > 0 for g in grads):
-            reached.add(name)
-    assert reached == ROUTES[algo]
-    own = [p for p in learner.context.objective.parameters() if p.requires_grad]
+    context = trainer.learner.context
+    assert _losses_that_reach(trainer, batch, list(context.encoder.parameters())) == ROUTES[algo]
+    own = [p for p in context.objective.parameters() if p.requires_grad]
     if own:  # the objective's own parameters (dm's model, curl's W) learn from its loss
-        grads = torch.autograd.grad(ctx.loss, own, retain_graph=True, allow_unused=True)
-        assert all(g is not None and g.abs().sum() > 0 for g in grads)
+        assert _losses_that_reach(trainer, batch, own) == {"own"}
 
 
 def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean(tmp_path):
@@ -251,23 +256,5 @@ def test_pearl_scaled_factors_stand_for_every_transition_they_were_drawn_from():
 
 def test_pearl_trains_its_encoder_through_the_critic_and_the_kl_never_the_actor(tmp_path):
     trainer, batch = _trainer(tmp_path, "pearl", steps=400)
-    learner = trainer.learner
-    ctx = learner.context.for_batch(batch, len(trainer.replay))
-    alpha = learner.log_alpha.detach().exp()
-    target = td_target(
-        learner.actor, learner.critic_target, batch, ctx.next_policy, ctx.next_critic, alpha, 0.99
-    )
-    losses = {
-        "critic": critic_loss(learner.critic, batch, ctx.critic, target)[0],
-        "actor": actor_loss(
-            learner.actor, learner.critic, batch.obs, ctx.policy, ctx.critic.detach(), alpha
-        )[0],
-        "kl": ctx.loss,
-    }
-    factors = list(learner.context.factors.parameters())
-    reached = set()
-    for name, loss in losses.items():
-        grads = torch.autograd.grad(loss, factors, retain_graph=True, allow_unused=True)
-        if any(g is not None and g.abs().sum() > 0 for g in grads):
-            reached.add(name)
-    assert reached == {"critic", "kl"}
+    factors = list(trainer.learner.context.factors.parameters())
+    assert _losses_that_reach(trainer, batch, factors) == {"critic", "own"}  # own: the KL
