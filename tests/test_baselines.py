@@ -258,3 +258,19 @@ def test_pearl_trains_its_encoder_through_the_critic_and_the_kl_never_the_actor(
     trainer, batch = _trainer(tmp_path, "pearl", steps=400)
     factors = list(trainer.learner.context.factors.parameters())
     assert _losses_that_reach(trainer, batch, factors) == {"critic", "own"}  # own: the KL
+
+
+def test_a_dropped_first_step_leaves_the_next_stored_one_first_of_its_episode(tmp_path):
+    trainer, _ = _trainer(tmp_path, "pearl", steps=300)  # one whole episode stored
+    real_step, calls = trainer.env.step, {"n": 0}
+
+    def unstable_first(action):
+        out = real_step(action)
+        calls["n"] += 1
+        return (*out[:4], {**out[4], "sim_unstable": True}) if calls["n"] == 1 else out
+
+    trainer.env.step = unstable_first
+    trainer.collector.step(random_action=True)  # the new episode's first step: dropped
+    trainer.collector.step(random_action=True)
+    replay = trainer.replay
+    assert replay.episodes == 2 and int(replay.episode[300]) == 1 and int(replay.step[300]) == 0

@@ -5,15 +5,25 @@ On the grid world a policy that heads for the centre without the wind already sc
 the action difference to the optimal move on the winds the agent was trained on.
 """
 
+import pytest
+
 import escp
 from escp.config import preset
 
 RANDOM_POLICY_RETURN = 451  # mean of 30 episodes of uniform random actions on the test winds
 
 
-def _train(tmp_path, algo, steps, **overrides):
-    config = preset("quick", "gridworld", algo=algo, total_steps=steps, seed=0, **overrides)
+def _train(tmp_path, algo, steps, preset_name="quick", **overrides):
+    config = preset(preset_name, "gridworld", algo=algo, total_steps=steps, seed=0, **overrides)
     return escp.train(config, tmp_path / algo, progress=False)
+
+
+BLIND = 0.45  # every wind-blind run measured scored more (sac: 0.486-0.598, 3000 to 25,000 steps)
+
+
+def _seen_settled(results) -> float:
+    """The changing setting's action difference on seen winds, once settled after a change."""
+    return results["changing"]["action_diff"]["seen"]["settled"]
 
 
 def test_escp_learns_the_grid_world_and_separates_the_winds(tmp_path):
@@ -30,7 +40,21 @@ def test_the_sac_core_uses_the_context_it_is_given_and_cannot_do_without_it(tmp_
     # 0.048; sac 0.530, 0.548, 0.598.
     oracle = _train(tmp_path, "oracle", 3_000, **{"sac.batch_size": 128})
     blind = _train(tmp_path, "sac", 3_000, **{"sac.batch_size": 128})
-    oracle_error = oracle["changing"]["action_diff"]["seen"]["settled"]
-    blind_error = blind["changing"]["action_diff"]["seen"]["settled"]
-    assert oracle_error < 0.2
-    assert blind_error > 0.4  # no wind-blind policy gets near the optimal moves
+    assert _seen_settled(oracle) < 0.2
+    assert _seen_settled(blind) > BLIND  # no wind-blind policy gets near the optimal moves
+
+
+@pytest.mark.parametrize("algo", ["osi", "dm"])
+def test_osi_and_dm_beat_a_wind_blind_policy_after_a_change(tmp_path, algo):
+    # Measured (seeds 0, 1, 2; 8000 steps, batch 128, one thread each): osi 0.112, 0.419,
+    # 0.031; dm 0.219, 0.275, 0.099.
+    results = _train(tmp_path, algo, 8_000, **{"sac.batch_size": 128})
+    assert _seen_settled(results) < BLIND
+
+
+def test_escp_beats_a_wind_blind_policy_after_a_change(tmp_path):
+    # ESCP's latent has no order, so its policy needs more steps than osi's (docs/escp.md). The
+    # grid world's own preset, 10,000 steps (seeds 0, 1, 2, one thread each): 0.347, 0.327,
+    # 0.256. The quick preset does not get there in 8000 steps (0.297, 1.365, 0.423).
+    results = _train(tmp_path, "escp", 10_000, "paper", eval_every=0)
+    assert _seen_settled(results) < BLIND

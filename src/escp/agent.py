@@ -45,7 +45,7 @@ class Agent:
         self.filled = 0  # transitions of this episode in the window (at most `history`)
         self._prev_obs: torch.Tensor | None = None  # [E, obs]
         self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
-        self.latent: np.ndarray | None = None  # the last context the policy saw (mean) [E, C]
+        self.latent: np.ndarray | None = None  # the last context the policy saw [E, C]
         self.last_action: np.ndarray | None = None
 
     def reset(self) -> None:

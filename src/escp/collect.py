@@ -76,7 +76,7 @@ class Collector:
                 self.first,
             )
             self.ret += float(reward)
-        self.first = False
+            self.first = False  # a dropped first step leaves the next stored one first
         self.length += 1
         self.obs = next_obs
         if terminated or truncated:

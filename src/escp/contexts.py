@@ -268,14 +268,16 @@ class PearlContext(ContextModel):
 
     def for_batch(self, batch, replay_size):
         mu, var = self.factors(batch.context_BKD)
-        drawn = batch.context_mask_BK.sum(1).clamp(min=1)
-        mean, post_var = gaussian_posterior(
-            mu, var, batch.context_mask_BK, batch.context_count_B / drawn
-        )
+        mask, count = batch.context_mask_BK, batch.context_count_B
+        drawn = mask.sum(1).clamp(min=1)
+        mean, post_var = gaussian_posterior(mu, var, mask, count / drawn)
         z = mean + post_var.sqrt() * torch.randn_like(mean)
-        with torch.no_grad():  # at s' the sampled transition itself has joined the context
+        with torch.no_grad():  # at s' the sampled transition joins (and, at the cap, the oldest
+            # leaves) the context: the drawn factors stand for one fewer old transition
+            kept = torch.minimum(count + 1, torch.full_like(count, self.history)) - 1
+            old_mean, old_var = gaussian_posterior(mu, var, mask, kept / drawn)
             transition = torch.cat([batch.obs, batch.action, batch.next_obs], dim=-1)
-            next_mean, next_var = add_factor(mean, post_var, *self.factors(transition))
+            next_mean, next_var = add_factor(old_mean, old_var, *self.factors(transition))
             next_z = next_mean + next_var.sqrt() * torch.randn_like(next_mean)
         kl = kl_to_unit_gaussian(mean, post_var)
         return BatchContext(

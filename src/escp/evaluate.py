@@ -236,7 +236,10 @@ def evaluate(
             return spec.make(split, changing=changing, period=period, seed=seed)
 
         result = rollout(make_env, count, agent, seed=10_000 + seed)
-        results[setting] = summarize(result, agent.history, agent.train_contexts, period)
+        # Latent statistics skip the steps before the window fills, at most half a period (a
+        # pearl agent's window is the whole episode).
+        warmup = min(agent.history, period // 2)
+        results[setting] = summarize(result, warmup, agent.train_contexts, period)
     return results
 
 
