@@ -192,9 +192,11 @@ def test_each_loss_reaches_the_encoder_only_where_the_entry_says(tmp_path, algo)
         assert _losses_that_reach(trainer, batch, own) == {"own"}
 
 
-def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean(tmp_path):
-    for algo, reads_task_mean in (("osi", False), ("dm", False), ("escp", True)):
-        trainer, batch = _trainer(tmp_path, algo, steps=200)
+def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean_unless_told(tmp_path):
+    cases = [("osi", {}, False), ("dm", {}, False), ("escp", {}, True)]
+    cases.append(("escp", {"sac.critic_context": "latent"}, False))
+    for algo, settings, reads_task_mean in cases:
+        trainer, batch = _trainer(tmp_path / str(len(settings)), algo, steps=200, **settings)
         context = trainer.learner.context
         ctx = context.for_batch(batch, len(trainer.replay))
         if reads_task_mean:
@@ -202,6 +204,16 @@ def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean(tmp_pa
         else:
             z = context.encoder.last(batch.windows_BTD[:, :-1])
             torch.testing.assert_close(ctx.critic, z.detach())
+
+
+def test_escp_dynamics_term_takes_either_model(tmp_path):
+    from escp.objectives.dynamics import AffineDynamics, MlpDynamics
+
+    for name, model in (("affine", AffineDynamics), ("mlp", MlpDynamics)):
+        settings = {"objective.dynamics_weight": 1.0, "objective.dynamics_model": name}
+        trainer, batch = _trainer(tmp_path / name, "escp", steps=200, **settings)
+        assert isinstance(trainer.learner.context.objective.dynamics, model)
+        assert "model_error" in trainer.learner.context.for_batch(batch, 200).stats
 
 
 def test_every_algorithm_has_a_docs_page_and_a_row_in_the_index():

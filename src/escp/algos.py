@@ -51,6 +51,7 @@ ESCP_LOSS = _section(ObjectiveConfig, "objective", keep=("ema", "contrastive_mom
 CURL_ONLY = ("objective.contrastive_momentum",)
 PEARL_ONLY = ("encoder.set_hidden", "encoder.set_history", "encoder.set_samples")
 PEARL_READS = ("latent_dim", "lr", "set_hidden", "set_history", "set_samples")
+OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these entries fix
 SECTIONS = {"encoder": EncoderConfig, "objective": ObjectiveConfig, "sac": SACConfig}
 
 
@@ -75,10 +76,13 @@ def _encoder_context(
     device: torch.device,
     *,
     actor_gradient: bool | None = None,
-    critic_reads_task_mean: bool,
+    critic_reads_task_mean: bool | None = None,
 ) -> EncoderContext:
-    if actor_gradient is None:  # the run's setting, for entries that let it choose
+    """Where an entry leaves a choice (None), the run's settings decide it."""
+    if actor_gradient is None:
         actor_gradient = not config.sac.stop_policy_gradient
+    if critic_reads_task_mean is None:
+        critic_reads_task_mean = config.sac.critic_context == "task_mean"
     return EncoderContext(
         config,
         encoder,
@@ -93,9 +97,7 @@ def _encoder_context(
 def _escp(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     objective = EscpObjective(config.objective, obs_dim, act_dim, config.encoder.latent_dim)
     encoder = _encoder(config, obs_dim, act_dim)
-    return _encoder_context(
-        config, encoder, objective, task_contexts, device, critic_reads_task_mean=True
-    )
+    return _encoder_context(config, encoder, objective, task_contexts, device)
 
 
 def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -107,7 +109,6 @@ def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel
         task_contexts,
         device,
         actor_gradient=True,
-        critic_reads_task_mean=True,
     )
 
 
@@ -119,9 +120,7 @@ def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
         config.objective.contrastive_momentum,
         config.objective.ema,
     )
-    return _encoder_context(
-        config, encoder, objective, task_contexts, device, critic_reads_task_mean=True
-    )
+    return _encoder_context(config, encoder, objective, task_contexts, device)
 
 
 def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -169,25 +168,34 @@ ALGOS: dict[str, AlgoSpec] = {
             "sac",
             _none,
             "SAC on the state alone: the lower bound",
-            (*NO_ENCODER, "sac.stop_policy_gradient"),
+            (*NO_ENCODER, *OWN_CRITIC),
         ),
         AlgoSpec(
             "oracle",
             _true,
             "SAC given the true context in place of z and z_bar: the upper bound",
-            (*NO_ENCODER, "sac.stop_policy_gradient"),
+            (*NO_ENCODER, *OWN_CRITIC),
         ),
         AlgoSpec(
             "osi",
             _osi,
             "OSI: the encoder regresses the true context; policy and critic see the prediction",
-            ("encoder.latent_dim", *PEARL_ONLY, *_section(ObjectiveConfig, "objective")),
+            (
+                "encoder.latent_dim",
+                "sac.critic_context",
+                *PEARL_ONLY,
+                *_section(ObjectiveConfig, "objective"),
+            ),
         ),
         AlgoSpec(
             "dm",
             _dm,
             "DM: the encoder and a model f(s, a, z) predict s' - s; policy and critic see z",
-            (*PEARL_ONLY, *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",))),
+            (
+                "sac.critic_context",
+                *PEARL_ONLY,
+                *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
+            ),
         ),
         AlgoSpec(
             "escp-no-ce",
@@ -208,7 +216,7 @@ ALGOS: dict[str, AlgoSpec] = {
             (
                 *_section(EncoderConfig, "encoder", keep=PEARL_READS),
                 *_section(ObjectiveConfig, "objective", keep=("kl_weight",)),
-                "sac.stop_policy_gradient",
+                *OWN_CRITIC,
             ),
         ),
     )

@@ -15,6 +15,8 @@ from escp.errors import ConfigError, check_choice
 
 PRESETS = ("paper", "quick")
 OBJECTIVE_VARIANTS = ("paper", "authors")
+DYNAMICS_MODELS = ("affine", "mlp")
+CRITIC_CONTEXTS = ("task_mean", "latent")
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,9 @@ class SACConfig:
     """target entropy = -scale * action dimension"""
     stop_policy_gradient: bool = True
     """detach z in the actor so no policy gradient reaches the encoder"""
+    critic_context: str = "task_mean"
+    """escp and its ablations: the critic is given task_mean (z_bar of the transition's training
+    task, Eq. 5) or latent (the sample's own z, detached, as osi and dm)"""
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,8 @@ class ObjectiveConfig:
     dynamics_weight: float = 0.0
     """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model affine in z
     trained through z, which orders the latent by the dynamics (objectives/dynamics.py)"""
+    dynamics_model: str = "affine"
+    """ESCP's dynamics term: affine (h(s, a) + M(s, a) z) or mlp (f over [s, a, z], as dm)"""
     dynamics_hidden: tuple[int, ...] = (128, 64)
     """hidden widths of the dynamics model f (ESCP's opt-in term and the dm baseline)"""
     contrastive_momentum: float = 0.05
@@ -210,6 +217,8 @@ def validate(config: Config) -> None:
     check_choice("algo", config.algo, ALGOS)
     check_choice("device", config.device, ("auto", "cpu", "cuda"))
     check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
+    check_choice("objective.dynamics_model", config.objective.dynamics_model, DYNAMICS_MODELS)
+    check_choice("sac.critic_context", config.sac.critic_context, CRITIC_CONTEXTS)
     for name in ("total_steps", "updates_per_step", "replay_capacity", "eval_envs"):
         _check(getattr(config, name) >= 1, name, "an integer >= 1", getattr(config, name))
     for name in (

@@ -17,7 +17,7 @@ from escp.objectives.base import (
     moving_average,
     task_means,
 )
-from escp.objectives.dynamics import AffineDynamics, dynamics_loss
+from escp.objectives.dynamics import AffineDynamics, MlpDynamics, dynamics_loss
 
 
 @dataclass(frozen=True)
@@ -91,15 +91,16 @@ ESCP_LOSSES = {"paper": escp_paper_loss, "authors": escp_authors_loss}
 
 
 class EscpObjective(EncoderObjective):
-    """ESCP's encoder loss (`objective.variant`), plus the opt-in dynamics term affine in z
-    when `objective.dynamics_weight` > 0 (objectives/dynamics.py)."""
+    """ESCP's encoder loss (`objective.variant`), plus the opt-in dynamics term when
+    `objective.dynamics_weight` > 0 (objectives/dynamics.py, `objective.dynamics_model`)."""
 
     def __init__(self, cfg: ObjectiveConfig, obs_dim: int, act_dim: int, latent_dim: int):
         super().__init__()
         self.cfg = cfg
         self.dynamics = None
         if cfg.dynamics_weight > 0:
-            self.dynamics = AffineDynamics(obs_dim, act_dim, latent_dim, cfg.dynamics_hidden)
+            model = AffineDynamics if cfg.dynamics_model == "affine" else MlpDynamics
+            self.dynamics = model(obs_dim, act_dim, latent_dim, cfg.dynamics_hidden)
 
     def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
         enough = replay_size >= self.cfg.min_transitions
