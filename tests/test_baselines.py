@@ -17,7 +17,7 @@ from escp.config import preset
 from escp.sac import actor_loss, critic_loss, td_target
 from escp.train import Trainer
 
-WINDOWED = ["escp", "osi", "dm", "escp-no-ce", "escp-curl"]  # a GRU over the last H transitions
+WINDOWED = ["escp", "osi", "dm", "escp-no-ce", "escp-curl", "sac-rnn"]  # GRUs over the last H
 SMALL = {
     "encoder.pre_hidden": 16,
     "encoder.gru_hidden": 16,
@@ -181,15 +181,36 @@ def _losses_that_reach(trainer, batch, parameters) -> set[str]:
     return reached
 
 
-@pytest.mark.parametrize("algo", WINDOWED)
+@pytest.mark.parametrize("algo", ROUTES)
 def test_each_loss_reaches_the_encoder_only_where_the_entry_says(tmp_path, algo):
-    assert set(ROUTES) == set(WINDOWED)
+    assert set(ROUTES) == set(WINDOWED) - {"sac-rnn"}
     trainer, batch = _trainer(tmp_path, algo, steps=200)
     context = trainer.learner.context
     assert _losses_that_reach(trainer, batch, list(context.encoder.parameters())) == ROUTES[algo]
     own = [p for p in context.objective.parameters() if p.requires_grad]
     if own:  # the objective's own parameters (dm's model, curl's W) learn from its loss
         assert _losses_that_reach(trainer, batch, own) == {"own"}
+
+
+def test_sac_rnn_trains_the_actors_gru_by_the_actor_loss_and_the_critics_by_the_critic_loss(
+    tmp_path,
+):
+    trainer, batch = _trainer(tmp_path, "sac-rnn", steps=200)
+    context = trainer.learner.context
+    assert _losses_that_reach(trainer, batch, list(context.actor_encoder.parameters())) == {"actor"}
+    assert _losses_that_reach(trainer, batch, list(context.critic_encoder.parameters())) == {
+        "critic"
+    }
+    target = [p.clone() for p in context.critic_encoder_target.parameters()]
+    _train(trainer, 1)
+    tau = trainer.config.sac.tau
+    for old, new, online in zip(
+        target,
+        context.critic_encoder_target.parameters(),
+        context.critic_encoder.parameters(),
+        strict=True,
+    ):
+        torch.testing.assert_close(new, (1 - tau) * old + tau * online)
 
 
 def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean_unless_told(tmp_path):

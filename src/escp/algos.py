@@ -15,7 +15,14 @@ import numpy as np
 import torch
 
 from escp.config import Config, EncoderConfig, ObjectiveConfig, SACConfig
-from escp.contexts import ContextModel, EncoderContext, NoContext, PearlContext, TrueContext
+from escp.contexts import (
+    ContextModel,
+    EncoderContext,
+    NoContext,
+    PearlContext,
+    RecurrentContext,
+    TrueContext,
+)
 from escp.envs.suites import get_suite
 from escp.errors import ConfigError
 from escp.nets import ContextEncoder, transition_features
@@ -143,6 +150,11 @@ def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     )
 
 
+def _sac_rnn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    actor, critic = _encoder(config, obs_dim, act_dim), _encoder(config, obs_dim, act_dim)
+    return RecurrentContext(config, actor, critic, device)
+
+
 def _pearl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return PearlContext(config, obs_dim, act_dim, get_suite(config.suite).episode_steps, device)
 
@@ -196,6 +208,12 @@ ALGOS: dict[str, AlgoSpec] = {
                 *PEARL_ONLY,
                 *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
             ),
+        ),
+        AlgoSpec(
+            "sac-rnn",
+            _sac_rnn,
+            "SAC-RNN: actor and critic each read the last H transitions through their own GRU",
+            (*PEARL_ONLY, *_section(ObjectiveConfig, "objective"), *OWN_CRITIC),
         ),
         AlgoSpec(
             "escp-no-ce",

@@ -9,12 +9,14 @@ update (sac.py) is the same for all of them. Each model answers two questions:
 
 Models: `EncoderContext` (a history-truncated GRU trained by an encoder objective: ESCP, OSI, DM,
 the ablations; the critic reads z_bar or z), `PearlContext` (a posterior over the episode's
-transitions, trained through the critic), `TrueContext` (the oracle: `info["context"]` in
+transitions, trained through the critic), `RecurrentContext` (SAC-RNN: an actor's and a critic's
+GRU, trained by the RL losses), `TrueContext` (the oracle: `info["context"]` in
 place of z and z_bar) and `NoContext` (plain SAC: the state alone).
 """
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -134,6 +136,20 @@ class TrueContext(ContextModel):
         return BatchContext(context, context, context, context, self.zero, {})
 
 
+def window_latents(
+    encoder: ContextEncoder, windows_BTD: torch.Tensor, exact_next: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """z for s (after the window's first H transitions, with gradient) and z' for s' (without):
+    one pass over all H+1, or with `exact_next` a second, gradient-free pass over exactly the
+    last H (as acting reads them)."""
+    if exact_next:
+        z = encoder.last(windows_BTD[:, :-1])
+        with torch.no_grad():
+            return z, encoder.last(windows_BTD[:, 1:])
+    latents_BTZ = encoder(windows_BTD)
+    return latents_BTZ[:, -2], latents_BTZ[:, -1].detach()
+
+
 class EncoderContext(ContextModel):
     """A windowed encoder's latent z for the policy, trained by an encoder objective.
 
@@ -172,13 +188,7 @@ class EncoderContext(ContextModel):
         return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
 
     def _latents(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """z for s (after H transitions, with gradient) and z' for s' (no gradient needed)."""
-        if self.config.encoder.exact_next_latent:
-            z = self.encoder.last(windows_BTD[:, :-1])
-            with torch.no_grad():
-                return z, self.encoder.last(windows_BTD[:, 1:])
-        latents_BTZ = self.encoder(windows_BTD)
-        return latents_BTZ[:, -2], latents_BTZ[:, -1].detach()
+        return window_latents(self.encoder, windows_BTD, self.config.encoder.exact_next_latent)
 
     def for_batch(self, batch, replay_size):
         z, next_z = self._latents(batch.windows_BTD)
@@ -303,4 +313,72 @@ class PearlContext(ContextModel):
 
     def load_state_dict(self, state: dict) -> None:
         self.factors.load_state_dict(state["encoder"])
+        self.optimizer.load_state_dict(state["encoder_opt"])
+
+
+class RecurrentContext(ContextModel):
+    """SAC-RNN: the actor and the critic each read the last H transitions through a GRU encoder
+    of their own, trained by their own RL loss alone (no encoder loss). The TD target reads a
+    polyak copy of the critic's encoder, as it reads the target critic."""
+
+    reads_history = True
+
+    def __init__(self, config: Config, actor_encoder, critic_encoder, device: torch.device):
+        self.config, self.device = config, device
+        self.actor_encoder = actor_encoder.to(device)
+        self.critic_encoder = critic_encoder.to(device)
+        self.critic_encoder_target = copy.deepcopy(self.critic_encoder).requires_grad_(False)
+        params = [*self.actor_encoder.parameters(), *self.critic_encoder.parameters()]
+        self.optimizer = torch.optim.Adam(params, lr=config.encoder.lr, fused=True)
+        self.policy_dim = self.critic_dim = actor_encoder.latent_dim
+        self.history = config.encoder.history
+        self.zero = torch.zeros((), device=device)
+
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+        z = self.actor_encoder.last(windows_ETD)
+        return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
+
+    def for_batch(self, batch, replay_size):
+        exact = self.config.encoder.exact_next_latent
+        z, next_z = window_latents(self.actor_encoder, batch.windows_BTD, exact)
+        critic = self.critic_encoder.last(batch.windows_BTD[:, :-1])
+        with torch.no_grad():
+            next_critic = self.critic_encoder_target.last(batch.windows_BTD[:, 1:])
+        noise = self.config.encoder.latent_std
+        return BatchContext(
+            policy=z + noise * torch.randn_like(z),
+            next_policy=next_z + noise * torch.randn_like(next_z),
+            critic=critic,
+            next_critic=next_critic,
+            loss=self.zero,
+            stats={},
+        )
+
+    def zero_grad(self) -> None:
+        self.optimizer.zero_grad(set_to_none=True)
+
+    def step(self) -> None:
+        self.optimizer.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(
+                list(self.critic_encoder_target.parameters()),
+                list(self.critic_encoder.parameters()),
+                self.config.sac.tau,
+            )
+
+    def modules(self) -> list[torch.nn.Module]:
+        return [self.actor_encoder]
+
+    def state_dict(self) -> dict:
+        return {
+            "encoder": self.actor_encoder.state_dict(),
+            "critic_encoder": self.critic_encoder.state_dict(),
+            "critic_encoder_target": self.critic_encoder_target.state_dict(),
+            "encoder_opt": self.optimizer.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor_encoder.load_state_dict(state["encoder"])
+        self.critic_encoder.load_state_dict(state["critic_encoder"])
+        self.critic_encoder_target.load_state_dict(state["critic_encoder_target"])
         self.optimizer.load_state_dict(state["encoder_opt"])
