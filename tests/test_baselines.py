@@ -97,7 +97,7 @@ def _trainer(tmp_path, algo, steps=600, **overrides):
     trainer = Trainer(config, tmp_path / algo, progress=False)
     for _ in range(steps):
         trainer.collector.step(random_action=True)
-    batch = trainer.replay.sample(256, torch.Generator().manual_seed(1))
+    batch = trainer.replay.sample(256, torch.Generator().manual_seed(1)) if steps else None
     return trainer, batch
 
 
@@ -307,3 +307,27 @@ def test_a_dropped_first_step_leaves_the_next_stored_one_first_of_its_episode(tm
     trainer.collector.step(random_action=True)
     replay = trainer.replay
     assert replay.episodes == 2 and int(replay.episode[300]) == 1 and int(replay.step[300]) == 0
+
+
+@pytest.mark.parametrize("full_history", [True, False])
+def test_sac_rnn_trains_on_the_latent_it_acted_with(tmp_path, full_history):
+    settings = {"encoder.full_history": full_history, "encoder.latent_std": 0.0}
+    trainer, _ = _trainer(tmp_path, "sac-rnn", steps=0, **settings)
+    acted = []
+    for _ in range(150):  # the policy acting (not random actions), so z is what it chose with
+        trainer.collector.step(random_action=False)
+        acted.append(torch.as_tensor(trainer.collector.agent.latent))
+    context = trainer.learner.context
+    assert context.memory_dim == (32 if full_history else 0)  # two GRU states of 16
+    index = torch.arange(150)
+    batch = trainer.replay.batch(index, torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        ctx = context.for_batch(batch, len(trainer.replay))
+    torch.testing.assert_close(ctx.policy, torch.stack(acted), atol=1e-5, rtol=0)
+    if full_history:  # it reads more than the window: from a zero state z comes out otherwise
+        encoder = context.actor_encoder
+        zero = torch.zeros(150, encoder.state_dim)
+        with torch.no_grad():
+            windowed = encoder.latent(encoder.run(batch.windows_BTD, batch.window_valid_BT, zero))
+        late = slice(20, 150)  # beyond the first H = 4 steps of the episode
+        assert not torch.allclose(windowed[late, -2], ctx.policy[late], atol=1e-4)

@@ -43,6 +43,7 @@ class Agent:
         self.features = transition_features(obs_dim, self.act_dim)
         self.windows_ETD: torch.Tensor | None = None
         self.filled = 0  # transitions of this episode in the window (at most `history`)
+        self.memory: torch.Tensor | None = None  # [E, M] recurrent state at the current obs
         self._prev_obs: torch.Tensor | None = None  # [E, obs]
         self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
         self.latent: np.ndarray | None = None  # the last context the policy saw [E, C]
@@ -51,7 +52,7 @@ class Agent:
     def reset(self) -> None:
         """Forget the history: the next act starts from an empty window (a new episode)."""
         self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
-        self.filled = 0
+        self.filled, self.memory = 0, None
 
     def _observe(self, obs: np.ndarray) -> torch.Tensor:
         # A copy, never a view: callers may write the next observation into the same array
@@ -66,10 +67,14 @@ class Agent:
                 len(obs_t), self.history, self.features, device=self.device
             )
             self.filled = 0
+            memory_dim = self.context_model.memory_dim
+            self.memory = torch.zeros(len(obs_t), memory_dim, device=self.device)
         else:  # the transition that led to obs enters the window; the oldest leaves it
             step = torch.cat([self._prev_obs, self._prev_action, obs_t], dim=1)
             self.windows_ETD = torch.cat([self.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
             self.filled = min(self.filled + 1, self.history)
+            with torch.no_grad():  # acting state, never trained through
+                self.memory = self.context_model.advance_memory(self.memory, step)
         self._prev_obs = obs_t
         return obs_t
 
@@ -88,7 +93,12 @@ class Agent:
         single = np.ndim(obs) == 1
         obs_t = self._observe(obs)
         z = self.context_model.for_acting(
-            obs_t, self.windows_ETD, context, filled=self.filled, sample=not deterministic
+            obs_t,
+            self.windows_ETD,
+            context,
+            filled=self.filled,
+            sample=not deterministic,
+            memory=self.memory,
         )
         self.latent = z.cpu().numpy()
         if deterministic:

@@ -25,7 +25,7 @@ from escp.contexts import (
 )
 from escp.envs.suites import get_suite
 from escp.errors import ConfigError
-from escp.nets import ContextEncoder, transition_features
+from escp.nets import ContextEncoder, RecurrentEncoder, transition_features
 from escp.objectives import (
     ContextRegression,
     ContrastiveObjective,
@@ -57,6 +57,7 @@ NO_ENCODER = _section(EncoderConfig, "encoder") + _section(ObjectiveConfig, "obj
 ESCP_LOSS = _section(ObjectiveConfig, "objective", keep=("ema", "contrastive_momentum"))
 CURL_ONLY = ("objective.contrastive_momentum",)
 PEARL_ONLY = ("encoder.set_hidden", "encoder.set_history", "encoder.set_samples")
+RNN_ONLY = ("encoder.full_history",)
 PEARL_READS = ("latent_dim", "lr", "set_hidden", "set_history", "set_samples")
 OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these entries fix
 SECTIONS = {"encoder": EncoderConfig, "objective": ObjectiveConfig, "sac": SACConfig}
@@ -151,7 +152,11 @@ def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
 
 
 def _sac_rnn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    actor, critic = _encoder(config, obs_dim, act_dim), _encoder(config, obs_dim, act_dim)
+    enc = config.encoder
+    features = transition_features(obs_dim, act_dim)
+    actor, critic = (
+        RecurrentEncoder(features, enc.pre_hidden, enc.gru_hidden, enc.latent_dim) for _ in "ac"
+    )
     return RecurrentContext(config, actor, critic, device)
 
 
@@ -174,7 +179,7 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp",
             _escp,
             "ESCP: variance + log-det encoder loss; policy sees z, critic z_bar",
-            (*CURL_ONLY, *PEARL_ONLY, "objective.kl_weight"),
+            (*CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "objective.kl_weight"),
         ),
         AlgoSpec(
             "sac",
@@ -196,6 +201,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 "encoder.latent_dim",
                 "sac.critic_context",
                 *PEARL_ONLY,
+                *RNN_ONLY,
                 *_section(ObjectiveConfig, "objective"),
             ),
         ),
@@ -206,26 +212,32 @@ ALGOS: dict[str, AlgoSpec] = {
             (
                 "sac.critic_context",
                 *PEARL_ONLY,
+                *RNN_ONLY,
                 *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
             ),
         ),
         AlgoSpec(
             "sac-rnn",
             _sac_rnn,
-            "SAC-RNN: actor and critic each read the last H transitions through their own GRU",
-            (*PEARL_ONLY, *_section(ObjectiveConfig, "objective"), *OWN_CRITIC),
+            "SAC-RNN: actor and critic each read the episode through their own GRU",
+            (
+                "encoder.exact_next_latent",
+                *PEARL_ONLY,
+                *_section(ObjectiveConfig, "objective"),
+                *OWN_CRITIC,
+            ),
         ),
         AlgoSpec(
             "escp-no-ce",
             _escp_no_ce,
             "ESCP without its encoder loss: the policy gradient trains the encoder",
-            (*ESCP_LOSS, *CURL_ONLY, *PEARL_ONLY, "sac.stop_policy_gradient"),
+            (*ESCP_LOSS, *CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "sac.stop_policy_gradient"),
         ),
         AlgoSpec(
             "escp-curl",
             _escp_curl,
             "ESCP with a contrastive encoder loss (same task = positive pair)",
-            (*ESCP_LOSS, *PEARL_ONLY),
+            (*ESCP_LOSS, *PEARL_ONLY, *RNN_ONLY),
         ),
         AlgoSpec(
             "pearl",

@@ -74,6 +74,7 @@ class Collector:
                 terminated,
                 self.task_id,
                 self.first,
+                memory=None if self.agent.memory is None else self.agent.memory[0],
             )
             self.ret += float(reward)
             self.first = False  # a dropped first step leaves the next stored one first

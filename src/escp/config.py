@@ -38,6 +38,9 @@ class EncoderConfig:
     exact_next_latent: bool = False
     """give the target policy z' from a second, gradient-free pass over exactly H transitions (as
     when acting); off: z' is the shared pass's output after H+1 transitions (one pass fewer)"""
+    full_history: bool = True
+    """sac-rnn: carry the GRU state over the whole episode (stored in the replay; updates
+    back-propagate through the last H transitions); False: read only the last H"""
     set_hidden: tuple[int, ...] = (128, 128)
     """pearl: hidden widths of the MLP that maps one transition to its Gaussian factor"""
     set_history: int = 0

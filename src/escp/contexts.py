@@ -50,6 +50,7 @@ class ContextModel(ABC):
     reads_history: bool  # whether acting needs the window of the last transitions
     history: int = 0  # transitions in that window
     episode_samples: int = 0  # transitions the replay draws from each episode so far (pearl)
+    memory_dim: int = 0  # width of a recurrent state carried over the episode (sac-rnn)
 
     @property
     def batch_history(self) -> int:
@@ -65,10 +66,16 @@ class ContextModel(ABC):
         *,
         filled: int,
         sample: bool,
+        memory: torch.Tensor | None,
     ) -> torch.Tensor:
         """The policy's context [E, C] while acting: its mean, or a sample when `sample`.
         `windows_ETD` ends with the last `filled` transitions of the episode (zeros before);
+        `memory` [E, M] is the recurrent state after them (models with `memory_dim`);
         `true_context` ([C] or [E, C], the env's info["context"]) is read only by the oracle."""
+
+    def advance_memory(self, memory_EM: torch.Tensor, transition_ED: torch.Tensor) -> torch.Tensor:
+        """The recurrent state after one more transition (models with `memory_dim` > 0)."""
+        return memory_EM
 
     @abstractmethod
     def for_batch(self, batch: Batch, replay_size: int) -> BatchContext:
@@ -100,7 +107,7 @@ class NoContext(ContextModel):
     def __init__(self, device: torch.device):
         self.zero = torch.zeros((), device=device)  # the losses and statistics it has not
 
-    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         return obs_EO[:, :0]
 
     def for_batch(self, batch, replay_size):
@@ -123,7 +130,7 @@ class TrueContext(ContextModel):
         self.policy_dim = self.critic_dim = task_contexts_MC.shape[1]
         self.zero = torch.zeros((), device=task_contexts_MC.device)
 
-    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         if true_context is None:
             raise ValueError(
                 "the oracle acts on the true context: call act(obs, context=info['context'])"
@@ -183,7 +190,7 @@ class EncoderContext(ContextModel):
         self.zbar = torch.zeros(num_tasks, encoder.latent_dim, device=device)
         self.seen = torch.zeros(num_tasks, dtype=torch.bool, device=device)
 
-    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         z = self.encoder.last(windows_ETD)
         return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
 
@@ -272,7 +279,7 @@ class PearlContext(ContextModel):
         mu, var = self.factors(recent)
         return gaussian_posterior(mu, var, torch.ones(recent.shape[:2], device=self.device))
 
-    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         mean, var = self.posterior(windows_ETD, filled)
         return mean + var.sqrt() * torch.randn_like(mean) if sample else mean
 
@@ -317,9 +324,16 @@ class PearlContext(ContextModel):
 
 
 class RecurrentContext(ContextModel):
-    """SAC-RNN: the actor and the critic each read the last H transitions through a GRU encoder
-    of their own, trained by their own RL loss alone (no encoder loss). The TD target reads a
-    polyak copy of the critic's encoder, as it reads the target critic."""
+    """SAC-RNN: the actor and the critic each read the history through a GRU encoder of their
+    own, trained by their own RL loss alone (no encoder loss); the TD target reads a polyak copy
+    of the critic's encoder, as it reads the target critic.
+
+    With `encoder.full_history` the acting state runs over the whole episode and is stored with
+    each transition; an update starts from the state stored with its window's first row and
+    back-propagates through the last H transitions (R2D2's stored state: it was computed by the
+    encoders as they were when the transition was collected). Without it, both read only the
+    last H transitions, from a zero state.
+    """
 
     reads_history = True
 
@@ -332,18 +346,52 @@ class RecurrentContext(ContextModel):
         self.optimizer = torch.optim.Adam(params, lr=config.encoder.lr, fused=True)
         self.policy_dim = self.critic_dim = actor_encoder.latent_dim
         self.history = config.encoder.history
+        self.full_history = config.encoder.full_history
+        self.split = actor_encoder.state_dim  # memory = [actor's state, critic's state]
+        self.memory_dim = self.split + critic_encoder.state_dim if self.full_history else 0
         self.zero = torch.zeros((), device=device)
 
-    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample):
-        z = self.actor_encoder.last(windows_ETD)
+    def advance_memory(self, memory_EM, transition_ED):
+        if not self.full_history:
+            return memory_EM
+        actor, critic = memory_EM[:, : self.split], memory_EM[:, self.split :]
+        return torch.cat(
+            [
+                self.actor_encoder.step(transition_ED, actor),
+                self.critic_encoder.step(transition_ED, critic),
+            ],
+            dim=1,
+        )
+
+    def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
+        if self.full_history:
+            state = memory[:, : self.split]
+        else:  # the last `filled` transitions of the window, from a zero state
+            valid = torch.arange(self.history, device=self.device) >= self.history - filled
+            start = torch.zeros(len(obs_EO), self.split, device=self.device)
+            state = self.actor_encoder.run(windows_ETD, valid.expand(len(obs_EO), -1), start)[:, -1]
+        z = self.actor_encoder.latent(state)
         return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
 
+    def _starts(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.full_history:
+            memory = batch.memory_start_BM
+            return memory[:, : self.split], memory[:, self.split :]
+        zeros = batch.obs.new_zeros(len(batch.obs), self.split)
+        return zeros, batch.obs.new_zeros(len(batch.obs), self.critic_encoder.state_dim)
+
     def for_batch(self, batch, replay_size):
-        exact = self.config.encoder.exact_next_latent
-        z, next_z = window_latents(self.actor_encoder, batch.windows_BTD, exact)
-        critic = self.critic_encoder.last(batch.windows_BTD[:, :-1])
+        windows, valid = batch.windows_BTD, batch.window_valid_BT
+        actor_start, critic_start = self._starts(batch)
+        actor_states = self.actor_encoder.run(windows, valid, actor_start)  # [B, H+1, S]
+        z = self.actor_encoder.latent(actor_states[:, -2])
+        next_z = self.actor_encoder.latent(actor_states[:, -1]).detach()
+        critic = self.critic_encoder.latent(
+            self.critic_encoder.run(windows[:, :-1], valid[:, :-1], critic_start)[:, -1]
+        )
         with torch.no_grad():
-            next_critic = self.critic_encoder_target.last(batch.windows_BTD[:, 1:])
+            target = self.critic_encoder_target
+            next_critic = target.latent(target.run(windows, valid, critic_start)[:, -1])
         noise = self.config.encoder.latent_std
         return BatchContext(
             policy=z + noise * torch.randn_like(z),
@@ -367,7 +415,7 @@ class RecurrentContext(ContextModel):
             )
 
     def modules(self) -> list[torch.nn.Module]:
-        return [self.actor_encoder]
+        return [self.actor_encoder, self.critic_encoder]
 
     def state_dict(self) -> dict:
         return {

@@ -111,3 +111,34 @@ class GaussianFactors(nn.Module):
     def forward(self, transitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mu, raw = self.net(transitions).chunk(2, dim=-1)
         return mu, F.softplus(raw).clamp(min=1e-7)  # PEARL's variance floor
+
+
+class RecurrentEncoder(nn.Module):
+    """SAC-RNN's encoder: Linear -> LeakyReLU -> GRU cell -> Linear -> tanh, stepped one
+    transition at a time so that acting can carry its state over a whole episode."""
+
+    def __init__(self, features: int, pre_hidden: int, gru_hidden: int, latent_dim: int):
+        super().__init__()
+        self.latent_dim, self.state_dim = latent_dim, gru_hidden
+        self.pre = nn.Sequential(nn.Linear(features, pre_hidden), nn.LeakyReLU())
+        self.cell = nn.GRUCell(pre_hidden, gru_hidden)
+        self.head = nn.Linear(gru_hidden, latent_dim)
+
+    def step(self, transition_BD: torch.Tensor, state_BH: torch.Tensor) -> torch.Tensor:
+        """The state after one more transition."""
+        return self.cell(self.pre(transition_BD), state_BH)
+
+    def latent(self, state_BH: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.head(state_BH))
+
+    def run(
+        self, windows_BTD: torch.Tensor, valid_BT: torch.Tensor, state_BH: torch.Tensor
+    ) -> torch.Tensor:
+        """States after each step [B, T, H] from `state_BH`; invalid rows (before the episode
+        began) leave the state as it was."""
+        states = []
+        for t in range(windows_BTD.shape[1]):
+            stepped = self.step(windows_BTD[:, t], state_BH)
+            state_BH = torch.where(valid_BT[:, t, None], stepped, state_BH)
+            states.append(state_BH)
+        return torch.stack(states, dim=1)

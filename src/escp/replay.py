@@ -30,6 +30,10 @@ class Batch(NamedTuple):
     context_BKD: torch.Tensor | None = None
     context_mask_BK: torch.Tensor | None = None
     context_count_B: torch.Tensor | None = None
+    # sac-rnn: which window rows are this episode's [B, T], and the recurrent state stored with
+    # the window's first row (zeros where that row is not this episode's) [B, M]
+    window_valid_BT: torch.Tensor | None = None
+    memory_start_BM: torch.Tensor | None = None
 
 
 class ReplayBuffer:
@@ -45,9 +49,11 @@ class ReplayBuffer:
         *,
         episode_samples: int = 0,
         episode_history: int = 0,
+        memory_dim: int = 0,
     ):
         """`episode_samples` > 0: each batch also draws that many of the transitions before each
-        sampled one in its episode (the last `episode_history` of them; 0: all)."""
+        sampled one in its episode (the last `episode_history` of them; 0: all). `memory_dim`
+        > 0: each transition also stores the acting recurrent state it was chosen with."""
         self.capacity, self.history = capacity, history
         self.episode_samples, self.episode_history = episode_samples, episode_history
         self.obs_dim, self.act_dim = obs_dim, act_dim
@@ -62,6 +68,7 @@ class ReplayBuffer:
         self.task_id = zeros(capacity, dtype=torch.int64)
         self.episode = torch.full((capacity,), -1, dtype=torch.int64, device=self.device)
         self.step = zeros(capacity, dtype=torch.int64)  # position in its episode
+        self.memory = zeros(capacity, memory_dim) if memory_dim else None
         self.size = 0
         self.cursor = 0
         self.episodes = 0  # episodes begun; ids of the stored rows
@@ -80,8 +87,10 @@ class ReplayBuffer:
         terminated: bool,
         task_id: int,
         first: bool,
+        memory: np.ndarray | torch.Tensor | None = None,
     ) -> None:
-        """Store one transition; `first` marks the first transition of an episode."""
+        """Store one transition; `first` marks the first transition of an episode; `memory` is
+        the recurrent state the action was chosen with (replays built with `memory_dim`)."""
         if first:
             self.episodes += 1
             self._next_step = 0
@@ -94,6 +103,8 @@ class ReplayBuffer:
         self.task_id[row] = int(task_id)
         self.episode[row] = self.episodes - 1
         self.step[row] = self._next_step
+        if self.memory is not None:
+            self.memory[row] = torch.as_tensor(memory, dtype=torch.float32)
         self._next_step += 1
         self.cursor = (self.cursor + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
@@ -131,11 +142,19 @@ class ReplayBuffer:
         """B transitions uniformly from those stored, each with its window (and its episode's
         drawn context when configured)."""
         index = torch.randint(self.size, (batch_size,), generator=generator, device=self.device)
+        return self.batch(index, generator)
+
+    def batch(self, index: torch.Tensor, generator: torch.Generator) -> Batch:
+        """The transitions at rows `index` [B], with their windows (and drawn contexts)."""
         row = self.transitions[index]
         o, a = self.obs_dim, self.act_dim
         context = self.episode_context(index, generator) if self.episode_samples else (None,) * 3
+        rows, valid = self.window_rows(index)
+        memory = None
+        if self.memory is not None:
+            memory = self.memory[rows[:, 0]] * valid[:, :1]
         return Batch(
-            windows_BTD=self.windows(index),
+            windows_BTD=self.transitions[rows] * valid.unsqueeze(-1),
             obs=row[:, :o],
             action=row[:, o : o + a],
             reward=self.reward[index],
@@ -145,6 +164,8 @@ class ReplayBuffer:
             context_BKD=context[0],
             context_mask_BK=context[1],
             context_count_B=context[2],
+            window_valid_BT=valid,
+            memory_start_BM=memory,
         )
 
     def state_dict(self) -> dict:
@@ -159,10 +180,11 @@ class ReplayBuffer:
             "cursor": self.cursor,
             "episodes": self.episodes,
             "next_step": self._next_step,
-        }
+        } | ({"memory": self.memory} if self.memory is not None else {})
 
     def load_state_dict(self, state: dict) -> None:
-        for name in ("transitions", "reward", "terminated", "task_id", "episode", "step"):
+        names = ["transitions", "reward", "terminated", "task_id", "episode", "step"]
+        for name in names + (["memory"] if self.memory is not None else []):
             target = getattr(self, name)
             if state[name].shape != target.shape:
                 raise ValueError(

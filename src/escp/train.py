@@ -60,6 +60,7 @@ class Trainer:
             self.device,
             episode_samples=context.episode_samples,
             episode_history=context.history,
+            memory_dim=context.memory_dim,
         )
         low, high = self.env.action_space.low, self.env.action_space.high
         self.collector = Collector(
