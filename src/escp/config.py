@@ -109,8 +109,9 @@ class ObjectiveConfig:
     min_transitions: int = 100_000
     """authors variant: no encoder loss until the replay holds this many transitions"""
     dynamics_weight: float = 0.0
-    """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model affine in z
-    trained through z, which orders the latent by the dynamics (objectives/dynamics.py)"""
+    """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model trained
+    through z, which orders the latent by the dynamics (objectives/dynamics.py; on the grid world
+    mlp at weight 10 settled at 0.009 on seen winds, docs/escp.md)"""
     dynamics_model: str = "affine"
     """ESCP's dynamics term: affine (h(s, a) + M(s, a) z) or mlp (f over [s, a, z], as dm)"""
     dynamics_hidden: tuple[int, ...] = (128, 64)
