@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_learner import SMALL as LEARNER_SMALL
 
 from escp import runs
 from escp.algos import ALGOS
@@ -18,16 +19,7 @@ from escp.sac import actor_loss, critic_loss, td_target
 from escp.train import Trainer
 
 WINDOWED = ["escp", "osi", "dm", "escp-no-ce", "escp-curl", "sac-rnn"]  # GRUs over the last H
-SMALL = {
-    "encoder.pre_hidden": 16,
-    "encoder.gru_hidden": 16,
-    "encoder.history": 4,
-    "sac.actor_hidden": (16,),
-    "sac.critic_hidden": (16,),
-    "sac.batch_size": 32,
-    "objective.min_transitions": 0,
-    "objective.dynamics_hidden": (16,),
-}
+SMALL = {**LEARNER_SMALL, "objective.dynamics_hidden": (16,)}
 CLI_SMALL = [
     "--sac.actor-hidden",
     "16",
