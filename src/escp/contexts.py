@@ -47,10 +47,15 @@ class ContextModel(ABC):
 
     policy_dim: int  # width of the policy's context
     critic_dim: int  # width of the critic's context
-    reads_history: bool  # whether acting needs the window of the last transitions
-    history: int = 0  # transitions in that window
+    history: int = 0  # transitions of the window acting keeps (0: none)
     episode_samples: int = 0  # transitions the replay draws from each episode so far (pearl)
     memory_dim: int = 0  # width of a recurrent state carried over the episode (sac-rnn)
+    optimizer: torch.optim.Optimizer | None = None  # of the context's parameters, if it has any
+
+    @property
+    def reads_history(self) -> bool:
+        """Whether acting needs the window of the last transitions."""
+        return self.history > 0
 
     @property
     def batch_history(self) -> int:
@@ -81,11 +86,15 @@ class ContextModel(ABC):
     def for_batch(self, batch: Batch, replay_size: int) -> BatchContext:
         """The contexts of a replay batch; may update running statistics (z_bar)."""
 
-    def zero_grad(self) -> None:  # noqa: B027 (a model without parameters has nothing to do)
+    def zero_grad(self) -> None:
         """Clear the gradients of the context's parameters."""
+        if self.optimizer is not None:
+            self.optimizer.zero_grad(set_to_none=True)
 
-    def step(self) -> None:  # noqa: B027
-        """Step the context's optimizer on the gradients of its loss."""
+    def step(self) -> None:
+        """Step the context's optimizer on the gradients that reached it."""
+        if self.optimizer is not None:
+            self.optimizer.step()
 
     def modules(self) -> list[torch.nn.Module]:
         """The networks that act (set to eval mode by `escp.load`)."""
@@ -102,7 +111,6 @@ class NoContext(ContextModel):
     """Plain SAC: the policy and the critic see the state alone (a zero-width context)."""
 
     policy_dim = critic_dim = 0
-    reads_history = False
 
     def __init__(self, device: torch.device):
         self.zero = torch.zeros((), device=device)  # the losses and statistics it has not
@@ -122,8 +130,6 @@ class TrueContext(ContextModel):
     its task id in the training tasks' contexts [M, C]; while acting it is `info["context"]`
     of the last step, which reports a change one step late (no agent can foresee it).
     """
-
-    reads_history = False
 
     def __init__(self, task_contexts_MC: torch.Tensor):
         self.table = task_contexts_MC
@@ -165,8 +171,6 @@ class EncoderContext(ContextModel):
     what the critic is given: the moving-average latent z_bar of the transition's training task
     (ESCP, Eq. 5) or the sample's own z, detached.
     """
-
-    reads_history = True
 
     def __init__(
         self,
@@ -213,11 +217,8 @@ class EncoderContext(ContextModel):
             stats=out.stats,
         )
 
-    def zero_grad(self) -> None:
-        self.optimizer.zero_grad(set_to_none=True)
-
     def step(self) -> None:
-        self.optimizer.step()
+        super().step()
         self.objective.after_step(self.encoder)
 
     def modules(self) -> list[torch.nn.Module]:
@@ -257,7 +258,6 @@ class PearlContext(ContextModel):
     with the KL term trains the factor network; the actor is given z detached.
     """
 
-    reads_history = True
     batch_history = 0  # training reads transitions drawn from the episode, not a window
 
     def __init__(
@@ -306,12 +306,6 @@ class PearlContext(ContextModel):
             stats={"kl": kl.detach(), "posterior_std": post_var.sqrt().mean().detach()},
         )
 
-    def zero_grad(self) -> None:
-        self.optimizer.zero_grad(set_to_none=True)
-
-    def step(self) -> None:
-        self.optimizer.step()
-
     def modules(self) -> list[torch.nn.Module]:
         return [self.factors]
 
@@ -334,8 +328,6 @@ class RecurrentContext(ContextModel):
     encoders as they were when the transition was collected). Without it, both read only the
     last H transitions, from a zero state.
     """
-
-    reads_history = True
 
     def __init__(self, config: Config, actor_encoder, critic_encoder, device: torch.device):
         self.config, self.device = config, device
@@ -402,11 +394,8 @@ class RecurrentContext(ContextModel):
             stats={},
         )
 
-    def zero_grad(self) -> None:
-        self.optimizer.zero_grad(set_to_none=True)
-
     def step(self) -> None:
-        self.optimizer.step()
+        super().step()
         with torch.no_grad():
             torch._foreach_lerp_(
                 list(self.critic_encoder_target.parameters()),

@@ -120,7 +120,10 @@ class ReplayBuffer:
 
     def windows(self, index: torch.Tensor) -> torch.Tensor:
         """The encoder windows [B, T, D] ending with transitions `index` [B]."""
-        rows, valid = self.window_rows(index)
+        return self._gather(*self.window_rows(index))
+
+    def _gather(self, rows: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Transition rows [B, T, D], zero where not valid (the empty history)."""
         return self.transitions[rows] * valid.unsqueeze(-1)
 
     def episode_context(self, index: torch.Tensor, generator: torch.Generator):
@@ -154,7 +157,7 @@ class ReplayBuffer:
         if self.memory is not None:
             memory = self.memory[rows[:, 0]] * valid[:, :1]
         return Batch(
-            windows_BTD=self.transitions[rows] * valid.unsqueeze(-1),
+            windows_BTD=self._gather(rows, valid),
             obs=row[:, :o],
             action=row[:, o : o + a],
             reward=self.reward[index],
