@@ -43,7 +43,7 @@ CLI_SMALL = [
 
 
 @pytest.mark.parametrize("suite", ["gridworld", "halfcheetah-gravity"])
-@pytest.mark.parametrize("algo", list(ALGOS))
+@pytest.mark.parametrize("algo", [n for n, spec in ALGOS.items() if not spec.on_policy])
 def test_every_algorithm_trains_resumes_and_evaluates_from_the_cli(tmp_path, algo, suite):
     out = str(tmp_path / "run")
     args = ["train", "--suite", suite, "--algo", algo, "--out", out, *CLI_SMALL]

@@ -57,7 +57,7 @@ def test_a_run_writes_its_folder(tmp_path):
     assert "train/critic_loss" in (run / "metrics.csv").read_text()
 
 
-@pytest.mark.parametrize("algo", list(ALGOS))
+@pytest.mark.parametrize("algo", [n for n, spec in ALGOS.items() if not spec.on_policy])
 def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
     escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "whole", progress=False)
     escp.train(tiny(total_steps=600, algo=algo), tmp_path / "split", progress=False)

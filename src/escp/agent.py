@@ -54,6 +54,10 @@ class Agent:
         self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
         self.filled, self.memory = 0, None
 
+    def adapt(self, make_env, num_envs: int, seed: int) -> None:
+        """Before an evaluation's episodes: nothing to do, a context agent adapts within the
+        episode from its window (promp's agent takes policy-gradient steps here)."""
+
     def _observe(self, obs: np.ndarray) -> torch.Tensor:
         # A copy, never a view: callers may write the next observation into the same array
         # (evaluate.rollout does), which would rewrite the window's s_t into s_{t+1}.

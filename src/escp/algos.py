@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from escp.config import Config, EncoderConfig, ObjectiveConfig, SACConfig
+from escp.config import SECTIONS, Config, EncoderConfig, ObjectiveConfig, PrompConfig, SACConfig
 from escp.contexts import (
     ContextModel,
     EncoderContext,
@@ -41,12 +41,16 @@ ContextFactory = Callable[[Config, int, int, np.ndarray, torch.device], ContextM
 
 @dataclass(frozen=True)
 class AlgoSpec:
-    """One algorithm: its context model, a line for listings, the settings it does not read."""
+    """One algorithm: its context model, a line for listings, the settings it does not read.
+
+    An on-policy entry (promp) has no context model: it brings its own learner and trainer
+    (escp.train.make_trainer) and shares the envs, the evaluation and the run folders."""
 
     name: str
-    context: ContextFactory
+    context: ContextFactory | None
     description: str
     ignores: tuple[str, ...] = ()
+    on_policy: bool = False
 
 
 def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -60,7 +64,8 @@ PEARL_ONLY = ("encoder.set_hidden", "encoder.set_history", "encoder.set_samples"
 RNN_ONLY = ("encoder.full_history",)
 PEARL_READS = ("latent_dim", "lr", "set_hidden", "set_history", "set_samples")
 OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these entries fix
-SECTIONS = {"encoder": EncoderConfig, "objective": ObjectiveConfig, "sac": SACConfig}
+PROMP = _section(PrompConfig, "promp")  # read by promp alone
+REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
 
 
 def _encoder(
@@ -179,19 +184,19 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp",
             _escp,
             "ESCP: variance + log-det encoder loss; policy sees z, critic z_bar",
-            (*CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "objective.kl_weight"),
+            (*CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "objective.kl_weight", *PROMP),
         ),
         AlgoSpec(
             "sac",
             _none,
             "SAC on the state alone: the lower bound",
-            (*NO_ENCODER, *OWN_CRITIC),
+            (*NO_ENCODER, *OWN_CRITIC, *PROMP),
         ),
         AlgoSpec(
             "oracle",
             _true,
             "SAC given the true context in place of z and z_bar: the upper bound",
-            (*NO_ENCODER, *OWN_CRITIC),
+            (*NO_ENCODER, *OWN_CRITIC, *PROMP),
         ),
         AlgoSpec(
             "osi",
@@ -203,6 +208,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *PEARL_ONLY,
                 *RNN_ONLY,
                 *_section(ObjectiveConfig, "objective"),
+                *PROMP,
             ),
         ),
         AlgoSpec(
@@ -214,6 +220,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *PEARL_ONLY,
                 *RNN_ONLY,
                 *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
+                *PROMP,
             ),
         ),
         AlgoSpec(
@@ -225,19 +232,20 @@ ALGOS: dict[str, AlgoSpec] = {
                 *PEARL_ONLY,
                 *_section(ObjectiveConfig, "objective"),
                 *OWN_CRITIC,
+                *PROMP,
             ),
         ),
         AlgoSpec(
             "escp-no-ce",
             _escp_no_ce,
             "ESCP without its encoder loss: the policy gradient trains the encoder",
-            (*ESCP_LOSS, *CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "sac.stop_policy_gradient"),
+            (*ESCP_LOSS, *CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "sac.stop_policy_gradient", *PROMP),
         ),
         AlgoSpec(
             "escp-curl",
             _escp_curl,
             "ESCP with a contrastive encoder loss (same task = positive pair)",
-            (*ESCP_LOSS, *PEARL_ONLY, *RNN_ONLY),
+            (*ESCP_LOSS, *PEARL_ONLY, *RNN_ONLY, *PROMP),
         ),
         AlgoSpec(
             "pearl",
@@ -247,7 +255,15 @@ ALGOS: dict[str, AlgoSpec] = {
                 *_section(EncoderConfig, "encoder", keep=PEARL_READS),
                 *_section(ObjectiveConfig, "objective", keep=("kl_weight",)),
                 *OWN_CRITIC,
+                *PROMP,
             ),
+        ),
+        AlgoSpec(
+            "promp",
+            None,
+            "ProMP: a meta-learned policy adapted by policy-gradient steps (on-policy)",
+            (*NO_ENCODER, *_section(SACConfig, "sac"), *REPLAY),
+            on_policy=True,
         ),
     )
 }
@@ -255,18 +271,19 @@ ALGOS: dict[str, AlgoSpec] = {
 
 def check_settings(algo: str, names: list[str]) -> None:
     """ConfigError for the first setting in `names` (dotted) that `algo` does not read, listing
-    the ones of that section it does read."""
+    the ones of that section (or the top-level ones) it does read."""
     ignored = ALGOS[algo].ignores
     for name in names:
         if name in ignored:
-            section = name.split(".")[0]
-            read = [
-                "--" + n.replace("_", "-")
-                for n in (f"{section}.{f.name}" for f in fields(SECTIONS[section]))
-                if n not in ignored
-            ]
+            section = name.split(".")[0] if "." in name else ""
+            if section:
+                candidates = [f"{section}.{f.name}" for f in fields(SECTIONS[section])]
+            else:
+                candidates = [f.name for f in fields(Config) if f.name not in SECTIONS]
+            read = ["--" + n.replace("_", "-") for n in candidates if n not in ignored]
+            where = f"of the {section} settings" if section else "of the top-level settings"
             takes = (
-                f"of the {section} settings it takes {', '.join(read)}"
+                f"{where} it takes {', '.join(read)}"
                 if read
                 else f"it takes no {section}.* settings"
             )

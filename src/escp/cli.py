@@ -151,12 +151,16 @@ def _train_base(known: argparse.Namespace):
         if known.out is not None and known.out != known.resume:
             raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
         base = read_config(known.resume)
-        if known.suite is not None and known.suite != base.suite:
-            raise ConfigError(f"--resume: the run's suite is {base.suite!r}, not {known.suite!r}")
+        for name in ("suite", "algo"):
+            asked, own = getattr(known, name), getattr(base, name)
+            if asked is not None and asked != own:
+                raise ConfigError(f"--resume: the run's {name} is {own!r}, not {asked!r}")
         return base, known.resume
     if known.suite is None or known.out is None:
         raise ConfigError("escp train needs --suite SUITE and --out DIR (or --resume DIR)")
-    return cfg.preset(known.preset, known.suite), known.out
+    # The preset knows the algorithm: promp, on-policy, has its own budget.
+    algo = {} if known.algo is None else {"algo": known.algo}
+    return cfg.preset(known.preset, known.suite, **algo), known.out
 
 
 def _settings(base) -> dict[str, tuple[str, object]]:
@@ -235,6 +239,7 @@ def _parse_train(argv: list[str]):
 
     first = argparse.ArgumentParser(prog="escp train", add_help=False)
     first.add_argument("--suite")
+    first.add_argument("--algo")
     first.add_argument("--preset", default="paper")
     first.add_argument("--out", type=Path)
     first.add_argument("--resume", type=Path)

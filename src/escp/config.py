@@ -123,6 +123,39 @@ class ObjectiveConfig:
 
 
 @dataclass(frozen=True)
+class PrompConfig:
+    """promp (Rothfuss et al. 2019): a meta-learned Gaussian policy adapted by policy-gradient
+    steps. On-policy: it reads none of the SAC, encoder or replay settings."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    """hidden widths of the policy MLP (ProMP's)"""
+    init_log_std: float = 0.0
+    """initial log std of the Gaussian policy (a learned parameter, adapted with the rest)"""
+    meta_batch: int = 8
+    """training tasks sampled per meta-iteration"""
+    episodes_per_task: int = 2
+    """episodes gathered per task before each inner step and after the last one"""
+    inner_steps: int = 1
+    """policy-gradient adaptation steps (each on fresh episodes of the policy it adapts)"""
+    inner_lr: float = 0.1
+    """alpha: step size of the inner policy-gradient step"""
+    outer_lr: float = 1e-3
+    """Adam learning rate of the meta-update"""
+    outer_steps: int = 5
+    """clipped meta-objective gradient steps per meta-iteration, on the same episodes"""
+    clip: float = 0.3
+    """epsilon of the clipped likelihood ratio of the meta-objective"""
+    target_inner_kl: float = 0.01
+    """the KL penalty of each inner step's policy is halved below target/1.5, doubled above 1.5x"""
+    init_kl_penalty: float = 5e-4
+    """initial eta of the KL penalty"""
+    discount: float = 0.99
+    """discount of the returns behind the advantages"""
+    adapt_episodes: int = 2
+    """episodes the evaluation gathers in each test env per inner step before the evaluated one"""
+
+
+@dataclass(frozen=True)
 class Config:
     """One training run. `train(config, run_dir)` needs nothing else."""
 
@@ -161,6 +194,7 @@ class Config:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    promp: PrompConfig = field(default_factory=PrompConfig)
 
     def __post_init__(self):
         validate(self)
@@ -284,10 +318,28 @@ def validate(config: Config) -> None:
         _check(getattr(obj, name) > 0, f"objective.{name}", "> 0", getattr(obj, name))
     _check(obj.min_transitions >= 0, "objective.min_transitions", ">= 0", obj.min_transitions)
     _check(obj.dynamics_weight >= 0, "objective.dynamics_weight", ">= 0", obj.dynamics_weight)
-    widths = obj.dynamics_hidden
-    _check(
-        len(widths) >= 1 and min(widths) >= 1, "objective.dynamics_hidden", "widths >= 1", widths
-    )
+    for section, name in (("objective", "dynamics_hidden"), ("promp", "hidden")):
+        widths = getattr(getattr(config, section), name)
+        _check(len(widths) >= 1 and min(widths) >= 1, f"{section}.{name}", "widths >= 1", widths)
+    _validate_promp(config.promp)
+
+
+def _validate_promp(pro: PrompConfig) -> None:
+    for name in ("meta_batch", "episodes_per_task", "inner_steps", "outer_steps", "adapt_episodes"):
+        _check(getattr(pro, name) >= 1, f"promp.{name}", "an integer >= 1", getattr(pro, name))
+    for name in ("inner_lr", "outer_lr", "target_inner_kl", "init_kl_penalty"):
+        _check(getattr(pro, name) > 0, f"promp.{name}", "> 0", getattr(pro, name))
+    _check(0 < pro.clip < 1, "promp.clip", "in (0, 1)", pro.clip)
+    _check(0 <= pro.discount <= 1, "promp.discount", "in [0, 1]", pro.discount)
+    _check(-5 <= pro.init_log_std <= 2, "promp.init_log_std", "in [-5, 2]", pro.init_log_std)
+
+
+SECTIONS = {
+    "encoder": EncoderConfig,
+    "sac": SACConfig,
+    "objective": ObjectiveConfig,
+    "promp": PrompConfig,
+}
 
 
 def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
@@ -327,7 +379,9 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
             eval_envs=10,
             checkpoint_every=50_000,
         )
-    if name == "quick":
+    if overrides.get("algo") == "promp":
+        base = _promp_budget(base, name, get_suite(suite).is_gridworld)
+    elif name == "quick":
         base = replace(
             base,
             total_steps=2_000,
@@ -339,6 +393,23 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
             **{"sac.batch_size": 64, "objective.min_transitions": 500},
         )
     return replace(base, **overrides) if overrides else base
+
+
+def _promp_budget(base: Config, name: str, gridworld: bool) -> Config:
+    """promp's own budget: on-policy, it needs far more env steps than the replay-based entries,
+    and each costs far less (no update per step; docs/algorithms/promp.md)."""
+    if name == "quick":  # two meta-iterations of two tasks, one episode each
+        steps = 4 * base.promp.inner_steps * 300 if gridworld else 8_000
+        return replace(
+            base,
+            total_steps=steps,
+            eval_every=0,
+            eval_envs=4,
+            checkpoint_every=steps // 2,
+            **{"promp.meta_batch": 2, "promp.episodes_per_task": 1, "promp.adapt_episodes": 1},
+        )
+    steps = 5_000_000 if gridworld else 20_000_000
+    return replace(base, total_steps=steps, eval_every=steps // 10, checkpoint_every=steps // 20)
 
 
 def replace(config: Config, **changes: Any) -> Config:
@@ -379,8 +450,8 @@ def from_dict(data: dict[str, Any]) -> Config:
     try:
         sections = {}
         for f in fields(Config):
-            if f.name in ("encoder", "sac", "objective"):
-                cls = {"encoder": EncoderConfig, "sac": SACConfig, "objective": ObjectiveConfig}
+            if f.name in SECTIONS:
+                cls = SECTIONS
                 section = data.get(f.name, {})
                 if not isinstance(section, dict):
                     raise ConfigError(

@@ -235,6 +235,7 @@ def evaluate(
         def make_env(_index: int, split=split, changing=changing):
             return spec.make(split, changing=changing, period=period, seed=seed)
 
+        agent.adapt(make_env, count, seed=20_000 + seed)  # promp's test-time steps; else none
         result = rollout(make_env, count, agent, seed=10_000 + seed)
         # Latent statistics skip the steps before the window fills, at most half a period (a
         # pearl agent's window is the whole episode).

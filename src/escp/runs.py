@@ -186,8 +186,7 @@ def load(run_dir: str | Path, device: str = "cpu"):
 
 def load_with_step(run_dir: str | Path, device: str = "cpu"):
     """The trained agent of a run and the training step of its checkpoint."""
-    from escp.sac import Learner
-    from escp.train import training_env
+    from escp.train import make_learner, training_env
 
     run_dir = Path(run_dir)
     config = read_config(run_dir)
@@ -195,15 +194,14 @@ def load_with_step(run_dir: str | Path, device: str = "cpu"):
     check_checkpoint_config(run_dir, state, config)
     env = training_env(config)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device(device))
+    learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device(device))
     try:
         learner.load_state_dict(state["learner"])
     except (KeyError, RuntimeError, ValueError, TypeError) as error:
         raise RunError(
             f"the checkpoint in {run_dir} does not match its config.json: {error}"
         ) from error
-    for module in (learner.actor, *learner.context.modules()):
-        module.eval()
+    learner.eval()
     agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high)
     env.close()
     return agent, int(state["step"])

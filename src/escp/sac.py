@@ -109,6 +109,11 @@ class Learner:
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
 
+    def eval(self) -> None:
+        """Switch every network to evaluation mode (for a loaded, acting-only learner)."""
+        for module in (self.actor, *self.context.modules()):
+            module.eval()
+
     def agent(self, obs_dim: int, action_low, action_high) -> Agent:
         """An Agent acting with these networks (and their context model)."""
         return Agent(

@@ -13,6 +13,7 @@ import torch
 from tqdm import tqdm
 
 from escp import runs
+from escp.algos import ALGOS
 from escp.collect import Collector
 from escp.config import Config, to_dict
 from escp.envs.nonstationary import NonstationaryEnv
@@ -29,6 +30,24 @@ def resolve_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise runs.RunError("device cuda was asked for but no CUDA GPU is available; use cpu")
     return torch.device(name)
+
+
+def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device):
+    """The learner of `config.algo`: the SAC learner, or an on-policy entry's own (promp)."""
+    if ALGOS[config.algo].on_policy:
+        from escp.promp import PrompLearner
+
+        return PrompLearner(config, obs_dim, act_dim, task_contexts, device)
+    return Learner(config, obs_dim, act_dim, task_contexts, device)
+
+
+def make_trainer(config: Config, run_dir: Path, progress: bool = True):
+    """The trainer of `config.algo`: replay-based (Trainer) or an on-policy entry's own."""
+    if ALGOS[config.algo].on_policy:
+        from escp.promp import PrompTrainer
+
+        return PrompTrainer(config, run_dir, progress)
+    return Trainer(config, run_dir, progress)
 
 
 def training_env(config: Config) -> NonstationaryEnv:
@@ -146,7 +165,7 @@ class Trainer:
                 bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
             if cfg.eval_every and self.step % cfg.eval_every == 0 and self.step < cfg.total_steps:
                 results = self.evaluate(cfg.eval_envs)
-                logger.log(self.step, _eval_scalars(results))
+                logger.log(self.step, eval_scalars(results))
             if (
                 next_checkpoint is not None
                 and self.step >= next_checkpoint
@@ -161,12 +180,12 @@ class Trainer:
         return self.evaluate(cfg.final_eval_envs or None)
 
 
-def _eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
+def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
     """The numbers of an evaluation (nested dicts flattened to a/b/c keys; curves left out)."""
     scalars: dict[str, float] = {}
     for key, value in results.items():
         if isinstance(value, dict):
-            scalars.update(_eval_scalars(value, f"{prefix}/{key}"))
+            scalars.update(eval_scalars(value, f"{prefix}/{key}"))
         elif isinstance(value, (int, float)) and not isinstance(value, bool):
             scalars[f"{prefix}/{key}"] = float(value)
     return scalars
@@ -178,7 +197,7 @@ def train(
     """Train `config` into `run_dir` (or continue it) and return the final evaluation."""
     run_dir = Path(run_dir)
     runs.check_run_dir(run_dir, config, resume)
-    trainer = Trainer(config, run_dir, progress)
+    trainer = make_trainer(config, run_dir, progress)
     continuing = resume and runs.has_checkpoint(run_dir)  # else fresh: start from step 0
     if continuing:
         trainer.restore(runs.load_checkpoint(run_dir))
@@ -210,7 +229,7 @@ def train(
         updates=trainer.learner.updates,
     )
     logger = runs.MetricsLogger(run_dir, tensorboard=False)
-    logger.log(trainer.step, _eval_scalars(results))
+    logger.log(trainer.step, eval_scalars(results))
     logger.close()
     runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
     return results

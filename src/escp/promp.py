@@ -1,0 +1,600 @@
+"""ProMP (Rothfuss et al. 2019): a meta-learned Gaussian policy that adapts to a task by
+policy-gradient steps from its meta-learned initialisation.
+
+It is on-policy, so it has its own learner and trainer here and shares the envs, the evaluation,
+the run folders and the CLI with the SAC-based entries, not the replay or the SAC update. One
+meta-iteration:
+
+    sample `meta_batch` training tasks
+    for k in 0..K-1: roll out pi_k on each task, theta_{k+1} = theta_k + alpha grad J_LVC(theta_k)
+    roll out the adapted policy pi_K on each task
+    `outer_steps` Adam steps on theta of  -J_clip(theta_K(theta)) + sum_k eta_k KL(pi_k_old || pi_k)
+
+J_LVC, ProMP's low-variance curvature surrogate, is mean_t exp(log pi - stop(log pi)) A_t: its
+gradient is the policy gradient, and its Hessian leaves out the high-variance term. Each
+theta_k(theta) is rebuilt differentiably at every outer step, so the meta-gradient flows through
+the inner steps. The KL penalty keeps each pre-update policy near the one that gathered its
+episodes; its weight eta_k adapts toward `target_inner_kl`.
+
+At test time the agent takes the same K inner steps from episodes the evaluation gathers in each
+test env (`adapt_episodes` per step, with the env's own task schedule), then acts with the
+adapted policy. It does not adapt within an episode: that is what the paper measures it on.
+
+Shapes: M tasks (or test envs), R episodes each, T steps, N = R * T steps of a task's batch. The
+policy's parameters are a list of tensors [W_0, b_0, ..., W_L, b_L, log_std], each with a leading
+M where one copy per task is adapted.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from escp import runs
+from escp.config import Config, PrompConfig, to_dict
+from escp.evaluate import evaluate
+
+Params = list[torch.Tensor]
+
+
+def init_params(obs_dim: int, act_dim: int, hidden: tuple[int, ...], init_log_std: float) -> Params:
+    """A tanh MLP's weights (nn.Linear's uniform initialisation) and a state-independent
+    log std, from torch's global generator."""
+    params: Params = []
+    width = obs_dim
+    for size in (*hidden, act_dim):
+        bound = 1.0 / math.sqrt(width)
+        params.append(torch.empty(width, size).uniform_(-bound, bound))
+        params.append(torch.empty(size).uniform_(-bound, bound))
+        width = size
+    params.append(torch.full((act_dim,), float(init_log_std)))
+    return params
+
+
+def policy_mean(params: Params, obs: torch.Tensor) -> torch.Tensor:
+    """The Gaussian's mean for obs [..., N, obs]; parameters with or without a leading M
+    (matching obs's leading dims)."""
+    x = obs
+    layers = params[:-1]
+    for i in range(0, len(layers), 2):
+        x = x @ layers[i] + layers[i + 1].unsqueeze(-2)
+        if i < len(layers) - 2:
+            x = torch.tanh(x)
+    return x
+
+
+def log_prob(params: Params, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """log pi(a | s) [..., N] of the Gaussian (actions as sampled, before clipping)."""
+    mean, log_std = policy_mean(params, obs), params[-1].unsqueeze(-2)
+    z = (actions - mean) * torch.exp(-log_std)
+    return (-0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def gaussian_kl(p: Params, q: Params, obs: torch.Tensor) -> torch.Tensor:
+    """KL(pi_p(. | s) || pi_q(. | s)) [..., N]."""
+    mean_p, mean_q = policy_mean(p, obs), policy_mean(q, obs)
+    log_std_p, log_std_q = p[-1].unsqueeze(-2), q[-1].unsqueeze(-2)
+    var_p, var_q = torch.exp(2 * log_std_p), torch.exp(2 * log_std_q)
+    return (log_std_q - log_std_p + (var_p + (mean_p - mean_q).pow(2)) / (2 * var_q) - 0.5).sum(-1)
+
+
+def per_task(params: Params, tasks: int) -> Params:
+    """One copy of the parameters per task, [M, ...], still a function of `params`."""
+    return [p.unsqueeze(0).expand(tasks, *p.shape) for p in params]
+
+
+def masked_mean(values_MN: torch.Tensor, mask_MN: torch.Tensor) -> torch.Tensor:
+    """The mean over each task's valid steps: [M]."""
+    return (values_MN * mask_MN).sum(-1) / mask_MN.sum(-1).clamp(min=1.0)
+
+
+@dataclass
+class Episodes:
+    """The steps of R episodes per task, flattened per task to N = R * T (padding masked)."""
+
+    obs: torch.Tensor  # [M, N, obs]
+    actions: torch.Tensor  # [M, N, act], as sampled
+    advantages: torch.Tensor  # [M, N], normalised per task
+    mask: torch.Tensor  # [M, N], 1 for a step that happened
+    returns: np.ndarray  # [M, R] undiscounted episode returns
+    steps: int  # env steps gathered
+
+
+def lvc_surrogate(params_M: Params, data: Episodes) -> torch.Tensor:
+    """ProMP's J_LVC per task [M]: mean_t exp(log pi - stop(log pi)) A_t."""
+    logp = log_prob(params_M, data.obs, data.actions)
+    return masked_mean(torch.exp(logp - logp.detach()) * data.advantages, data.mask)
+
+
+def inner_step(params_M: Params, data: Episodes, inner_lr: float, create_graph: bool) -> Params:
+    """theta' = theta + alpha grad J_LVC, for every task at once (each task's surrogate reaches
+    only its own copy). `create_graph` keeps theta' a differentiable function of theta."""
+    grads = torch.autograd.grad(
+        lvc_surrogate(params_M, data).sum(), params_M, create_graph=create_graph
+    )
+    return [p + inner_lr * g for p, g in zip(params_M, grads, strict=True)]
+
+
+def linear_baseline(obs_RTO: np.ndarray, returns_RT: np.ndarray, mask_RT: np.ndarray) -> np.ndarray:
+    """ProMP's linear feature baseline, fitted to one task's discounted returns by ridge
+    regression on (s, s^2, t, t^2, t^3, 1) and evaluated on the same steps: [R, T]."""
+    steps = obs_RTO.shape[1]
+    obs = np.clip(obs_RTO, -10, 10)
+    time_ = np.broadcast_to((np.arange(steps) / 100.0)[None, :, None], (*obs.shape[:2], 1))
+    features = np.concatenate(
+        [obs, obs**2, time_, time_**2, time_**3, np.ones_like(time_)], axis=-1
+    )
+    valid = mask_RT.astype(bool)
+    x, y = features[valid], returns_RT[valid]
+    gram, target = x.T @ x, x.T @ y
+    for reg in (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0):  # ProMP raises the ridge until it solves
+        try:
+            weights = np.linalg.solve(gram + reg * np.eye(len(gram)), target)
+        except np.linalg.LinAlgError:
+            continue
+        if np.isfinite(weights).all():
+            return features @ weights
+    return np.zeros_like(returns_RT)
+
+
+def advantages(
+    obs_MRTO: np.ndarray, rewards_MRT: np.ndarray, mask_MRT: np.ndarray, discount: float
+) -> np.ndarray:
+    """Discounted return-to-go minus the task's baseline (GAE with lambda = 1, as ProMP),
+    normalised over each task's steps: [M, R, T]."""
+    returns = np.zeros_like(rewards_MRT)
+    running = np.zeros(rewards_MRT.shape[:2])
+    for t in reversed(range(rewards_MRT.shape[2])):
+        running = rewards_MRT[:, :, t] + discount * running * mask_MRT[:, :, t]
+        returns[:, :, t] = running
+    out = np.zeros_like(rewards_MRT)
+    for m in range(len(rewards_MRT)):
+        adv = (returns[m] - linear_baseline(obs_MRTO[m], returns[m], mask_MRT[m])) * mask_MRT[m]
+        valid = mask_MRT[m].astype(bool)
+        out[m] = np.where(valid, (adv - adv[valid].mean()) / (adv[valid].std() + 1e-8), 0.0)
+    return out
+
+
+def scale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """The env's action for a policy output: clipped to [-1, 1], then mapped onto its bounds."""
+    return low + (np.clip(actions, -1.0, 1.0) + 1.0) * 0.5 * (high - low)
+
+
+def gather(
+    envs_MR: list[list[Any]],
+    task_ids_M: list[int],
+    seeds_MR: np.ndarray,
+    params_M: Params,
+    generator: torch.Generator,
+    discount: float,
+) -> Episodes:
+    """One episode in each env of envs_MR[m][r] (reset on task m's id with its seed), acting
+    with task m's parameters and Gaussian noise; every env steps together."""
+    tasks, per_task_envs = len(envs_MR), len(envs_MR[0])
+    low, high = envs_MR[0][0].action_space.low, envs_MR[0][0].action_space.high
+    device = params_M[0].device
+    obs = np.stack(
+        [
+            [
+                env.reset(seed=int(seeds_MR[m, r]), options={"task_id": int(task_ids_M[m])})[0]
+                for r, env in enumerate(row)
+            ]
+            for m, row in enumerate(envs_MR)
+        ]
+    ).astype(np.float32)
+    active = np.ones((tasks, per_task_envs), dtype=bool)
+    all_obs, all_actions, all_rewards, all_mask = [], [], [], []
+    while active.any():
+        obs_t = torch.as_tensor(obs, device=device)
+        with torch.no_grad():
+            mean = policy_mean(params_M, obs_t)
+            std = torch.exp(params_M[-1]).unsqueeze(-2)
+            noise = torch.randn(mean.shape, generator=generator, device="cpu").to(device)
+            action = (mean + std * noise).cpu().numpy()
+        rewards = np.zeros((tasks, per_task_envs))
+        all_obs.append(obs.copy())
+        all_actions.append(action)
+        all_mask.append(active.copy())
+        for m, r in zip(*np.nonzero(active), strict=True):
+            env = envs_MR[m][r]
+            next_obs, reward, terminated, truncated, _ = env.step(
+                scale_actions(action[m, r].astype(np.float64), low, high)
+            )
+            rewards[m, r] = reward
+            obs[m, r] = next_obs
+            if terminated or truncated:
+                active[m, r] = False
+        all_rewards.append(rewards)
+    obs_MRTO = np.stack(all_obs, axis=2)
+    actions_MRTA = np.stack(all_actions, axis=2)
+    mask_MRT = np.stack(all_mask, axis=2).astype(np.float64)
+    rewards_MRT = np.stack(all_rewards, axis=2) * mask_MRT
+    adv = advantages(obs_MRTO, rewards_MRT, mask_MRT, discount)
+
+    def flat(array: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(
+            array.reshape(tasks, -1, *array.shape[3:]), dtype=torch.float32, device=device
+        )
+
+    return Episodes(
+        obs=flat(obs_MRTO),
+        actions=flat(actions_MRTA),
+        advantages=flat(adv),
+        mask=flat(mask_MRT),
+        returns=rewards_MRT.sum(-1),
+        steps=int(mask_MRT.sum()),
+    )
+
+
+@dataclass
+class Adaptation:
+    """The K inner steps on every task: the adapted parameters [M, ...], the parameters that
+    acted in each batch, the episodes behind each step, and (training) the adapted policy's."""
+
+    params: Params
+    acted: list[Params]
+    batches: list[Episodes]
+    post: Episodes | None
+
+
+def adapt(
+    params: Params,
+    envs_MR: list[list[Any]],
+    task_ids_M: list[int],
+    seeds_KMR: np.ndarray,
+    config: PrompConfig,
+    generator: torch.Generator,
+    *,
+    gather_post: bool = False,
+) -> Adaptation:
+    """The K inner steps from `params`, each from fresh episodes of the policy it adapts
+    (reset seeds seeds_KMR[k]); with `gather_post`, episodes of the adapted policy too
+    (seeds_KMR[K])."""
+    # A copy: the optimiser updates `params` in place, and the KL penalty needs these as acted.
+    params_M = [p.detach().clone() for p in per_task(params, len(envs_MR))]
+    acted, batches = [], []
+    for k in range(config.inner_steps):
+        data = gather(envs_MR, task_ids_M, seeds_KMR[k], params_M, generator, config.discount)
+        acted.append(params_M)
+        batches.append(data)
+        with torch.enable_grad():
+            leaves = [p.clone().requires_grad_(True) for p in params_M]
+            params_M = [p.detach() for p in inner_step(leaves, data, config.inner_lr, False)]
+    post = None
+    if gather_post:
+        acted.append(params_M)
+        post = gather(
+            envs_MR,
+            task_ids_M,
+            seeds_KMR[config.inner_steps],
+            params_M,
+            generator,
+            config.discount,
+        )
+    return Adaptation(params_M, acted, batches, post)
+
+
+@dataclass
+class MetaStats:
+    """What one meta-iteration measured."""
+
+    pre_return: float  # mean episode return before adaptation
+    post_return: float  # after the K inner steps
+    surrogate: float  # J_clip at the last outer step
+    inner_kl: list[float]  # per inner step, at the last outer step
+    kl_penalty: list[float]  # eta_k after this iteration's adaptation
+
+    def as_floats(self) -> dict[str, float]:
+        out = {
+            "promp/pre_return": self.pre_return,
+            "promp/post_return": self.post_return,
+            "promp/surrogate": self.surrogate,
+        }
+        for k, (kl, eta) in enumerate(zip(self.inner_kl, self.kl_penalty, strict=True)):
+            out[f"promp/inner_kl_{k}"] = kl
+            out[f"promp/kl_penalty_{k}"] = eta
+        return out
+
+
+class PrompLearner:
+    """The meta-learned initialisation theta, its Adam optimiser and the KL penalty weights."""
+
+    def __init__(
+        self,
+        config: Config,
+        obs_dim: int,
+        act_dim: int,
+        task_contexts: np.ndarray,
+        device: torch.device,
+    ):
+        self.config, self.device = config, device
+        self.task_contexts = np.asarray(task_contexts)
+        pro = config.promp
+        torch.manual_seed(config.seed)
+        self.params = [
+            p.to(device).requires_grad_(True)
+            for p in init_params(obs_dim, act_dim, pro.hidden, pro.init_log_std)
+        ]
+        self.optimizer = torch.optim.Adam(self.params, lr=pro.outer_lr)
+        self.kl_penalty = [pro.init_kl_penalty] * pro.inner_steps
+        self.updates = 0  # outer gradient steps
+        self.iterations = 0
+
+    def meta_update(
+        self, batches: list[Episodes], old_params: list[Params], post: Episodes
+    ) -> tuple[float, list[float]]:
+        """`outer_steps` steps of ProMP's objective. `old_params[k]` acted in batches[k] and
+        old_params[K] in `post`. Returns the last step's J_clip and the inner KLs."""
+        pro = self.config.promp
+        tasks = len(post.obs)
+        with torch.no_grad():
+            old_logp = log_prob(old_params[-1], post.obs, post.actions)
+        for _ in range(pro.outer_steps):
+            params_M = per_task(self.params, tasks)
+            kls = []
+            for k, data in enumerate(batches):
+                kls.append(masked_mean(gaussian_kl(old_params[k], params_M, data.obs), data.mask))
+                params_M = inner_step(params_M, data, pro.inner_lr, create_graph=True)
+            ratio = torch.exp(log_prob(params_M, post.obs, post.actions) - old_logp)
+            clipped = torch.minimum(
+                ratio * post.advantages,
+                ratio.clamp(1 - pro.clip, 1 + pro.clip) * post.advantages,
+            )
+            surrogate = masked_mean(clipped, post.mask).mean()
+            kl_terms = torch.stack([kl.mean() for kl in kls])
+            penalty = torch.tensor(self.kl_penalty, device=self.device)
+            loss = -surrogate + (penalty * kl_terms).sum()
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            self.updates += 1
+        inner_kl = [float(v) for v in kl_terms.detach()]
+        for k, kl in enumerate(inner_kl):  # ProMP's adaptive penalty
+            if kl < pro.target_inner_kl / 1.5:
+                self.kl_penalty[k] /= 2
+            elif kl > pro.target_inner_kl * 1.5:
+                self.kl_penalty[k] *= 2
+        if not all(math.isfinite(float(p.detach().sum())) for p in self.params):
+            from escp.sac import TrainingDiverged
+
+            raise TrainingDiverged(
+                f"promp's policy parameters became non-finite at meta-iteration "
+                f"{self.iterations}; lower --promp.outer-lr or --promp.inner-lr"
+            )
+        return float(surrogate.detach()), inner_kl
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "params": [p.detach().clone() for p in self.params],
+            "optimizer": self.optimizer.state_dict(),
+            "kl_penalty": list(self.kl_penalty),
+            "updates": self.updates,
+            "iterations": self.iterations,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        params = state["params"]
+        if len(params) != len(self.params) or any(
+            a.shape != b.shape for a, b in zip(params, self.params, strict=True)
+        ):
+            raise ValueError("the policy's parameter shapes differ from the configuration's")
+        with torch.no_grad():
+            for mine, saved in zip(self.params, params, strict=True):
+                mine.copy_(saved)
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.kl_penalty = [float(v) for v in state["kl_penalty"]]
+        self.updates, self.iterations = int(state["updates"]), int(state["iterations"])
+
+    def eval(self) -> None:
+        """Nothing to switch: the policy has no train-time-only layers."""
+
+    def agent(self, obs_dim: int, action_low, action_high) -> PrompAgent:
+        return PrompAgent(
+            [p.detach() for p in self.params],
+            self.config.promp,
+            obs_dim=obs_dim,
+            action_low=action_low,
+            action_high=action_high,
+            train_contexts=self.task_contexts,
+            seed=self.config.seed,
+        )
+
+
+class PrompAgent:
+    """Acts with the meta-learned policy, or with the per-env policies `adapt` produced.
+
+    The evaluation calls `adapt(make_env, num_envs, seed)` before each setting's episodes; the
+    adapted policies stay until the next `adapt` (`reset` starts episodes, it does not forget)."""
+
+    history = 0  # no window: the policy sees the state alone
+
+    def __init__(
+        self,
+        params: Params,
+        config: PrompConfig,
+        *,
+        obs_dim: int,
+        action_low: np.ndarray,
+        action_high: np.ndarray,
+        train_contexts: np.ndarray | None = None,
+        seed: int = 0,
+    ):
+        self.params, self.config, self.obs_dim = params, config, obs_dim
+        self.low = np.asarray(action_low, dtype=np.float64)
+        self.high = np.asarray(action_high, dtype=np.float64)
+        self.train_contexts, self.seed = train_contexts, seed
+        self.adapted: Params | None = None
+        self.latent: np.ndarray | None = None
+
+    def adapt(self, make_env: Callable[[int], Any], num_envs: int, seed: int) -> None:
+        """The K inner steps in each of `num_envs` envs (env i on task i mod n, as the
+        evaluated episode), from `adapt_episodes` episodes per step."""
+        episodes = self.config.adapt_episodes
+        envs = [[make_env(i) for _ in range(episodes)] for i in range(num_envs)]
+        task_ids = [i % envs[0][0].num_tasks for i in range(num_envs)]
+        generator = torch.Generator().manual_seed(seed)
+        # Apart from the evaluated episodes' seeds (seed + i).
+        seeds = seed + 1_000_000 * np.arange(1, self.config.inner_steps + 1)[:, None, None]
+        seeds = seeds + np.arange(num_envs * episodes).reshape(1, num_envs, episodes)
+        self.adapted = adapt(self.params, envs, task_ids, seeds, self.config, generator).params
+        for row in envs:
+            for env in row:
+                env.close()
+
+    def reset(self) -> None:
+        """A new episode; the adapted policies are kept."""
+
+    @torch.no_grad()
+    def act(
+        self, obs: np.ndarray, deterministic: bool = True, context: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The env action for `obs` ([obs_dim] or [E, obs_dim]): the Gaussian's mean (or a
+        sample), with env i's adapted policy once `adapt` has run for E envs."""
+        single = np.ndim(obs) == 1
+        device = self.params[0].device
+        obs_t = torch.as_tensor(np.asarray(obs, dtype=np.float32), device=device)
+        obs_t = obs_t.reshape(-1, self.obs_dim)
+        envs = len(obs_t)
+        if self.adapted is not None and len(self.adapted[0]) == envs:
+            params, obs_in = self.adapted, obs_t.unsqueeze(1)  # [E, 1, obs] for per-env weights
+        else:
+            params, obs_in = self.params, obs_t
+        action = policy_mean(params, obs_in).reshape(envs, -1)
+        if not deterministic:
+            std = torch.exp(params[-1]).reshape(-1, action.shape[-1])
+            action = action + std * torch.randn_like(action)
+        self.latent = np.zeros((envs, 0), dtype=np.float32)
+        scaled = scale_actions(action.cpu().numpy().astype(np.float64), self.low, self.high)
+        if single:
+            self.latent = self.latent[0]
+            return scaled[0]
+        return scaled
+
+
+class PrompTrainer:
+    """One promp run in memory, the counterpart of escp.train.Trainer: `run()` meta-trains to
+    total_steps env steps (whole meta-iterations), checkpointing between iterations."""
+
+    def __init__(self, config: Config, run_dir: Path, progress: bool = True):
+        from escp.train import resolve_device, training_env
+
+        self.config, self.run_dir, self.progress = config, Path(run_dir), progress
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        self.device = resolve_device(config.device)
+        pro = config.promp
+        self.envs = [
+            [training_env(config) for _ in range(pro.episodes_per_task)]
+            for _ in range(pro.meta_batch)
+        ]
+        env = self.envs[0][0]
+        self.obs_dim = env.observation_space.shape[0]
+        self.learner = PrompLearner(
+            config, self.obs_dim, env.action_space.shape[0], env.contexts, self.device
+        )
+        self.eval_agent_bounds = (env.action_space.low, env.action_space.high)
+        self.step = 0
+        self.episodes = 0
+
+    def iterate(self) -> MetaStats:
+        """One meta-iteration; its randomness comes from (seed, iteration) alone, so a run
+        resumed between iterations continues exactly."""
+        cfg, pro, learner = self.config, self.config.promp, self.learner
+        iteration = learner.iterations
+        rng = np.random.default_rng([cfg.seed, iteration])
+        num_train = self.envs[0][0].num_tasks
+        tasks = rng.choice(num_train, pro.meta_batch, replace=pro.meta_batch > num_train)
+        generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        seeds = rng.integers(
+            2**31, size=(pro.inner_steps + 1, pro.meta_batch, pro.episodes_per_task)
+        )
+        run = adapt(learner.params, self.envs, list(tasks), seeds, pro, generator, gather_post=True)
+        batches, post = run.batches, run.post
+        surrogate, inner_kl = learner.meta_update(batches, run.acted, post)
+        learner.iterations += 1
+        gathered = [*batches, post]
+        self.step += sum(d.steps for d in gathered)
+        self.episodes += sum(d.returns.size for d in gathered)
+        return MetaStats(
+            pre_return=float(batches[0].returns.mean()),
+            post_return=float(post.returns.mean()),
+            surrogate=surrogate,
+            inner_kl=inner_kl,
+            kl_penalty=list(learner.kl_penalty),
+        )
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        return {
+            "config": to_dict(self.config),
+            "step": self.step,
+            "episodes": self.episodes,
+            "learner": self.learner.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        runs.check_checkpoint_config(self.run_dir, state, self.config)
+        try:
+            self.learner.load_state_dict(state["learner"])
+            torch.set_rng_state(state["torch_rng"])
+            self.step, self.episodes = int(state["step"]), int(state["episodes"])
+        except (KeyError, ValueError, RuntimeError, TypeError) as error:
+            raise runs.RunError(
+                f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
+            ) from error
+
+    def save(self) -> None:
+        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
+
+    def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
+        agent = self.learner.agent(self.obs_dim, *self.eval_agent_bounds)
+        return evaluate(agent, self.config.suite, self.config.seed, num_envs)
+
+    def run(self, logger: runs.MetricsLogger) -> dict[str, dict[str, object]]:
+        from escp.train import eval_scalars
+
+        cfg = self.config
+        bar = tqdm(
+            total=cfg.total_steps,
+            initial=min(self.step, cfg.total_steps),
+            unit="step",
+            dynamic_ncols=True,
+            disable=not self.progress,
+        )
+        started, start_step = time.time(), self.step
+        while self.step < cfg.total_steps:
+            before = self.step
+            stats = self.iterate()
+            rate = (self.step - start_step) / max(time.time() - started, 1e-9)
+            logger.log(
+                self.step,
+                {
+                    "train/episode_return": stats.post_return,
+                    "time/steps_per_second": rate,
+                    "time/updates": self.learner.updates,
+                    **stats.as_floats(),
+                },
+            )
+            bar.set_postfix(ret=f"{stats.post_return:.1f}", refresh=False)
+            if _crossed(before, self.step, cfg.eval_every) and self.step < cfg.total_steps:
+                logger.log(self.step, eval_scalars(self.evaluate(cfg.eval_envs)))
+            if _crossed(before, self.step, cfg.checkpoint_every):
+                self.save()
+                runs.write_status(self.run_dir, "running", self.step)
+            bar.update(min(self.step, cfg.total_steps) - min(before, cfg.total_steps))
+        bar.close()
+        self.save()
+        return self.evaluate(cfg.final_eval_envs or None)
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    """Whether a multiple of `every` (0: never) lies in (before, after]."""
+    return bool(every) and after // every > before // every
