@@ -17,6 +17,7 @@ SMALL = {
     "sac.critic_hidden": (16,),
     "sac.batch_size": 32,
     "objective.min_transitions": 0,
+    "objective.dynamics_weight": 0.0,  # ESCP's own loss alone, unless a test turns it on
 }
 
 
@@ -121,7 +122,14 @@ def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder(monk
     assert _changed(model, learner.context.objective.dynamics)
     assert stats.as_floats()["model_error"] > 0
     plain, _ = _setup()
-    assert plain.context.objective.dynamics is None  # opt-in
+    assert plain.context.objective.dynamics is None  # weight 0: no model
+
+
+def test_the_grid_presets_add_the_dynamics_term_and_the_mujoco_ones_do_not():
+    for suite in ("gridworld", "gridworld-diagonal"):
+        objective = preset("paper", suite).objective
+        assert (objective.dynamics_weight, objective.dynamics_model) == (10.0, "mlp")
+    assert preset("paper", "halfcheetah-gravity").objective.dynamics_weight == 0.0
 
 
 def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error():

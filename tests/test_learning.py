@@ -53,8 +53,7 @@ def test_osi_and_dm_beat_a_wind_blind_policy_after_a_change(tmp_path, algo):
 
 
 def test_escp_beats_a_wind_blind_policy_after_a_change(tmp_path):
-    # ESCP's latent has no order, so its policy needs more steps than osi's (docs/escp.md). The
-    # grid world's own preset, 10,000 steps (seeds 0, 1, 2, one thread each): 0.347, 0.327,
-    # 0.256. The quick preset does not get there in 8000 steps (0.297, 1.365, 0.423).
+    # The grid world's own preset (with its dynamics term), 10,000 steps, seeds 0, 1, 2, one
+    # thread each: 0.071, 0.156, 0.063 (without the term: 0.347, 0.327, 0.256; docs/escp.md).
     results = _train(tmp_path, "escp", 10_000, "paper", eval_every=0)
     assert _seen_settled(results) < BLIND

@@ -109,11 +109,12 @@ class ObjectiveConfig:
     min_transitions: int = 100_000
     """authors variant: no encoder loss until the replay holds this many transitions"""
     dynamics_weight: float = 0.0
-    """opt-in (0: off): adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model trained
-    through z, which orders the latent by the dynamics (objectives/dynamics.py; on the grid world
-    mlp at weight 10 settled at 0.009 on seen winds, docs/escp.md)"""
-    dynamics_model: str = "affine"
-    """ESCP's dynamics term: affine (h(s, a) + M(s, a) z) or mlp (f over [s, a, z], as dm)"""
+    """adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model trained through z, which
+    orders the latent by the dynamics (objectives/dynamics.py). 0 (off) here and in the MuJoCo
+    presets; 10 in the grid-world presets, where it took the settled error on seen winds from
+    0.117 to 0.009 and on unseen ones from 0.301 to 0.120 (docs/escp.md)"""
+    dynamics_model: str = "mlp"
+    """ESCP's dynamics term: mlp (f over [s, a, z], as dm) or affine (h(s, a) + M(s, a) z)"""
     dynamics_hidden: tuple[int, ...] = (128, 64)
     """hidden widths of the dynamics model f (ESCP's opt-in term and the dm baseline)"""
     contrastive_momentum: float = 0.05
@@ -355,7 +356,11 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
         # ones from 0.403 to 0.301 (3 seeds each, docs/escp.md): the variance term holds z near
         # the lagging z_bar and so resists what the log-det asks. In the diagonal world, where
         # task ids share a wind, it did worse (0.071 -> 0.157): there the variance term is what
-        # keeps the ids of one wind together, so it keeps lambda = 1.
+        # keeps the ids of one wind together, so it keeps lambda = 1. A dynamics term of weight
+        # 10 (f(s, a, z) predicting s' - s through z) orders the latent by the wind: settled
+        # 0.117 -> 0.009 on seen winds, 0.301 -> 0.120 on unseen ones, and 0.071 -> 0.028 in the
+        # diagonal world (3 seeds each, docs/escp.md). The MuJoCo presets keep it off: at 20k
+        # steps it spread HalfCheetah's latent five times more within a task.
         # The authors' 1e5-transition gate would exceed the whole budget, so it starts with the
         # updates.
         base = Config(
@@ -364,7 +369,9 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
             encoder=EncoderConfig(history=8),
             sac=SACConfig(gamma=0.5, init_alpha=0.01, autotune_alpha=False),
             objective=ObjectiveConfig(
-                variance_weight=0.1 if suite == "gridworld" else 1.0, min_transitions=1_000
+                variance_weight=0.1 if suite == "gridworld" else 1.0,
+                min_transitions=1_000,
+                dynamics_weight=10.0,
             ),
             replay_capacity=300_000,
         )
