@@ -4,7 +4,8 @@ encoder's gradient, in one run.
     python benchmarks/update_speed.py [--suite halfcheetah-gravity] [--updates 200] [--repeats 3]
 
 "escp" is `Learner.update` as training runs it (encoder pass with gradient, encoder loss, critic,
-actor, temperature, targets). "sac part" is the same learner with the encoder objective switched
+actor, temperature, targets); "escp, mlp" the same with the fast encoder (`--encoder.kind mlp`,
+an MLP over the flattened window of H transitions in place of the GRU). "sac part" is the same learner with the encoder objective switched
 off and the encoder pass under no_grad, i.e. the contextual SAC alone: their ratio is what the
 context encoder costs. Both run on the same pre-filled replay; medians of the repeats.
 """
@@ -18,7 +19,7 @@ import time
 import numpy as np
 import torch
 
-from escp.config import preset
+from escp.config import preset, replace
 from escp.envs import get_suite
 from escp.objectives import NoObjective
 from escp.replay import ReplayBuffer
@@ -63,6 +64,8 @@ def main() -> None:
     config = preset("paper", args.suite, **{"objective.min_transitions": 0})
     contexts = env.contexts  # only their number matters to escp
     escp = Learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
+    fast_config = replace(config, **{"encoder.kind": "mlp"})
+    fast = Learner(fast_config, obs_dim, act_dim, contexts, torch.device("cpu"))
     sac_only = Learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
     real_latents = sac_only.context._latents
 
@@ -73,11 +76,13 @@ def main() -> None:
     sac_only.context._latents = latents_without_gradient
     sac_only.context.objective = NoObjective(config.objective.ema)  # z_bar only, no loss
     replay = filled_replay(obs_dim, act_dim, suite.num_train, config.encoder.history)
-    rate(escp, replay, 10), rate(sac_only, replay, 10)  # warm-up
-    results = {"escp": [], "sac part": []}
+    learners = {"escp": escp, "escp, mlp": fast, "sac part": sac_only}
+    for learner in learners.values():
+        rate(learner, replay, 10)  # warm-up
+    results = {name: [] for name in learners}
     for _ in range(args.repeats):
-        results["escp"].append(rate(escp, replay, args.updates))
-        results["sac part"].append(rate(sac_only, replay, args.updates))
+        for name, learner in learners.items():
+            results[name].append(rate(learner, replay, args.updates))
     medians = {name: statistics.median(values) for name, values in results.items()}
     print(
         f"{args.suite}: obs {obs_dim}, act {act_dim}, batch {config.sac.batch_size}, "
@@ -85,7 +90,8 @@ def main() -> None:
     )
     for name, value in medians.items():
         print(f"{name:10s} {value:7.1f} updates/s")
-    print(f"escp / sac part: {medians['escp'] / medians['sac part']:.3f}")
+    for name in ("escp", "escp, mlp"):
+        print(f"{name} / sac part: {medians[name] / medians['sac part']:.3f}")
 
 
 if __name__ == "__main__":

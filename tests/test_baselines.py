@@ -61,6 +61,18 @@ def test_every_algorithm_trains_resumes_and_evaluates_from_the_cli(tmp_path, alg
     assert json.loads((tmp_path / "run" / "status.json").read_text())["state"] == "finished"
 
 
+@pytest.mark.parametrize("algo", ["escp", "osi"])
+def test_the_fast_encoder_trains_resumes_and_evaluates_from_the_cli(tmp_path, algo):
+    out = str(tmp_path / "run")
+    args = ["train", "--suite", "gridworld", "--algo", algo, "--out", out, *CLI_SMALL]
+    args += ["--encoder.kind", "mlp", "--encoder.history", "4", "--encoder.pre-hidden", "8"]
+    assert main([*args, "--total-steps", "200"]) == 0
+    assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
+    assert runs.load_checkpoint(out)["step"] == 300
+    assert main(["eval", out, "--envs", "1"]) == 0
+    assert runs.read_config(out).encoder.kind == "mlp"
+
+
 def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_written(
     tmp_path, capsys
 ):
@@ -70,8 +82,9 @@ def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_wri
         ("osi", "--encoder.latent-dim"): "--encoder.history",  # what it does take
         ("escp-no-ce", "--objective.variance-weight"): "not a setting of --algo escp-no-ce",
         ("escp", "--objective.contrastive-momentum"): "not a setting of --algo escp",
+        ("sac-rnn", "--encoder.kind"): "not a setting of --algo sac-rnn",
     }
-    values = {"--encoder.history": "8", "--encoder.latent-dim": "3"}
+    values = {"--encoder.history": "8", "--encoder.latent-dim": "3", "--encoder.kind": "mlp"}
     for (algo, flag), message in cases.items():
         out = tmp_path / algo
         argv = ["train", "--suite", "gridworld", "--algo", algo, flag, values.get(flag, "0.5")]

@@ -140,3 +140,28 @@ def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error(
     poisoned = batch._replace(windows_BTD=batch.windows_BTD * float("nan"))
     with pytest.raises(TrainingDiverged, match="non-finite"):
         learner.update(poisoned, len(replay))
+
+
+def test_the_mlp_encoder_reads_exactly_the_last_h_transitions_of_each_window():
+    learner, replay = _setup(**{"encoder.kind": "mlp"})
+    batch = replay.sample(32, learner.generator)
+    windows = batch.windows_BTD  # [B, H + 1, D]: z reads rows 0..H-1, z' rows 1..H
+    z, next_z = learner.context._latents(windows)
+    encoder = learner.context.encoder
+    torch.testing.assert_close(z, encoder.last(windows[:, :-1]))
+    torch.testing.assert_close(next_z, encoder.last(windows[:, 1:]))
+    assert z.requires_grad and not next_z.requires_grad
+    oldest, newest = windows.clone(), windows.clone()
+    oldest[:, 0] += 1.0
+    newest[:, -1] += 1.0
+    z_old, next_old = learner.context._latents(oldest)
+    z_new, next_new = learner.context._latents(newest)
+    assert not torch.allclose(z_old, z) and torch.equal(next_old, next_z)
+    assert torch.equal(z_new, z) and not torch.allclose(next_new, next_z)
+
+
+def test_the_encoder_loss_trains_the_mlp_encoder():
+    learner, replay = _setup(**{"encoder.kind": "mlp"})
+    before = _params(learner.context.encoder)
+    learner.update(replay.sample(32, learner.generator), len(replay))
+    assert _changed(before, learner.context.encoder)

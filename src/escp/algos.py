@@ -25,7 +25,13 @@ from escp.contexts import (
 )
 from escp.envs.suites import get_suite
 from escp.errors import ConfigError
-from escp.nets import ContextEncoder, RecurrentEncoder, transition_features
+from escp.nets import (
+    ContextEncoder,
+    RecurrentEncoder,
+    WindowEncoder,
+    WindowMLPEncoder,
+    transition_features,
+)
 from escp.objectives import (
     ContextRegression,
     ContrastiveObjective,
@@ -70,20 +76,20 @@ REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacit
 
 def _encoder(
     config: Config, obs_dim: int, act_dim: int, latent_dim: int | None = None, bounded=True
-) -> ContextEncoder:
+) -> WindowEncoder:
+    """The windowed encoder of `--encoder.kind`: the GRU, or the MLP over the whole window."""
     enc = config.encoder
-    return ContextEncoder(
-        transition_features(obs_dim, act_dim),
-        enc.pre_hidden,
-        enc.gru_hidden,
-        enc.latent_dim if latent_dim is None else latent_dim,
-        bounded,
-    )
+    features = transition_features(obs_dim, act_dim)
+    latent_dim = enc.latent_dim if latent_dim is None else latent_dim
+    if enc.kind == "mlp":
+        hidden = (enc.pre_hidden, enc.gru_hidden)
+        return WindowMLPEncoder(features, enc.history, hidden, latent_dim, bounded)
+    return ContextEncoder(features, enc.pre_hidden, enc.gru_hidden, latent_dim, bounded)
 
 
 def _encoder_context(
     config: Config,
-    encoder: ContextEncoder,
+    encoder: WindowEncoder,
     objective: EncoderObjective,
     task_contexts: np.ndarray,
     device: torch.device,
@@ -229,6 +235,7 @@ ALGOS: dict[str, AlgoSpec] = {
             "SAC-RNN: actor and critic each read the episode through their own GRU",
             (
                 "encoder.exact_next_latent",
+                "encoder.kind",
                 *PEARL_ONLY,
                 *_section(ObjectiveConfig, "objective"),
                 *OWN_CRITIC,

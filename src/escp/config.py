@@ -17,6 +17,7 @@ PRESETS = ("paper", "quick")
 OBJECTIVE_VARIANTS = ("paper", "authors")
 DYNAMICS_MODELS = ("affine", "mlp")
 CRITIC_CONTEXTS = ("task_mean", "latent")
+ENCODER_KINDS = ("gru", "mlp")
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,9 @@ class EncoderConfig:
     """std of the Gaussian around z while training and collecting; 0 when evaluating"""
     lr: float = 3e-4
     """Adam learning rate of the encoder"""
+    kind: str = "gru"
+    """gru (the paper's) or mlp: the fast encoder, an MLP (pre_hidden, gru_hidden widths) over
+    the flattened window of the last H transitions"""
     exact_next_latent: bool = False
     """give the target policy z' from a second, gradient-free pass over exactly H transitions (as
     when acting); off: z' is the shared pass's output after H+1 transitions (one pass fewer)"""
@@ -258,6 +262,7 @@ def validate(config: Config) -> None:
     check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
     check_choice("objective.dynamics_model", config.objective.dynamics_model, DYNAMICS_MODELS)
     check_choice("sac.critic_context", config.sac.critic_context, CRITIC_CONTEXTS)
+    check_choice("encoder.kind", config.encoder.kind, ENCODER_KINDS)
     for name in ("total_steps", "updates_per_step", "replay_capacity", "eval_envs"):
         _check(getattr(config, name) >= 1, name, "an integer >= 1", getattr(config, name))
     for name in (

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from escp.config import Config
-from escp.nets import ContextEncoder, GaussianFactors, transition_features
+from escp.nets import GaussianFactors, WindowEncoder, transition_features
 from escp.objectives import EncoderObjective
 from escp.objectives.pearl import add_factor, gaussian_posterior, kl_to_unit_gaussian
 from escp.replay import Batch
@@ -150,12 +150,12 @@ class TrueContext(ContextModel):
 
 
 def window_latents(
-    encoder: ContextEncoder, windows_BTD: torch.Tensor, exact_next: bool
+    encoder: WindowEncoder, windows_BTD: torch.Tensor, exact_next: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """z for s (after the window's first H transitions, with gradient) and z' for s' (without):
-    one pass over all H+1, or with `exact_next` a second, gradient-free pass over exactly the
-    last H (as acting reads them)."""
-    if exact_next:
+    one pass over all H+1, or with `exact_next` (always, for an encoder that is not sequential)
+    a second, gradient-free pass over exactly the last H (as acting reads them)."""
+    if exact_next or not encoder.sequential:
         z = encoder.last(windows_BTD[:, :-1])
         with torch.no_grad():
             return z, encoder.last(windows_BTD[:, 1:])
@@ -175,7 +175,7 @@ class EncoderContext(ContextModel):
     def __init__(
         self,
         config: Config,
-        encoder: ContextEncoder,
+        encoder: WindowEncoder,
         objective: EncoderObjective,
         num_tasks: int,
         device: torch.device,

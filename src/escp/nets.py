@@ -31,6 +31,8 @@ def transition_features(obs_dim: int, act_dim: int) -> int:
 
 
 class ContextEncoder(nn.Module):
+    sequential = True  # its outputs after each step of a window are latents (one pass: z, z')
+
     """z from transitions: Linear -> LeakyReLU -> GRU (zero initial state) -> Linear -> tanh.
 
     `bounded=False` drops the tanh, for a latent that predicts a quantity (OSI's context, which
@@ -59,6 +61,34 @@ class ContextEncoder(nn.Module):
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent after the whole window: [B, Z]."""
         return self(windows_BTD)[:, -1]
+
+
+class WindowMLPEncoder(nn.Module):
+    """The fast encoder: an MLP over the flattened window of the last H transitions ->
+    Linear -> tanh. It reads exactly what the GRU reads (Eq. 7's principle: the last H
+    transitions and nothing older) without stepping through them one by one."""
+
+    sequential = False  # a latent needs a whole window of H: z and z' are two passes
+
+    def __init__(
+        self,
+        features: int,
+        history: int,
+        hidden: tuple[int, ...],
+        latent_dim: int,
+        bounded: bool = True,
+    ):
+        super().__init__()
+        self.history, self.latent_dim, self.bounded = history, latent_dim, bounded
+        self.net = mlp(history * features, hidden, latent_dim)
+
+    def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
+        """The latent of a window of exactly H transitions: [B, Z]."""
+        out = self.net(windows_BTD.flatten(1))
+        return torch.tanh(out) if self.bounded else out
+
+
+WindowEncoder = ContextEncoder | WindowMLPEncoder  # what reads the last H transitions to a z
 
 
 class Actor(nn.Module):

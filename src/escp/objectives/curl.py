@@ -13,7 +13,7 @@ import copy
 import torch
 from torch import nn
 
-from escp.nets import ContextEncoder
+from escp.nets import WindowEncoder
 from escp.objectives.base import EncoderObjective, ObjectiveOutput, tracked_task_latents
 
 
@@ -35,7 +35,7 @@ def contrastive_loss(
 class ContrastiveObjective(EncoderObjective):
     """Owns W and the momentum key encoder; the online encoder is the context's."""
 
-    def __init__(self, encoder: ContextEncoder, latent_dim: int, momentum: float, ema: float):
+    def __init__(self, encoder: WindowEncoder, latent_dim: int, momentum: float, ema: float):
         super().__init__()
         self.similarity = nn.Parameter(torch.rand(latent_dim, latent_dim))  # CURL's init
         self.key_encoder = copy.deepcopy(encoder).requires_grad_(False)
