@@ -5,9 +5,10 @@ encoder's gradient, in one run.
 
 "escp" is `Learner.update` as training runs it (encoder pass with gradient, encoder loss, critic,
 actor, temperature, targets); "escp, mlp" the same with the fast encoder (`--encoder.kind mlp`,
-an MLP over the flattened window of H transitions in place of the GRU). "sac part" is the same learner with the encoder objective switched
-off and the encoder pass under no_grad, i.e. the contextual SAC alone: their ratio is what the
-context encoder costs. Both run on the same pre-filled replay; medians of the repeats.
+an MLP over the flattened window of H transitions in place of the GRU). "sac part" is the same
+learner with the encoder objective switched off and the encoder pass under no_grad, i.e. the
+contextual SAC alone: the ratios are what the context encoder costs. All run on the same
+pre-filled replay; medians of the repeats.
 """
 
 from __future__ import annotations
@@ -16,30 +17,14 @@ import argparse
 import statistics
 import time
 
-import numpy as np
 import torch
 
+from escp.bench import random_replay
 from escp.config import preset, replace
 from escp.envs import get_suite
 from escp.objectives import NoObjective
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
-
-
-def filled_replay(obs_dim: int, act_dim: int, num_tasks: int, history: int) -> ReplayBuffer:
-    replay = ReplayBuffer(20_000, obs_dim, act_dim, history)
-    rng = np.random.default_rng(0)
-    for i in range(20_000):
-        replay.add(
-            rng.normal(size=obs_dim),
-            rng.uniform(-1, 1, act_dim),
-            rng.normal(),
-            rng.normal(size=obs_dim),
-            False,
-            (i // 1000) % num_tasks,
-            i % 1000 == 0,
-        )
-    return replay
 
 
 def rate(learner: Learner, replay: ReplayBuffer, updates: int) -> float:
@@ -75,7 +60,7 @@ def main() -> None:
 
     sac_only.context._latents = latents_without_gradient
     sac_only.context.objective = NoObjective(config.objective.ema)  # z_bar only, no loss
-    replay = filled_replay(obs_dim, act_dim, suite.num_train, config.encoder.history)
+    replay = random_replay(config, obs_dim, act_dim, 20_000, args.suite)
     learners = {"escp": escp, "escp, mlp": fast, "sac part": sac_only}
     for learner in learners.values():
         rate(learner, replay, 10)  # warm-up

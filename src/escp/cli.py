@@ -131,6 +131,35 @@ def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = Non
     print(f"written: {path}")
 
 
+def bench(
+    out: Annotated[Path, tyro.conf.arg(help="the JSON file to write")],
+    /,
+    quick: bool = False,
+    threads: int = 1,
+) -> None:
+    """Measure escp's speed and memory against Stable-Baselines3 in one run (about 5 minutes on
+    2 cores; needs the bench extra); print the table and write it as JSON.
+
+    Args:
+        out: the JSON file to write.
+        quick: a smoke run of a few seconds (the figures mean little).
+        threads: torch threads of the measuring process.
+    """
+    import json
+
+    from escp.bench import QUICK, Budget, run_bench
+
+    if threads < 1:
+        raise ConfigError(f"--threads must be an integer >= 1, got {threads}")
+    if out.is_dir():
+        raise ConfigError(f"{out} is a folder; give the JSON file to write, e.g. {out}/bench.json")
+    if not out.parent.is_dir():
+        raise ConfigError(f"the folder of {out} does not exist; create it first")
+    results = run_bench(QUICK if quick else Budget(), threads)
+    out.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    print(f"written: {out}")
+
+
 TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--total-steps N] --out DIR
                   [--preset paper|quick] [--checkpoint-every N] [--device auto|cpu|cuda]
                   [--<any setting> VALUE ...]
@@ -338,6 +367,7 @@ COMMANDS = {
     "demo": (_tyro_command(demo), "roll out a changing env with random actions"),
     "train": (train_command, "train an algorithm into a run folder"),
     "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),
+    "bench": (_tyro_command(bench), "measure speed and memory against Stable-Baselines3"),
 }
 
 

@@ -125,6 +125,21 @@ class Trainer:
     def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
         return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
 
+    def train_step(self):
+        """One env step and, past learning_starts, its updates: (the episode it ended or None,
+        the last update's stats or None). `run` is this plus metrics, evaluations, checkpoints;
+        `escp bench` times it alone."""
+        cfg, stats = self.config, None
+        episode = self.collector.step(random_action=self.step < cfg.random_steps)
+        self.step += 1
+        if self.step > cfg.learning_starts:
+            for _ in range(cfg.updates_per_step):
+                stats = self.learner.update(
+                    self.replay.sample(cfg.sac.batch_size, self.learner.generator),
+                    len(self.replay),
+                )
+        return episode, stats
+
     def run(self, logger: runs.MetricsLogger) -> dict[str, dict[str, object]]:
         cfg = self.config
         bar = tqdm(
@@ -142,14 +157,9 @@ class Trainer:
         )
         stats, started, start_step = None, time.time(), self.step
         while self.step < cfg.total_steps:
-            episode = self.collector.step(random_action=self.step < cfg.random_steps)
-            self.step += 1
-            if self.step > cfg.learning_starts:
-                for _ in range(cfg.updates_per_step):
-                    stats = self.learner.update(
-                        self.replay.sample(cfg.sac.batch_size, self.learner.generator),
-                        len(self.replay),
-                    )
+            episode, update_stats = self.train_step()
+            if update_stats is not None:
+                stats = update_stats
             if episode is not None:  # train/ metrics once per episode: rare enough to sync
                 self.episodes += 1
                 rate = (self.step - start_step) / max(time.time() - started, 1e-9)

@@ -106,7 +106,7 @@ class Suite:
             num_tasks=num_tasks,
             **env_kwargs,
         )
-        with _model_compile_warnings():
+        with quiet_model_compile():
             base = gym.make(self.env_id, **env_kwargs)
         space = self.space(base)
         if num_tasks is None:
@@ -144,7 +144,7 @@ _KNOWN_COMPILE_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
 
 
 @contextlib.contextmanager
-def _model_compile_warnings():
+def quiet_model_compile():
     """Swallow MuJoCo's known deprecation notice while an env compiles; re-raise others as
     Python warnings. MuJoCo's handler is restored after, so simulation warnings still print."""
     previous = mujoco.get_mju_user_warning()

@@ -1,0 +1,356 @@
+"""`escp bench`: escp's speed and memory beside a reference, measured in the same run.
+
+These machines are noisy, so every figure is a ratio of two measurements taken side by side;
+the absolute numbers are given with it. Keys (a contract: each `{"escp", "reference", "ratio"}`):
+
+- env_wrapper_overhead: the non-stationary HalfCheetah vs the bare gymnasium one, steps/s;
+  ratio = 1 - wrapper / bare.
+- update_sac_vs_sb3, update_escp_vs_sb3: updates/s of escp's `sac` update (256x256, batch 256)
+  and of ESCP's (paper sizes, H = 16, batch 256) vs Stable-Baselines3's SAC `train()` at
+  256x256, batch 256.
+- e2e_sac_vs_sb3, e2e_escp_vs_sb3, e2e_escp_fast_vs_sb3: env-steps/s of training (one update
+  per step) on halfcheetah-gravity vs SB3 SAC on HalfCheetah-v5; `fast` is `--encoder.kind mlp`.
+- eval_share: the paper preset's evaluation schedule (every 50,000 steps over 10 envs, and the
+  final one over every task) as a share of its training wall time, from a timed evaluation
+  and the measured ESCP training rate.
+- replay_1m_mb: peak memory of a 1M-transition HalfCheetah replay (ratio: the MB figure;
+  reference: SB3's ReplayBuffer), each measured in a fresh process.
+- contention: ESCP's training rate beside one busy process / alone (ratio).
+- threads (not a ratio): ESCP's training rate with 1 and with 2 torch threads, alone and
+  beside a busy process: what the default thread count is chosen by.
+
+SB3 is a benchmark-only dependency (`pip install -e ".[bench]"`), imported here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from escp.config import Config, preset, replace
+from escp.envs import get_suite
+from escp.envs.suites import quiet_model_compile
+from escp.errors import ConfigError
+from escp.replay import ReplayBuffer
+from escp.sac import Learner
+
+SUITE = "halfcheetah-gravity"
+WIDE = (256, 256)  # SB3's default SAC network, and escp's `sac` in the comparison
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much each figure measures; `quick` is a smoke run for the tests."""
+
+    env_steps: int = 5_000
+    updates: int = 300
+    repeats: int = 3
+    warm_steps: int = 1_000  # transitions in the replay before timed training steps
+    e2e_steps: int = 500
+    threads_steps: int = 200
+    eval_envs: int = 10
+
+
+QUICK = Budget(
+    env_steps=200,
+    updates=5,
+    repeats=1,
+    warm_steps=300,
+    e2e_steps=10,
+    threads_steps=5,
+    eval_envs=1,
+)
+
+
+def figure(escp: float, reference: float, ratio: float, unit: str) -> dict[str, object]:
+    return {
+        "escp": round(escp, 3),
+        "reference": round(reference, 3),
+        "ratio": round(ratio, 3),
+        "unit": unit,
+    }
+
+
+def _steps_per_second(env: gym.Env, steps: int) -> float:
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
+    spec = get_suite(SUITE)
+    with quiet_model_compile():
+        bare = gym.make(spec.env_id)
+    wrapped = spec.make("train")
+    _steps_per_second(wrapped, 100), _steps_per_second(bare, 100)  # warm-up
+    rates = {"wrapper": [], "bare": []}
+    for _ in range(budget.repeats):
+        rates["wrapper"].append(_steps_per_second(wrapped, budget.env_steps))
+        rates["bare"].append(_steps_per_second(bare, budget.env_steps))
+    w, b = statistics.median(rates["wrapper"]), statistics.median(rates["bare"])
+    return figure(w, b, 1 - w / b, "env steps/s")
+
+
+def _config(algo: str, **changes) -> Config:
+    settings = {"objective.min_transitions": 0, "eval_every": 0, "checkpoint_every": 0}
+    if algo == "sac":
+        settings.update({"sac.actor_hidden": WIDE, "sac.critic_hidden": WIDE})
+    return replace(preset("paper", SUITE, algo=algo), **{**settings, **changes})
+
+
+def random_replay(
+    config: Config, obs_dim: int, act_dim: int, transitions: int, suite: str = SUITE
+) -> ReplayBuffer:
+    """A replay of random transitions of the suite's sizes, in its episodes, over its training
+    tasks: an update costs the same on it as on real data."""
+    spec = get_suite(suite)
+    replay = ReplayBuffer(transitions, obs_dim, act_dim, config.encoder.history)
+    rng = np.random.default_rng(0)
+    for i in range(transitions):
+        replay.add(
+            rng.normal(size=obs_dim),
+            rng.uniform(-1, 1, act_dim),
+            rng.normal(),
+            rng.normal(size=obs_dim),
+            False,
+            (i // spec.episode_steps) % spec.num_train,
+            i % spec.episode_steps == 0,
+        )
+    return replay
+
+
+def escp_update_rate(algo: str, budget: Budget, **changes) -> float:
+    """Median updates/s of `Learner.update` on a replay of random transitions."""
+    config = _config(algo, **changes)
+    env = get_suite(SUITE).make("train")
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
+    replay = random_replay(config, obs_dim, act_dim, max(budget.warm_steps, 2_000))
+    batch_size = config.sac.batch_size
+
+    def rate(updates: int) -> float:
+        batches = [replay.sample(batch_size, learner.generator) for _ in range(updates)]
+        start = time.perf_counter()
+        for batch in batches:
+            learner.update(batch, len(replay))
+        return updates / (time.perf_counter() - start)
+
+    rate(3)  # warm-up
+    return statistics.median(rate(budget.updates) for _ in range(budget.repeats))
+
+
+def _sb3_model(warm: int):
+    try:
+        from stable_baselines3 import SAC
+    except ImportError as error:
+        raise ConfigError(
+            'escp bench compares with Stable-Baselines3: pip install -e ".[bench]"'
+        ) from error
+    with quiet_model_compile():
+        env = gym.make(get_suite(SUITE).env_id)
+    return SAC(
+        "MlpPolicy",
+        env,
+        batch_size=256,
+        learning_starts=warm,
+        train_freq=1,
+        gradient_steps=1,
+        buffer_size=max(warm, 10_000) + 10_000,
+        policy_kwargs={"net_arch": list(WIDE)},
+        device="cpu",
+        seed=0,
+        verbose=0,
+    )
+
+
+def sb3_update_rate(budget: Budget) -> float:
+    model = _sb3_model(budget.warm_steps)
+    model.learn(budget.warm_steps)  # fills the buffer, no updates yet
+
+    def rate(updates: int) -> float:
+        start = time.perf_counter()
+        model.train(gradient_steps=updates, batch_size=256)
+        return updates / (time.perf_counter() - start)
+
+    rate(3)
+    return statistics.median(rate(budget.updates) for _ in range(budget.repeats))
+
+
+def escp_training_rate(algo: str, budget: Budget, steps: int | None = None, **changes) -> float:
+    """Env-steps/s of `Trainer.train_step` (one env step, one update) after the warm-up steps."""
+    from escp.train import Trainer
+
+    warm, steps = budget.warm_steps, steps or budget.e2e_steps
+    config = _config(algo, random_steps=warm, learning_starts=warm, **changes)
+    trainer = Trainer(config, Path("unused"), progress=False)
+    for _ in range(warm + 2):  # two updates of warm-up
+        trainer.train_step()
+    start = time.perf_counter()
+    for _ in range(steps):
+        trainer.train_step()
+    return steps / (time.perf_counter() - start)
+
+
+def sb3_training_rate(budget: Budget) -> float:
+    model = _sb3_model(budget.warm_steps)
+    model.learn(budget.warm_steps + 2)
+    start = time.perf_counter()
+    model.learn(budget.e2e_steps, reset_num_timesteps=False)
+    return budget.e2e_steps / (time.perf_counter() - start)
+
+
+def eval_share(budget: Budget, escp_rate: float) -> dict[str, object]:
+    """Evaluation wall time of the paper preset's schedule / its training wall time."""
+    from escp.evaluate import evaluate
+    from escp.train import Trainer
+
+    agent = Trainer(_config("escp"), Path("unused"), progress=False).eval_agent
+    config = preset("paper", SUITE)  # its schedule
+    start = time.perf_counter()
+    evaluate(agent, SUITE, 0, budget.eval_envs)
+    periodic = (time.perf_counter() - start) * config.eval_envs / budget.eval_envs
+    spec = get_suite(SUITE)
+    # the final evaluation steps every task of each split: as many envs as they hold
+    final = periodic * (spec.num_test * 2 + spec.num_ood) / (3 * config.eval_envs)
+    evaluations = (config.total_steps - 1) // config.eval_every
+    eval_seconds = evaluations * periodic + final
+    train_seconds = config.total_steps / escp_rate
+    return figure(eval_seconds, train_seconds, eval_seconds / train_seconds, "seconds")
+
+
+REPLAY_PROBE = """
+import sys
+def peak_mb():  # VmHWM, not ru_maxrss: that one carries the parent's peak over fork and exec
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+import numpy as np, torch, gymnasium as gym
+before = peak_mb()
+if sys.argv[1] == "escp":
+    from escp.replay import ReplayBuffer
+    buffer = ReplayBuffer(1_000_000, 17, 6, 16)
+    for tensor in (buffer.transitions, buffer.reward, buffer.terminated, buffer.task_id,
+                   buffer.episode, buffer.step):
+        tensor.fill_(1)  # touch every page
+else:
+    from stable_baselines3.common.buffers import ReplayBuffer
+    from escp.envs.suites import quiet_model_compile
+    with quiet_model_compile():
+        env = gym.make("HalfCheetah-v5")
+    buffer = ReplayBuffer(1_000_000, env.observation_space, env.action_space, device="cpu")
+    for array in (buffer.observations, buffer.next_observations, buffer.actions,
+                  buffer.rewards, buffer.dones, buffer.timeouts):
+        array.fill(1)
+print(peak_mb() - before)
+"""
+
+
+def replay_mb() -> dict[str, object]:
+    def probe(kind: str) -> float:
+        out = subprocess.run(
+            [sys.executable, "-c", REPLAY_PROBE, kind], capture_output=True, text=True, check=True
+        )
+        return float(out.stdout.strip().splitlines()[-1])
+
+    escp, reference = probe("escp"), probe("sb3")
+    return figure(escp, reference, escp, "MB")
+
+
+def _busy_loop() -> None:
+    while True:
+        pass
+
+
+class BusyProcess:
+    """One process spinning on a core for as long as the `with` block lasts."""
+
+    def __enter__(self):
+        self.process = multiprocessing.get_context("spawn").Process(target=_busy_loop)
+        self.process.start()
+        time.sleep(0.5)
+        return self
+
+    def __exit__(self, *exc):
+        self.process.terminate()
+        self.process.join()
+
+
+def thread_rates(budget: Budget) -> dict[str, dict[str, float]]:
+    """ESCP's training rate at 1 and 2 torch threads, alone and beside a busy process."""
+    before = torch.get_num_threads()
+    rates: dict[str, dict[str, float]] = {}
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            alone = escp_training_rate("escp", budget, budget.threads_steps)
+            with BusyProcess():
+                beside = escp_training_rate("escp", budget, budget.threads_steps)
+            rates[str(threads)] = {"alone": round(alone, 2), "beside_busy": round(beside, 2)}
+    finally:
+        torch.set_num_threads(before)
+    return rates
+
+
+def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, object]:
+    """Every figure, each reported as soon as it is measured."""
+    torch.set_num_threads(threads)
+    results: dict[str, object] = {}
+
+    def record(key: str, value: dict[str, object]) -> None:
+        results[key] = value
+        report(format_row(key, value))
+
+    record("env_wrapper_overhead", env_wrapper_overhead(budget))
+    sb3_update = sb3_update_rate(budget)
+    for key, algo, changes in (
+        ("update_sac_vs_sb3", "sac", {}),
+        ("update_escp_vs_sb3", "escp", {}),
+    ):
+        rate = escp_update_rate(algo, budget, **changes)
+        record(key, figure(rate, sb3_update, rate / sb3_update, "updates/s"))
+    sb3_e2e = sb3_training_rate(budget)
+    e2e = {}
+    for key, algo, changes in (
+        ("e2e_sac_vs_sb3", "sac", {}),
+        ("e2e_escp_vs_sb3", "escp", {}),
+        ("e2e_escp_fast_vs_sb3", "escp", {"encoder.kind": "mlp"}),
+    ):
+        e2e[key] = escp_training_rate(algo, budget, **changes)
+        record(key, figure(e2e[key], sb3_e2e, e2e[key] / sb3_e2e, "env steps/s"))
+    record("eval_share", eval_share(budget, e2e["e2e_escp_vs_sb3"]))
+    record("replay_1m_mb", replay_mb())
+    with BusyProcess():
+        beside = escp_training_rate("escp", budget)
+    alone = e2e["e2e_escp_vs_sb3"]
+    record("contention", figure(beside, alone, beside / alone, "env steps/s"))
+    results["threads"] = thread_rates(budget)
+    report(f"threads (ESCP env steps/s): {json.dumps(results['threads'])}")
+    results["machine"] = {
+        "cpus": multiprocessing.cpu_count(),
+        "torch": torch.__version__,
+        "threads": threads,
+    }
+    return results
+
+
+def format_row(key: str, value: dict[str, object]) -> str:
+    return (
+        f"{key:22s} escp {value['escp']:>10.3f}  reference {value['reference']:>10.3f}  "
+        f"ratio {value['ratio']:>7.3f}  ({value['unit']})"
+    )

@@ -1,0 +1,45 @@
+"""`escp bench`: every figure of the contract, measured side by side, in one JSON file."""
+
+import json
+
+from escp.cli import main
+
+KEYS = (
+    "env_wrapper_overhead",
+    "update_sac_vs_sb3",
+    "update_escp_vs_sb3",
+    "e2e_sac_vs_sb3",
+    "e2e_escp_vs_sb3",
+    "e2e_escp_fast_vs_sb3",
+    "eval_share",
+    "replay_1m_mb",
+    "contention",
+)
+
+
+def test_the_quick_bench_writes_every_figure_as_escp_reference_and_ratio(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", str(out), "--quick"]) == 0
+    results = json.loads(out.read_text())
+    for key in KEYS:
+        entry = results[key]
+        assert {"escp", "reference", "ratio"} <= set(entry), key
+        assert entry["escp"] > 0 and entry["reference"] > 0, key
+    assert results["replay_1m_mb"]["ratio"] == results["replay_1m_mb"]["escp"]
+    # a 1M-transition HalfCheetah replay holds at least its float32 [s, a, s'] rows: 160 MB
+    assert results["replay_1m_mb"]["escp"] > 150
+    for ratio_of in ("update_sac_vs_sb3", "e2e_escp_vs_sb3", "contention"):
+        entry = results[ratio_of]
+        assert abs(entry["ratio"] - entry["escp"] / entry["reference"]) < 0.01
+    assert set(results["threads"]) == {"1", "2"}
+    printed = capsys.readouterr().out
+    assert all(key in printed for key in KEYS)
+
+
+def test_bench_refuses_an_output_it_cannot_write_before_measuring(tmp_path, capsys):
+    assert main(["bench", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert main(["bench", str(tmp_path / "missing" / "b.json")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["bench", str(tmp_path / "b.json"), "--threads", "0"]) == 2
+    assert not (tmp_path / "b.json").exists()
