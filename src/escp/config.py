@@ -194,8 +194,10 @@ class Config:
     """steps between checkpoints (each written at the next episode end)"""
     device: str = "auto"
     """auto (cuda when present), cpu or cuda"""
-    threads: int = 0
-    """torch CPU threads (0: torch's default)"""
+    threads: int = 1
+    """torch CPU threads (0: torch's default, one per core). 1 is the measured best on 2 cores:
+    alone it is as fast as 2, and beside any other busy process 2 threads slow to a crawl
+    (`escp bench`, docs/speed.md); on a bigger machine running one run, try up to the cores"""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
