@@ -39,8 +39,9 @@ import torch
 from tqdm import tqdm
 
 from escp import runs
-from escp.config import Config, PrompConfig, to_dict
+from escp.config import Config, PrompConfig
 from escp.evaluate import evaluate
+from escp.train import Checkpointed, eval_scalars, resolve_device, training_env
 
 Params = list[torch.Tensor]
 
@@ -479,13 +480,11 @@ class PrompAgent:
         return scaled
 
 
-class PrompTrainer:
+class PrompTrainer(Checkpointed):
     """One promp run in memory, the counterpart of escp.train.Trainer: `run()` meta-trains to
     total_steps env steps (whole meta-iterations), checkpointing between iterations."""
 
     def __init__(self, config: Config, run_dir: Path, progress: bool = True):
-        from escp.train import resolve_device, training_env
-
         self.config, self.run_dir, self.progress = config, Path(run_dir), progress
         if config.threads:
             torch.set_num_threads(config.threads)
@@ -531,36 +530,14 @@ class PrompTrainer:
             kl_penalty=list(learner.kl_penalty),
         )
 
-    def checkpoint_state(self) -> dict[str, Any]:
-        return {
-            "config": to_dict(self.config),
-            "step": self.step,
-            "episodes": self.episodes,
-            "learner": self.learner.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-        }
-
-    def restore(self, state: dict[str, Any]) -> None:
-        runs.check_checkpoint_config(self.run_dir, state, self.config)
-        try:
-            self.learner.load_state_dict(state["learner"])
-            torch.set_rng_state(state["torch_rng"])
-            self.step, self.episodes = int(state["step"]), int(state["episodes"])
-        except (KeyError, ValueError, RuntimeError, TypeError) as error:
-            raise runs.RunError(
-                f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
-            ) from error
-
-    def save(self) -> None:
-        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
+    def parts(self) -> dict[str, Any]:
+        return {"learner": self.learner}
 
     def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
         agent = self.learner.agent(self.obs_dim, *self.eval_agent_bounds)
         return evaluate(agent, self.config.suite, self.config.seed, num_envs)
 
     def run(self, logger: runs.MetricsLogger) -> dict[str, dict[str, object]]:
-        from escp.train import eval_scalars
-
         cfg = self.config
         bar = tqdm(
             total=cfg.total_steps,

@@ -57,7 +57,49 @@ def training_env(config: Config) -> NonstationaryEnv:
     )
 
 
-class Trainer:
+class Checkpointed:
+    """What every trainer's checkpoint holds: the config (which tells a checkpoint of another run
+    apart), the counters, the RNG states, and each of its `parts()` by its state_dict."""
+
+    config: Config
+    run_dir: Path
+    device: torch.device
+    step: int
+    episodes: int
+
+    def parts(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        state = {
+            "config": to_dict(self.config),
+            "step": self.step,
+            "episodes": self.episodes,
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state() if self.device.type == "cuda" else None,
+        }
+        state.update({name: part.state_dict() for name, part in self.parts().items()})
+        return state
+
+    def restore(self, state: dict[str, Any]) -> None:
+        runs.check_checkpoint_config(self.run_dir, state, self.config)
+        try:
+            for name, part in self.parts().items():
+                part.load_state_dict(state[name])
+            torch.set_rng_state(state["torch_rng"])
+            if self.device.type == "cuda" and state.get("cuda_rng") is not None:
+                torch.cuda.set_rng_state(state["cuda_rng"])
+            self.step, self.episodes = int(state["step"]), int(state["episodes"])
+        except (KeyError, ValueError, RuntimeError, TypeError) as error:
+            raise runs.RunError(
+                f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
+            ) from error
+
+    def save(self) -> None:
+        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
+
+
+class Trainer(Checkpointed):
     """The state of one run in memory; `run()` drives it to total_steps."""
 
     def __init__(self, config: Config, run_dir: Path, progress: bool = True):
@@ -92,35 +134,8 @@ class Trainer:
         self.step = 0
         self.episodes = 0
 
-    def checkpoint_state(self) -> dict[str, Any]:
-        return {
-            "config": to_dict(self.config),  # tells a checkpoint of another run apart
-            "step": self.step,
-            "episodes": self.episodes,
-            "learner": self.learner.state_dict(),
-            "replay": self.replay.state_dict(),
-            "collector": self.collector.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state() if self.device.type == "cuda" else None,
-        }
-
-    def restore(self, state: dict[str, Any]) -> None:
-        runs.check_checkpoint_config(self.run_dir, state, self.config)
-        try:
-            self.learner.load_state_dict(state["learner"])
-            self.replay.load_state_dict(state["replay"])
-            self.collector.load_state_dict(state["collector"])
-            torch.set_rng_state(state["torch_rng"])
-            if self.device.type == "cuda" and state.get("cuda_rng") is not None:
-                torch.cuda.set_rng_state(state["cuda_rng"])
-            self.step, self.episodes = int(state["step"]), int(state["episodes"])
-        except (KeyError, ValueError, RuntimeError, TypeError) as error:
-            raise runs.RunError(
-                f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
-            ) from error
-
-    def save(self) -> None:
-        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
+    def parts(self) -> dict[str, Any]:
+        return {"learner": self.learner, "replay": self.replay, "collector": self.collector}
 
     def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
         return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
