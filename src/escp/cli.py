@@ -311,6 +311,68 @@ def train_command(argv: list[str]) -> None:
     print_results(results, run_dir)
 
 
+SWEEP_HELP = """usage: escp sweep --suites SUITE ... --algos ALGO ... --seeds N ... --out DIR
+                  [--workers 2] [--executor local|ray] [--address HOST:PORT]
+                  [--preset paper|quick] [--<any setting> VALUE ...]
+
+Train every (suite, algo, seed) into DIR/SUITE-ALGO-SEED, `--workers` runs at a time (one torch
+thread each), or on the Ray cluster at --address. Calling it again skips finished runs and
+resumes killed ones; a run that fails is recorded in DIR/sweep.json and the others go on. The
+settings apply to every run (each algorithm must take them).
+"""
+
+
+def sweep_command(argv: list[str]) -> None:
+    """`escp sweep`: plan every run (checking every configuration first), then run them."""
+    from escp import config as cfg
+    from escp.sweep import plan, sweep
+
+    parser = argparse.ArgumentParser(prog="escp sweep", add_help=False)
+    parser.add_argument("--suites", nargs="+")
+    parser.add_argument("--algos", nargs="+")
+    parser.add_argument("--seeds", nargs="+")
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--workers", default="2")
+    parser.add_argument("--executor", default="local")
+    parser.add_argument("--address")
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("-h", "--help", action="store_true")
+    known, rest = parser.parse_known_args(argv)
+    if known.help:
+        print(SWEEP_HELP)
+        return
+    missing = [name for name in ("suites", "algos", "seeds", "out") if not getattr(known, name)]
+    if missing:
+        raise ConfigError(f"escp sweep needs --{', --'.join(missing)} (see `escp sweep --help`)")
+    seeds = [_convert("--seeds", "int", [seed]) for seed in known.seeds]
+    workers = _convert("--workers", "int", [known.workers])
+
+    def make_config(suite: str, algo: str, seed: int):
+        return _apply_flags(cfg.preset(known.preset, suite, algo=algo, seed=seed), rest)
+
+    planned = plan(known.suites, known.algos, seeds, make_config)
+
+    def report(outcome: dict) -> None:
+        detail = outcome.get("error") or outcome.get("detail") or ""
+        wall = f" in {outcome['wall_seconds']:.0f} s" if "wall_seconds" in outcome else ""
+        print(f"{outcome['name']}: {outcome['outcome']}{wall} {detail}".rstrip(), flush=True)
+
+    print(f"{len(planned)} runs into {known.out}", flush=True)
+    outcomes = sweep(
+        planned,
+        known.out,
+        workers=workers,
+        executor=known.executor,
+        address=known.address,
+        report=report,
+    )
+    failed = [o["name"] for o in outcomes if o["outcome"] == "failed"]
+    summary = f"; failed: {', '.join(failed)}" if failed else ""
+    print(f"written: {known.out / 'sweep.json'}{summary}")
+    if failed:
+        raise SystemExit(1)
+
+
 def _tyro_command(function):
     """A subcommand parsed by tyro, whose error panels become one ConfigError line."""
 
@@ -367,6 +429,7 @@ COMMANDS = {
     "demo": (_tyro_command(demo), "roll out a changing env with random actions"),
     "train": (train_command, "train an algorithm into a run folder"),
     "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),
+    "sweep": (sweep_command, "train suites x algorithms x seeds, locally or on Ray"),
     "bench": (_tyro_command(bench), "measure speed and memory against Stable-Baselines3"),
 }
 

@@ -1,0 +1,150 @@
+"""`escp sweep`: the grid suites x algorithms x seeds, one run folder each, on local worker
+processes (one torch thread each) or on a Ray cluster.
+
+A sweep can be called again over the same folder: finished runs are skipped, killed or failed
+ones that left a checkpoint resume from it, and the rest start fresh. One run that raises does
+not stop the others; its error is recorded in DIR/sweep.json beside every run's outcome.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from escp import runs
+from escp.config import Config, from_dict, to_dict
+from escp.errors import ConfigError
+
+EXECUTORS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One run of a sweep: its folder name and configuration."""
+
+    name: str
+    config: Config
+
+
+def plan(
+    suites: Iterable[str],
+    algos: Iterable[str],
+    seeds: Iterable[int],
+    make_config: Callable[[str, str, int], Config],
+) -> list[SweepRun]:
+    """Every (suite, algo, seed), named SUITE-ALGO-SEED; `make_config` builds (and so checks)
+    each configuration before anything runs."""
+    return [
+        SweepRun(f"{suite}-{algo}-{seed}", make_config(suite, algo, seed))
+        for suite in suites
+        for algo in algos
+        for seed in seeds
+    ]
+
+
+def _state(run_dir: Path, total_steps: int) -> str:
+    """finished (to at least `total_steps`), resumable (a checkpoint to continue from), or
+    fresh (nothing usable yet)."""
+    status = run_dir / "status.json"
+    if status.is_file() and (run_dir / "eval.json").is_file():
+        try:
+            finished = json.loads(status.read_text(encoding="utf-8")).get("state") == "finished"
+            if finished and runs.read_config(run_dir).total_steps >= total_steps:
+                return "finished"
+        except (json.JSONDecodeError, UnicodeDecodeError, ConfigError):
+            pass
+    if runs.is_run(run_dir) and runs.has_checkpoint(run_dir):
+        return "resumable"
+    return "fresh"
+
+
+def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
+    """Train one run to its end in this process; never raises: the outcome says what happened.
+    Arguments are plain data so that any executor can ship them."""
+    from escp.train import train
+
+    run_dir = Path(out) / name
+    started = time.time()
+    try:
+        config = from_dict(config_data)
+        state = _state(run_dir, config.total_steps)
+        if state == "finished":
+            return {"name": name, "outcome": "skipped", "detail": "already finished"}
+        # A run killed before its first checkpoint starts over, as `escp train --resume` does.
+        train(config, run_dir, resume=runs.is_run(run_dir), progress=False)
+        outcome = "resumed" if state == "resumable" else "trained"
+        return {"name": name, "outcome": outcome, "wall_seconds": round(time.time() - started, 1)}
+    except Exception as error:  # isolate it: the sweep goes on
+        return {
+            "name": name,
+            "outcome": "failed",
+            "error": f"{type(error).__name__}: {error}",
+            "traceback": traceback.format_exc(limit=8),
+            "wall_seconds": round(time.time() - started, 1),
+        }
+
+
+def _local(tasks: list[tuple[str, dict, str]], workers: int, report) -> list[dict[str, Any]]:
+    # spawn: a fresh interpreter per worker, no torch state forked mid-use
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(run_one, *task) for task in tasks]
+        outcomes = []
+        for future in as_completed(futures):
+            outcomes.append(future.result())
+            report(outcomes[-1])
+        return outcomes
+
+
+def _ray(tasks: list[tuple[str, dict, str]], address: str, report) -> list[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as error:
+        raise ConfigError(
+            'the ray executor needs Ray: pip install -e ".[ray]" (or use --executor local)'
+        ) from error
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(run_one)
+    pending = {remote.remote(*task): task[0] for task in tasks}
+    outcomes = []
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        outcomes.append(ray.get(done[0]))
+        del pending[done[0]]
+        report(outcomes[-1])
+    return outcomes
+
+
+def sweep(
+    planned: list[SweepRun],
+    out: Path,
+    *,
+    workers: int = 2,
+    executor: str = "local",
+    address: str | None = None,
+    report: Callable[[dict[str, Any]], None] = lambda outcome: None,
+) -> list[dict[str, Any]]:
+    """Run every planned run into out/NAME and write out/sweep.json: each run's outcome
+    (trained, resumed, skipped or failed with its error), in plan order."""
+    if executor not in EXECUTORS:
+        raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    if executor == "ray" and not address:
+        raise ConfigError("--executor ray needs --address HOST:PORT of the cluster's head")
+    if workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1, got {workers}")
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [(run.name, to_dict(run.config), str(out)) for run in planned]
+    ray = executor == "ray"
+    outcomes = _ray(tasks, address, report) if ray else _local(tasks, workers, report)
+    order = {run.name: i for i, run in enumerate(planned)}
+    outcomes.sort(key=lambda outcome: order[outcome["name"]])
+    runs.write_json(out / "sweep.json", {"runs": outcomes})
+    return outcomes

@@ -1,0 +1,127 @@
+"""`escp sweep`: runs every (suite, algo, seed), skips finished runs, resumes killed ones and
+records a failure without stopping the others."""
+
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from escp import runs
+from escp.cli import main
+
+TINY = [
+    "--preset", "quick", "--total-steps", "200", "--random-steps", "100",
+    "--learning-starts", "100", "--checkpoint-every", "100", "--final-eval-envs", "1",
+    "--sac.actor-hidden", "16", "--sac.critic-hidden", "16", "--sac.batch-size", "16",
+]  # fmt: skip
+
+
+def _sweep(out, *extra):
+    base = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1"]
+    return main([*base, "--out", str(out), *TINY, *extra])
+
+
+def _outcomes(out):
+    return {r["name"]: r for r in json.loads((out / "sweep.json").read_text())["runs"]}
+
+
+def test_a_sweep_runs_everything_then_skips_what_is_finished(tmp_path):
+    out = tmp_path / "sweep"
+    assert _sweep(out) == 0
+    first = _outcomes(out)
+    assert {r["outcome"] for r in first.values()} == {"trained"}
+    for name in ("gridworld-sac-0", "gridworld-sac-1"):
+        assert runs.read_config(out / name).seed == int(name[-1])
+        assert (out / name / "eval.json").is_file()
+    stamp = (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns
+    assert _sweep(out) == 0
+    assert {r["outcome"] for r in _outcomes(out).values()} == {"skipped"}
+    assert (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns == stamp
+
+
+def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(tmp_path):
+    out = tmp_path / "sweep"
+    assert _sweep(out) == 0
+    killed = out / "gridworld-sac-0"
+    (killed / "eval.json").unlink()  # what a kill leaves: a checkpoint, no evaluation
+    runs.write_status(killed, "killed", 200)
+    assert _sweep(out) == 0
+    outcomes = _outcomes(out)
+    assert outcomes["gridworld-sac-0"]["outcome"] == "resumed"
+    assert outcomes["gridworld-sac-1"]["outcome"] == "skipped"
+    assert _sweep(out, "--total-steps", "300") == 0
+    assert {r["outcome"] for r in _outcomes(out).values()} == {"resumed"}
+    assert runs.load_checkpoint(killed)["step"] == 300
+
+
+def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert _sweep(out) == 0
+    broken = out / "gridworld-sac-1"
+    (broken / "status.json").unlink()  # not finished, and its checkpoint is damaged
+    (broken / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    (out / "gridworld-sac-0" / "status.json").unlink()  # this one just resumes
+    assert _sweep(out) == 1
+    outcomes = _outcomes(out)
+    assert outcomes["gridworld-sac-1"]["outcome"] == "failed"
+    assert "not a readable escp checkpoint" in outcomes["gridworld-sac-1"]["error"]
+    assert outcomes["gridworld-sac-0"]["outcome"] == "resumed"
+    assert "failed: gridworld-sac-1" in capsys.readouterr().out
+
+
+def test_a_sweep_checks_every_configuration_before_it_writes_anything(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    cases = {
+        ("--algos", "sac", "dqn"): "unknown algo 'dqn'",
+        ("--algos", "sac", "escp", "--encoder.history", "4"): "not a setting of --algo sac",
+        ("--algos", "sac", "--executor", "slurm"): "unknown executor 'slurm'",
+        ("--algos", "sac", "--executor", "ray"): "needs --address",
+        ("--algos", "sac", "--workers", "0"): "--workers must be",
+    }
+    for args, message in cases.items():
+        argv = ["sweep", "--suites", "gridworld", "--seeds", "0", "--out", str(out), *args]
+        assert main(argv) == 2, args
+        assert message in capsys.readouterr().err, args
+        assert not out.exists()
+    assert main(["sweep", "--suites", "gridworld", "--out", str(out)]) == 2
+    assert "needs --algos, --seeds" in capsys.readouterr().err
+
+
+@pytest.fixture
+def ray_head(monkeypatch):
+    """A Ray head on loopback for this test alone (auth off: a throwaway local cluster)."""
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")  # read when ray is imported
+    pytest.importorskip("ray")  # the dev extra installs it
+    port = _free_port()
+    ray_bin = Path(sys.executable).parent / "ray"
+    start = [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}"]
+    start += ["--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"]
+    temp = tempfile.mkdtemp(prefix="ray")  # short: Ray's socket paths must fit 107 characters
+    start += [f"--temp-dir={temp}"]
+    subprocess.run(start, check=True, capture_output=True, timeout=120)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        import ray
+
+        ray.shutdown()
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_the_ray_executor_runs_the_sweep_on_a_local_head(tmp_path, ray_head):
+    out = tmp_path / "sweep"
+    assert _sweep(out, "--executor", "ray", "--address", ray_head) == 0
+    assert {r["outcome"] for r in _outcomes(out).values()} == {"trained"}
+    assert all((out / f"gridworld-sac-{seed}" / "eval.json").is_file() for seed in (0, 1))
