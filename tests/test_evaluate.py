@@ -12,6 +12,8 @@ from escp.evaluate import (
     adaptation_curve,
     evaluate,
     format_table,
+    latent_points,
+    latent_trace,
     recovery_steps,
     rollout,
     seen_mask,
@@ -197,3 +199,26 @@ def test_in_the_diagonal_world_a_change_is_a_change_of_wind():
         if truncated:
             break
     assert changes > 0  # 16 ids over two winds: the others switch ids, not winds
+
+
+def test_latent_points_are_segment_means_after_the_warmup_with_their_context():
+    latents = np.zeros((1, 8, 2))
+    latents[0, :4] = [[9, 9], [1, 1], [1, 1], [1, 1]]  # step 0 is the warm-up
+    latents[0, 4:] = [[9, 9], [3, 3], [5, 5], [4, 4]]
+    contexts = np.zeros((1, 8, 2))
+    contexts[0, 4:] = [0.5, -0.5]
+    changed = np.zeros((1, 8), dtype=bool)
+    changed[0, 4] = True
+    result = {
+        "latents": latents,
+        "contexts": contexts,
+        "changed": changed,
+        "active": np.ones((1, 8), dtype=bool),
+    }
+    points = latent_points(result, skip=1)
+    assert points == [
+        {"context": [0.0, 0.0], "latent": [1.0, 1.0]},
+        {"context": [0.5, -0.5], "latent": [4.0, 4.0]},
+    ]
+    trace = latent_trace(result)
+    assert len(trace["latent"]) == 8 and trace["context"][-1] == [0.5, -0.5]

@@ -373,6 +373,29 @@ def sweep_command(argv: list[str]) -> None:
         raise SystemExit(1)
 
 
+def report_command(argv: list[str]) -> None:
+    """`escp report DIR... --out OUT`."""
+    from escp.report import build
+
+    parser = argparse.ArgumentParser(
+        prog="escp report",
+        description="Tables and figures of run folders (or folders of runs, such as a "
+        "sweep's) in OUT/report.md and a self-contained OUT/report.html.",
+    )
+    parser.add_argument("dirs", nargs="+", type=Path, help="run folders or folders of runs")
+    parser.add_argument("--out", type=Path, required=True, help="the folder to write")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:
+        if exit_.code in (0, None):
+            raise
+        raise ConfigError("escp report takes DIR... --out OUT (see `escp report --help`)") from None
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out {args.out} exists and is not a folder")
+    written = build(args.dirs, args.out)
+    print(f"written: {', '.join(str(p) for p in written[:2])} and {len(written) - 2} figures")
+
+
 def _tyro_command(function):
     """A subcommand parsed by tyro, whose error panels become one ConfigError line."""
 
@@ -430,6 +453,7 @@ COMMANDS = {
     "train": (train_command, "train an algorithm into a run folder"),
     "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),
     "sweep": (sweep_command, "train suites x algorithms x seeds, locally or on Ray"),
+    "report": (report_command, "tables and figures of runs in report.md and report.html"),
     "bench": (_tyro_command(bench), "measure speed and memory against Stable-Baselines3"),
 }
 

@@ -103,6 +103,37 @@ def latent_separation(latents_ETZ: np.ndarray, active_ET: np.ndarray, skip: int)
     }
 
 
+def latent_points(result: dict[str, np.ndarray], skip: int) -> list[dict[str, list[float]]]:
+    """The mean latent of each task segment (an episode, or the steps between two changes), from
+    `skip` steps after its start on, with the segment's true context: what a latent scatter
+    plots. Segments shorter than `skip` give none."""
+    points = []
+    latents, contexts = result["latents"], result["contexts"]
+    for env in range(len(latents)):
+        starts = [0, *np.flatnonzero(result["changed"][env])]
+        ends = [*starts[1:], latents.shape[1]]
+        for start, end in zip(starts, ends, strict=True):
+            steps = np.arange(start + skip, end)
+            steps = steps[result["active"][env, steps]]
+            if len(steps):
+                points.append(
+                    {
+                        "context": [round(float(v), 4) for v in contexts[env, steps[0]]],
+                        "latent": [round(float(v), 4) for v in latents[env, steps].mean(0)],
+                    }
+                )
+    return points
+
+
+def latent_trace(result: dict[str, np.ndarray]) -> dict[str, list[list[float]]]:
+    """The first env's latent and true context at every step of its episode."""
+    active = result["active"][0]
+    return {
+        "latent": np.round(result["latents"][0][active], 4).tolist(),
+        "context": np.round(result["contexts"][0][active], 4).tolist(),
+    }
+
+
 def adaptation_masks(changed_ET: np.ndarray, window: int = ADAPT_WINDOW):
     """Masks [E, T] of the `window` steps from each change on, and of the settled steps (at least
     `window` steps after the episode start and after the last change)."""
@@ -216,8 +247,12 @@ def summarize(
         summary["action_diff"] = {
             name: action_diff_summary(result, mask, period) for name, mask in groups.items()
         }
-    if not result["changed"].any() and result["latents"].shape[-1] > 0:
-        summary.update(latent_separation(result["latents"], result["active"], skip=history))
+    if result["latents"].shape[-1] > 0:
+        if not result["changed"].any():
+            summary.update(latent_separation(result["latents"], result["active"], skip=history))
+        summary["latent_points"] = latent_points(result, skip=history)
+        if result["changed"].any():
+            summary["latent_trace"] = latent_trace(result)
     return summary
 
 

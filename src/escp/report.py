@@ -1,0 +1,388 @@
+"""`escp report DIR... --out OUT`: tables and figures from run folders, in report.md and a
+self-contained report.html.
+
+It reads run folders only (config.json, metrics.csv, eval.json), of any sweep or none. Runs are
+grouped by suite and method, a method being the algorithm plus every setting in which it differs
+from its preset (the seed, threads and device aside), so `escp --encoder.history 2` is a method
+of its own. Per suite: returns in the three settings as mean ± standard error over seeds and the
+IQM with a 95% stratified-bootstrap interval (rliable); in the grid worlds the action-difference
+figures and the recovery steps; learning curves; the adaptation curve aligned on changes; the
+latent scatter coloured by the true context and a latent trace through a changing episode.
+Whatever is missing (a run without eval.json, a method with one seed) is said in the report.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from escp import runs
+from escp.config import Config, flatten, preset, to_dict
+from escp.errors import ConfigError
+
+SETTINGS = ("stationary", "changing", "ood_changing")
+IGNORED = ("seed", "threads", "device")  # settings that do not make another method
+BOOTSTRAP_REPS = 2000
+
+
+@dataclass
+class Run:
+    path: Path
+    config: Config
+    results: dict[str, Any] | None  # eval.json's results, None when the run has none
+    curve: list[tuple[int, float]] = field(default_factory=list)  # eval/changing/return_mean
+
+
+def find_runs(paths: list[Path]) -> list[Path]:
+    """Each path a run folder or a folder holding run folders (a sweep's output)."""
+    found = []
+    for path in paths:
+        if not path.is_dir():
+            raise ConfigError(f"{path} is not a folder")
+        if runs.is_run(path):
+            found.append(path)
+            continue
+        inner = sorted(p for p in path.iterdir() if p.is_dir() and runs.is_run(p))
+        if not inner:
+            raise ConfigError(f"{path} is neither an escp run nor a folder of runs")
+        found += inner
+    return found
+
+
+def load_run(path: Path) -> Run:
+    config = runs.read_config(path)
+    results = None
+    eval_path = path / "eval.json"
+    if eval_path.is_file():
+        try:
+            results = json.loads(eval_path.read_text(encoding="utf-8"))["results"]
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError):
+            results = None
+    curve = []
+    metrics = path / "metrics.csv"
+    if metrics.is_file():
+        with metrics.open(encoding="utf-8", newline="") as handle:
+            for row in csv.reader(handle):
+                if len(row) == 4 and row[2] == "eval/changing/return_mean":
+                    curve.append((int(row[0]), float(row[3])))
+    return Run(path, config, results, curve)
+
+
+def method(config: Config) -> str:
+    """The algorithm and the settings it reads that differ from its preset, as flags."""
+    from escp.algos import ALGOS
+
+    base = flatten(to_dict(preset("paper", config.suite, algo=config.algo)))
+    own = flatten(to_dict(config))
+    unread = set(IGNORED) | set(ALGOS[config.algo].ignores)
+    flags = [
+        f"--{name.replace('_', '-')} {_flag_value(value)}"
+        for name, value in own.items()
+        if name not in unread and value != base.get(name)
+    ]
+    return " ".join([config.algo, *flags])
+
+
+def _flag_value(value: object) -> str:
+    return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def _mean_se(values: list[float], digits: int) -> str:
+    if not values:
+        return "-"
+    mean = float(np.mean(values))
+    if len(values) == 1:
+        return f"{mean:.{digits}f}"
+    se = float(np.std(values, ddof=1) / np.sqrt(len(values)))
+    return f"{mean:.{digits}f} ± {se:.{digits}f}"
+
+
+def iqm_interval(values: list[float]) -> str:
+    """IQM over seeds with its 95% stratified-bootstrap interval (rliable)."""
+    if len(values) < 2:
+        return "-"
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except ImportError as error:
+        raise ConfigError('escp report needs rliable: pip install -e ".[report]"') from error
+
+    scores = {"m": np.asarray(values, dtype=float)[:, None]}  # [seeds, 1 task]
+    point, interval = rly.get_interval_estimates(
+        scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=BOOTSTRAP_REPS
+    )
+    low, high = interval["m"][:, 0]
+    return f"{point['m'][0]:.0f} [{low:.0f}, {high:.0f}]"
+
+
+def _diff(results: dict, setting: str, group: str) -> dict:
+    return ((results.get(setting) or {}).get("action_diff") or {}).get(group) or {}
+
+
+def returns_table(groups: dict[str, list[Run]]) -> list[str]:
+    lines = [
+        "| method | seeds | stationary | changing | OOD changing | IQM changing [95% CI] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, group in groups.items():
+        done = [r.results for r in group if r.results]
+        cells = [_mean_se([r[s]["return_mean"] for r in done], 1) for s in SETTINGS]
+        changing = [r["changing"]["return_mean"] for r in done]
+        lines.append(
+            f"| `{name}` | {len(done)} | " + " | ".join(cells) + f" | {iqm_interval(changing)} |"
+        )
+    return lines
+
+
+def adaptation_table(groups: dict[str, list[Run]]) -> list[str]:
+    lines = [
+        "| method | seeds | stationary seen | changing seen settled | seen at +10 "
+        "| seen recovery (per seed) | unseen settled |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, group in groups.items():
+        done = [r.results for r in group if r.results]
+
+        def values(setting, grp, key, done=done):
+            return [v for r in done if (v := _diff(r, setting, grp).get(key)) is not None]
+
+        recovery = ", ".join(
+            "never" if (v := _diff(r, "changing", "seen").get("recovery_steps")) is None else str(v)
+            for r in done
+        )
+        lines.append(
+            f"| `{name}` | {len(done)} | {_mean_se(values('stationary', 'seen', 'settled'), 3)} | "
+            f"{_mean_se(values('changing', 'seen', 'settled'), 3)} | "
+            f"{_mean_se(values('changing', 'seen', 'at_10'), 3)} | {recovery or '-'} | "
+            f"{_mean_se(values('changing', 'unseen', 'settled'), 3)} |"
+        )
+    return lines
+
+
+def _figure():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _band(ax, x, rows: list[np.ndarray], label: str) -> None:
+    """Mean over seeds with a standard-error band."""
+    stacked = np.array(rows, dtype=float)
+    mean = np.nanmean(stacked, axis=0)
+    (line,) = ax.plot(x, mean, label=label)
+    if len(rows) > 1:
+        se = np.nanstd(stacked, axis=0, ddof=1) / np.sqrt(len(rows))
+        ax.fill_between(x, mean - se, mean + se, alpha=0.25, color=line.get_color())
+
+
+def learning_curves(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    drawn = False
+    for name, group in groups.items():
+        curves = [dict(r.curve) for r in group if r.curve]
+        if not curves:
+            continue
+        steps = sorted(set.intersection(*(set(c) for c in curves)))
+        if not steps:
+            continue
+        _band(ax, steps, [np.array([c[s] for s in steps]) for c in curves], name)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set(xlabel="env steps", ylabel="return, changing setting", title=f"{suite}: learning")
+    ax.legend(fontsize=7)
+    return _save(fig, plt, out / f"learning-{suite}.png")
+
+
+def adaptation_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+    """Action difference on seen tasks: per step when stationary, aligned on changes when
+    changing (the paper's Fig. 4)."""
+    plt = _figure()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    drawn = False
+    for name, group in groups.items():
+        done = [r.results for r in group if r.results]
+        stationary = [_diff(r, "stationary", "seen").get("curve") for r in done]
+        aligned = [_diff(r, "changing", "seen").get("adaptation_curve") for r in done]
+        stationary = [np.array(c, dtype=float) for c in stationary if c]
+        aligned = [np.array(c, dtype=float) for c in aligned if c]
+        if stationary:
+            _band(left, np.arange(len(stationary[0])), stationary, name)
+        if aligned:
+            _band(right, np.arange(len(aligned[0])), aligned, name)
+            drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    left.set(xlabel="episode step", ylabel="action difference (seen tasks)", title="stationary")
+    right.set(xlabel="steps after a change", title="changing, aligned on changes")
+    right.axhline(0.1, color="grey", linestyle=":", linewidth=1)
+    right.legend(fontsize=7)
+    return _save(fig, plt, out / f"adaptation-{suite}.png")
+
+
+def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Path | None:
+    """One run's latents: segment means coloured by the true context (in-distribution dots,
+    OOD crosses), and the latent through one changing episode beside the true context."""
+    results = run.results or {}
+    inside = (results.get("stationary") or {}).get("latent_points", [])
+    inside = inside + (results.get("changing") or {}).get("latent_points", [])
+    ood = (results.get("ood_changing") or {}).get("latent_points", [])
+    trace = (results.get("changing") or {}).get("latent_trace")
+    if not inside or not trace:
+        return None
+    plt = _figure()
+    fig, (scatter, lines) = plt.subplots(1, 2, figsize=(11, 4))
+    for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
+        if not points:
+            continue
+        z = np.array([p["latent"] for p in points])
+        colour = np.array([p["context"][0] for p in points])
+        y = z[:, 1] if z.shape[1] > 1 else np.zeros(len(z))
+        drawn = scatter.scatter(z[:, 0], y, c=colour, marker=marker, cmap="viridis", label=label)
+    fig.colorbar(drawn, ax=scatter, label="true context, first component")
+    scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}: task latents")
+    scatter.legend(fontsize=7)
+    latent, context = np.array(trace["latent"]), np.array(trace["context"])
+    for d in range(min(latent.shape[1], 3)):
+        lines.plot(latent[:, d], label=f"z[{d}]")
+    twin = lines.twinx()
+    twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
+    lines.set(xlabel="step of a changing episode", ylabel="latent", title="latent trace")
+    twin.set_ylabel("true context, first component")
+    lines.legend(fontsize=7, loc="upper left")
+    return _save(fig, plt, out / f"latents-{suite}-{index}.png")
+
+
+def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+    """Steps after a change until the seen-task action difference stays below 0.1, per seed;
+    `never` drawn at the period, hatched."""
+    rows = []
+    for name, group in groups.items():
+        done = [r for r in group if r.results and _diff(r.results, "changing", "seen")]
+        if done:
+            steps = [_diff(r.results, "changing", "seen").get("recovery_steps") for r in done]
+            period = len(_diff(done[0].results, "changing", "seen").get("adaptation_curve", []))
+            rows.append((name, steps, period))
+    if not rows:
+        return None
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(7, 0.5 * len(rows) + 1.5))
+    for i, (_, steps, period) in enumerate(rows):
+        for j, value in enumerate(steps):
+            never = value is None
+            ax.barh(
+                i + (j - (len(steps) - 1) / 2) * 0.25,
+                period if never else value,
+                height=0.22,
+                color="lightgrey" if never else "tab:blue",
+                hatch="//" if never else None,
+            )
+    ax.set_yticks(range(len(rows)), [name for name, _, _ in rows], fontsize=7)
+    ax.set(xlabel="recovery steps (hatched: never within the segment)", title=f"{suite}")
+    return _save(fig, plt, out / f"recovery-{suite}.png")
+
+
+def _save(fig, plt, path: Path) -> Path:
+    fig.savefig(path, dpi=110, bbox_inches="tight")  # room for long method names
+    plt.close(fig)
+    return path
+
+
+def build(paths: list[Path], out: Path) -> list[Path]:
+    """Write OUT/report.md, OUT/report.html and the PNGs; returns the files written."""
+    run_dirs = find_runs(paths)  # every input checked before anything is written
+    loaded = [load_run(p) for p in run_dirs]
+    out.mkdir(parents=True, exist_ok=True)
+    by_suite: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
+    for run in loaded:
+        if run.results:  # the others are listed under Missing
+            by_suite[run.config.suite][method(run.config)].append(run)
+    notes = [f"- {r.path}: no eval.json (not finished?); left out" for r in loaded if not r.results]
+    md = ["# escp report", "", f"{len(loaded)} runs from {', '.join(map(str, paths))}.", ""]
+    figures: list[Path] = []
+    for suite, groups in sorted(by_suite.items()):
+        lines, made, missing = _suite_section(suite, groups, out)
+        md += lines
+        figures += made
+        notes += missing
+    if notes:
+        md += ["## Missing", "", *notes, ""]
+    (out / "report.md").write_text("\n".join(md) + "\n", encoding="utf-8")
+    (out / "report.html").write_text(_html(md, out), encoding="utf-8")
+    return [out / "report.md", out / "report.html", *figures]
+
+
+def _suite_section(
+    suite: str, groups: dict[str, list[Run]], out: Path
+) -> tuple[list[str], list[Path], list[str]]:
+    """One suite's tables and figures: (markdown lines, figures written, missing notes)."""
+    md = [f"## {suite}", "", "Returns (mean ± standard error over seeds):", ""]
+    md += returns_table(groups)
+    notes = []
+    if any(_diff(r.results, "changing", "all") for g in groups.values() for r in g):
+        md += ["", "Action difference to the optimal move (lower is better):", ""]
+        md += adaptation_table(groups)
+    else:
+        notes.append(f"- {suite}: no per-step action difference (not a grid world)")
+    notes += [
+        f"- {suite}, `{name}`: one seed, no standard error or interval"
+        for name, group in groups.items()
+        if len(group) < 2
+    ]
+    made = [
+        learning_curves(suite, groups, out),
+        adaptation_figure(suite, groups, out),
+        recovery_figure(suite, groups, out),
+    ]
+    made += [
+        latent_figure(suite, name, group[0], out, index)
+        for index, (name, group) in enumerate(groups.items())
+    ]
+    figures = [path for path in made if path is not None]
+    for path in figures:
+        md += ["", f"![{path.stem}]({path.name})"]
+    return [*md, ""], figures, notes
+
+
+def _html(md: list[str], out: Path) -> str:
+    """report.md as one HTML file: tables as tables, images inlined as base64."""
+    body, table = [], []
+    for line in [*md, ""]:
+        if line.startswith("|"):
+            if set(line.replace("|", "").strip()) <= set("- "):
+                continue
+            cells = [html.escape(c.strip().strip("`")) for c in line.strip("|").split("|")]
+            tag = "th" if not table else "td"
+            table.append("<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>")
+            continue
+        if table:
+            body.append("<table>" + "".join(table) + "</table>")
+            table = []
+        if line.startswith("!["):
+            name = line[line.index("(") + 1 : -1]
+            data = base64.b64encode((out / name).read_bytes()).decode()
+            body.append(
+                f'<p><img src="data:image/png;base64,{data}" alt="{html.escape(name)}"></p>'
+            )
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{html.escape(line.lstrip('# '))}</h{level}>")
+        elif line:
+            body.append(f"<p>{html.escape(line)}</p>")
+    style = "body{font-family:sans-serif;max-width:1100px;margin:auto}td,th{padding:2px 8px}"
+    head = f"<head><meta charset='utf-8'><style>{style}</style></head>"
+    return f"<!doctype html><html>{head}<body>{''.join(body)}</body></html>\n"

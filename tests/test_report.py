@@ -1,0 +1,73 @@
+"""`escp report`: every table and figure from run folders, and what is missing said plainly."""
+
+import matplotlib.image
+import pytest
+
+import escp
+from escp.cli import main
+from escp.config import preset
+from escp.report import method
+
+TINY = {
+    "total_steps": 300,
+    "random_steps": 100,
+    "learning_starts": 100,
+    "checkpoint_every": 0,
+    "final_eval_envs": 2,
+    "encoder.history": 4,
+    "encoder.pre_hidden": 8,
+    "encoder.gru_hidden": 8,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+    "sac.batch_size": 16,
+}
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    for algo, seed in (("escp", 0), ("escp", 1), ("sac", 0), ("escp", 2)):
+        settings = {k: v for k, v in TINY.items() if algo == "escp" or "encoder" not in k}
+        config = preset("quick", "gridworld", algo=algo, seed=seed, **settings)
+        escp.train(config, root / f"{algo}-{seed}", progress=False)
+    (root / "escp-2" / "eval.json").unlink()  # as a killed run leaves it
+    return root
+
+
+def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
+    out = tmp_path / "report"
+    assert main(["report", str(sweep_dir), "--out", str(out)]) == 0
+    md = (out / "report.md").read_text()
+    assert "| method | seeds | stationary | changing | OOD changing | IQM changing [95% CI] |" in md
+    assert "seen recovery (per seed)" in md
+    escp_label = method(escp.runs.read_config(sweep_dir / "escp-0"))
+    assert f"| `{escp_label}` | 2 |" in md  # seeds 0 and 1; seed 2 has no eval.json
+    assert "escp-2: no eval.json" in md
+    assert "one seed, no standard error" in md  # sac
+    for name in ("learning-gridworld", "adaptation-gridworld", "recovery-gridworld"):
+        assert f"({name}.png)" in md
+    latents = sorted(out.glob("latents-gridworld-*.png"))
+    assert len(latents) == 1  # escp has latents, sac none
+    for png in [*out.glob("*.png")]:
+        image = matplotlib.image.imread(png)
+        assert image.shape[0] > 200 and image.shape[1] > 300, png
+        assert image[..., :3].std() > 0.01, png  # not blank
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == len(list(out.glob("*.png")))
+    assert "<table>" in page and "report.md" not in page
+
+
+def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():
+    config = preset("paper", "gridworld", algo="escp", seed=3, **{"encoder.history": 2})
+    assert method(config) == "escp --encoder.history 2"
+    assert method(preset("paper", "gridworld", algo="sac", seed=1)) == "sac"
+
+
+def test_a_report_refuses_what_is_not_a_run_before_writing(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    out = tmp_path / "report"
+    assert main(["report", str(tmp_path / "empty"), "--out", str(out)]) == 2
+    assert "neither an escp run nor a folder of runs" in capsys.readouterr().err
+    assert main(["report", str(tmp_path / "nothing"), "--out", str(out)]) == 2
+    assert not out.exists()
+    assert main(["report", str(tmp_path / "empty")]) == 2
