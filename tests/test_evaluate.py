@@ -10,6 +10,7 @@ from escp.config import preset
 from escp.envs import get_suite
 from escp.evaluate import (
     adaptation_curve,
+    change_metrics,
     evaluate,
     format_table,
     latent_points,
@@ -222,3 +223,34 @@ def test_latent_points_are_segment_means_after_the_warmup_with_their_context():
     ]
     trace = latent_trace(result)
     assert len(trace["latent"]) == 8 and trace["context"][-1] == [0.5, -0.5]
+
+
+def test_a_policy_that_recovers_in_k_steps_reports_k_for_reward_and_latent():
+    T, change = 12, 4
+    changed = np.zeros((1, T), dtype=bool)
+    changed[0, change] = True
+    tasks = np.where(np.arange(T) < change, 0, 1)[None]
+    rewards = np.where(tasks == 0, 1.0, 2.0)
+    rewards[0, change : change + 3] = 0.0  # 3 steps far from task 1's steady reward of 2
+    latents = np.where(tasks[..., None] == 0, 0.0, 1.0) * np.ones((1, T, 2))
+    latents[0, change : change + 2] = 0.0  # still task 0's latent for 2 steps
+    result = {"rewards": rewards, "changed": changed, "task_ids": tasks, "latents": latents}
+    steady = {
+        "reward": {0: 1.0, 1: 2.0},
+        "latent": {0: np.zeros(2), 1: np.ones(2)},
+    }
+    metrics = change_metrics(result, steady, period=8)
+    assert metrics["reward_recovery_steps"] == 3
+    assert metrics["identification_steps"] == 2
+    assert metrics["reward_curve"][:4] == [0.0, 0.0, 0.0, 2.0]
+    result["latents"] = np.zeros((1, T, 0))  # no latent: no identification
+    assert "identification_steps" not in change_metrics(result, steady, period=8)
+
+
+def test_evaluation_reports_recovery_and_identification_for_test_changes(trained_run):
+    results = evaluate(escp.load(trained_run), "gridworld", seed=0, num_envs=4, period=50)
+    changing = results["changing"]
+    assert len(changing["reward_curve"]) == 50 and len(changing["identification_curve"]) == 50
+    assert "reward_recovery_steps" in changing and "identification_steps" in changing
+    assert "reward_recovery_steps" not in results["ood_changing"]  # no steady level for OOD
+    assert "latent within 10% of its range" in format_table(results)

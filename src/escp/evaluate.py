@@ -34,7 +34,8 @@ def rollout(
     """Run one episode in each of `num_envs` envs (env i starts on task i mod n).
 
     Returns per-env returns [E]; per-step rewards, change flags, true contexts of the task in
-    force and (grid world) action differences [E, T] (NaN after an env's episode ended). The
+    force, its task id and (grid world) action differences [E, T] (NaN after an env's episode
+    ended). The
     agent is given the context of the last step's info (only the oracle reads it), so it learns
     of a change one step after the change took effect, like everyone else.
     """
@@ -47,7 +48,8 @@ def rollout(
     known_context = np.stack([info["context"] for _, info in starts])
     agent.reset()
     active = np.ones(num_envs, dtype=bool)
-    rewards, changes, diffs, latents, contexts = [], [], [], [], []
+    rewards, changes, diffs, latents, contexts, task_ids = [], [], [], [], [], []
+    known_task = np.array([info["task_id"] for _, info in starts])
     while active.any():
         actions = agent.act(obs, deterministic=True, context=known_context)
         latents.append(agent.latent.copy())
@@ -62,12 +64,14 @@ def rollout(
                 step_diff[i] = np.abs(info["move"] - info["optimal_action"]).sum() / 3.0
             obs[i] = next_obs
             known_context[i] = info["context"]
+            known_task[i] = info["task_id"]
             if terminated or truncated:
                 active[i] = False
         rewards.append(step_reward)
         changes.append(step_change)
         diffs.append(step_diff)
         contexts.append(known_context.copy())  # the task that governed this step
+        task_ids.append(known_task.copy())
     for env in envs:
         env.close()
     rewards_ET = np.stack(rewards, axis=1)
@@ -78,6 +82,7 @@ def rollout(
         "action_diff": np.stack(diffs, axis=1),
         "latents": np.stack(latents, axis=1),
         "contexts": np.stack(contexts, axis=1),
+        "task_ids": np.stack(task_ids, axis=1),
         "active": ~np.isnan(rewards_ET),
     }
 
@@ -132,6 +137,52 @@ def latent_trace(result: dict[str, np.ndarray]) -> dict[str, list[list[float]]]:
         "latent": np.round(result["latents"][0][active], 4).tolist(),
         "context": np.round(result["contexts"][0][active], 4).tolist(),
     }
+
+
+def steady_state(result: dict[str, np.ndarray], skip: int) -> dict[str, dict[int, np.ndarray]]:
+    """Per task of a stationary setting (one episode each), from step `skip` on: the mean
+    reward per step and the mean latent, the levels a change should bring back."""
+    reward, latent = {}, {}
+    for env in range(len(result["rewards"])):
+        steps = np.flatnonzero(result["active"][env])[skip:]
+        if len(steps):
+            task = int(result["task_ids"][env, 0])
+            reward[task] = result["rewards"][env, steps].mean()
+            latent[task] = result["latents"][env, steps].mean(0)
+    return {"reward": reward, "latent": latent}
+
+
+def change_metrics(
+    result: dict[str, np.ndarray], steady: dict[str, dict[int, np.ndarray]], period: int
+) -> dict[str, object]:
+    """Recovery and identification after each change, from curves aligned on the changes:
+    - `reward_curve`: the mean reward per step; `reward_recovery_steps`: the first offset from
+      which the mean of |r - r_k| / |r_k| stays below 0.1, r_k the new task's steady reward;
+    - for a latent, `identification_curve` (the mean of ||z - z_k|| / ||range||, z_k the new
+      task's steady latent, range the spread of the steady latents per dimension) and
+      `identification_steps`, the first offset from which it stays below 0.1.
+    Tasks without a steady level (not in `steady`) are left out."""
+    changed, tasks = result["changed"], result["task_ids"]
+    known = np.isin(tasks, list(steady["reward"]))
+    starts = changed & known
+    out: dict[str, object] = {
+        "reward_curve": [_number(v) for v in adaptation_curve(result["rewards"], changed, period)]
+    }
+    level = np.vectorize(lambda k: steady["reward"].get(int(k), np.nan))(tasks)
+    relative = np.abs(result["rewards"] - level) / np.maximum(np.abs(level), 1e-6)
+    curve = adaptation_curve(np.where(known, relative, np.nan), changed, period, starts)
+    out["reward_recovery_steps"] = recovery_steps(curve) if starts.any() else None
+    if result["latents"].shape[-1] > 0 and steady["latent"]:
+        means = np.array(list(steady["latent"].values()))
+        spread = float(np.linalg.norm(np.ptp(means, axis=0))) or 1.0
+        targets = np.full(result["latents"].shape, np.nan)
+        for task, z in steady["latent"].items():
+            targets[tasks == task] = z
+        distance = np.linalg.norm(result["latents"] - targets, axis=-1) / spread
+        curve = adaptation_curve(distance, changed, period, starts)
+        out["identification_curve"] = [_number(v) for v in curve]
+        out["identification_steps"] = recovery_steps(curve) if starts.any() else None
+    return out
 
 
 def adaptation_masks(changed_ET: np.ndarray, window: int = ADAPT_WINDOW):
@@ -263,7 +314,7 @@ def evaluate(
     unseen tasks are told apart by `agent.train_contexts`."""
     spec = get_suite(suite)
     period = spec.period if period is None else period
-    results = {}
+    results, steady = {}, None
     for setting, (split, changing) in SETTINGS.items():
         count = num_envs or spec.num_tasks(split)
 
@@ -276,7 +327,15 @@ def evaluate(
         # pearl agent's window is the whole episode).
         warmup = min(agent.history, period // 2)
         results[setting] = summarize(result, warmup, agent.train_contexts, period)
+        if not changing:
+            steady = steady_state(result, warmup)
+        elif split == "test" and steady is not None:  # steady levels exist for test tasks
+            results[setting].update(change_metrics(result, steady, period))
     return results
+
+
+def _steps(value: int | None) -> str:
+    return "never" if value is None else f"{value} steps"
 
 
 def _figure(value: object) -> str:
@@ -327,6 +386,13 @@ def format_table(results: dict[str, dict[str, object]]) -> str:
             f"action difference to the optimal move; at +10: {ADAPT_WINDOW} steps after a "
             f"change; recovery: steps after a change until it stays below {RECOVERY_THRESHOLD}"
         )
+    for setting, r in results.items():
+        if "reward_recovery_steps" in r:
+            recovery = _steps(r["reward_recovery_steps"])
+            line = f"{setting}: reward back within 10% of the new task's in {recovery}"
+            if "identification_steps" in r:
+                line += f", latent within 10% of its range in {_steps(r['identification_steps'])}"
+            lines.append(line + " after a change")
     stationary = results.get("stationary", {})
     if "latent_between" in stationary:
         lines.append(
