@@ -197,6 +197,7 @@ def test_promp_refuses_the_replay_and_sac_settings_and_others_refuse_its_own(tmp
 def test_promp_has_its_own_budget_and_loads_for_acting(tmp_path):
     assert preset("paper", "gridworld", algo="promp").total_steps == 5_000_000
     assert preset("paper", "gridworld").total_steps == 25_000
+    assert preset("quick", "gridworld", algo="promp").total_steps == 2 * 1200  # two iterations
     escp.train(_config(total_steps=1200), tmp_path / "run", progress=False)
     agent = escp.load(tmp_path / "run")
     assert agent.act(np.zeros(2, dtype=np.float32)).shape == (2,)

@@ -82,6 +82,7 @@ def test_a_sweep_checks_every_configuration_before_it_writes_anything(tmp_path, 
         ("--algos", "sac", "--executor", "slurm"): "unknown executor 'slurm'",
         ("--algos", "sac", "--executor", "ray"): "needs --address",
         ("--algos", "sac", "--workers", "0"): "--workers must be",
+        ("--algos", "sac", "sac"): "--algos names sac more than once",
     }
     for args, message in cases.items():
         argv = ["sweep", "--suites", "gridworld", "--seeds", "0", "--out", str(out), *args]

@@ -15,6 +15,11 @@ from escp.contexts import ContextModel
 from escp.nets import Actor, transition_features
 
 
+def to_env_action(action: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """A policy action in [-1, 1] mapped onto the env's bounds."""
+    return low + (action.astype(np.float64) + 1.0) * 0.5 * (high - low)
+
+
 class Agent:
     """reset(), act(obs, deterministic=True, context=None) and `latent` over a batch of envs (or
     one obs). `context` is the env's `info["context"]`; only the oracle reads it."""
@@ -85,7 +90,7 @@ class Agent:
     def _remember(self, action_n: torch.Tensor) -> np.ndarray:
         self._prev_action = action_n
         self.last_action = action_n.cpu().numpy()  # [E, act] in [-1, 1]: what the replay stores
-        return self.low + (self.last_action.astype(np.float64) + 1.0) * 0.5 * (self.high - self.low)
+        return to_env_action(self.last_action, self.low, self.high)
 
     @torch.no_grad()
     def act(

@@ -108,7 +108,13 @@ def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
 
 
 def _config(algo: str, **changes) -> Config:
-    settings = {"objective.min_transitions": 0, "eval_every": 0, "checkpoint_every": 0}
+    """The paper preset at the measuring process's thread count (a Trainer sets its own)."""
+    settings = {
+        "objective.min_transitions": 0,
+        "eval_every": 0,
+        "checkpoint_every": 0,
+        "threads": torch.get_num_threads(),
+    }
     if algo == "sac":
         settings.update({"sac.actor_hidden": WIDE, "sac.critic_hidden": WIDE})
     return replace(preset("paper", SUITE, algo=algo), **{**settings, **changes})

@@ -394,7 +394,7 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
             checkpoint_every=50_000,
         )
     if overrides.get("algo") == "promp":
-        base = _promp_budget(base, name, get_suite(suite).is_gridworld)
+        base = _promp_budget(base, name, get_suite(suite))
     elif name == "quick":
         base = replace(
             base,
@@ -409,11 +409,11 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
     return replace(base, **overrides) if overrides else base
 
 
-def _promp_budget(base: Config, name: str, gridworld: bool) -> Config:
+def _promp_budget(base: Config, name: str, suite) -> Config:
     """promp's own budget: on-policy, it needs far more env steps than the replay-based entries,
     and each costs far less (no update per step; docs/algorithms/promp.md)."""
-    if name == "quick":  # two meta-iterations of two tasks, one episode each
-        steps = 4 * base.promp.inner_steps * 300 if gridworld else 8_000
+    if name == "quick":  # two meta-iterations of two tasks, one episode before and after a step
+        steps = 2 * 2 * (base.promp.inner_steps + 1) * suite.episode_steps
         return replace(
             base,
             total_steps=steps,
@@ -422,7 +422,7 @@ def _promp_budget(base: Config, name: str, gridworld: bool) -> Config:
             checkpoint_every=steps // 2,
             **{"promp.meta_batch": 2, "promp.episodes_per_task": 1, "promp.adapt_episodes": 1},
         )
-    steps = 5_000_000 if gridworld else 20_000_000
+    steps = 5_000_000 if suite.is_gridworld else 20_000_000
     return replace(base, total_steps=steps, eval_every=steps // 10, checkpoint_every=steps // 20)
 
 

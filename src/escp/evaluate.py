@@ -12,6 +12,7 @@ units, d_t = (|dx| + |dy|) / 3 with (dx, dy) = move - optimal move.
 from __future__ import annotations
 
 import warnings
+from collections import defaultdict
 from collections.abc import Callable
 
 import numpy as np
@@ -142,14 +143,17 @@ def latent_trace(result: dict[str, np.ndarray]) -> dict[str, list[list[float]]]:
 def steady_state(result: dict[str, np.ndarray], skip: int) -> dict[str, dict[int, np.ndarray]]:
     """Per task of a stationary setting (one episode each), from step `skip` on: the mean
     reward per step and the mean latent, the levels a change should bring back."""
-    reward, latent = {}, {}
+    rewards, latents = defaultdict(list), defaultdict(list)  # over the envs of one task
     for env in range(len(result["rewards"])):
         steps = np.flatnonzero(result["active"][env])[skip:]
         if len(steps):
             task = int(result["task_ids"][env, 0])
-            reward[task] = result["rewards"][env, steps].mean()
-            latent[task] = result["latents"][env, steps].mean(0)
-    return {"reward": reward, "latent": latent}
+            rewards[task].append(result["rewards"][env, steps].mean())
+            latents[task].append(result["latents"][env, steps].mean(0))
+    return {
+        "reward": {task: np.mean(values) for task, values in rewards.items()},
+        "latent": {task: np.mean(values, axis=0) for task, values in latents.items()},
+    }
 
 
 def change_metrics(

@@ -39,6 +39,7 @@ import torch
 from tqdm import tqdm
 
 from escp import runs
+from escp.agent import to_env_action
 from escp.config import Config, PrompConfig
 from escp.evaluate import evaluate
 from escp.train import Checkpointed, eval_scalars, resolve_device, training_env
@@ -109,18 +110,29 @@ class Episodes:
     steps: int  # env steps gathered
 
 
-def lvc_surrogate(params_M: Params, data: Episodes) -> torch.Tensor:
-    """ProMP's J_LVC per task [M]: mean_t exp(log pi - stop(log pi)) A_t."""
+def lvc_surrogate(
+    params_M: Params, data: Episodes, acted_logp: torch.Tensor | None = None
+) -> torch.Tensor:
+    """ProMP's J_LVC per task [M]: mean_t pi(a_t | s_t) / stop(pi_acted(a_t | s_t)) A_t. Where the
+    acting policy is the one being adapted (`acted_logp` None) the ratio is pi / stop(pi): its
+    gradient is the policy gradient and its Hessian the low-variance one. Later outer steps
+    give the acting policy's log-probabilities, as ProMP's likelihood ratio does."""
     logp = log_prob(params_M, data.obs, data.actions)
-    return masked_mean(torch.exp(logp - logp.detach()) * data.advantages, data.mask)
+    reference = logp.detach() if acted_logp is None else acted_logp
+    return masked_mean(torch.exp(logp - reference) * data.advantages, data.mask)
 
 
-def inner_step(params_M: Params, data: Episodes, inner_lr: float, create_graph: bool) -> Params:
+def inner_step(
+    params_M: Params,
+    data: Episodes,
+    inner_lr: float,
+    create_graph: bool,
+    acted_logp: torch.Tensor | None = None,
+) -> Params:
     """theta' = theta + alpha grad J_LVC, for every task at once (each task's surrogate reaches
     only its own copy). `create_graph` keeps theta' a differentiable function of theta."""
-    grads = torch.autograd.grad(
-        lvc_surrogate(params_M, data).sum(), params_M, create_graph=create_graph
-    )
+    surrogate = lvc_surrogate(params_M, data, acted_logp).sum()
+    grads = torch.autograd.grad(surrogate, params_M, create_graph=create_graph)
     return [p + inner_lr * g for p, g in zip(params_M, grads, strict=True)]
 
 
@@ -166,7 +178,7 @@ def advantages(
 
 def scale_actions(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """The env's action for a policy output: clipped to [-1, 1], then mapped onto its bounds."""
-    return low + (np.clip(actions, -1.0, 1.0) + 1.0) * 0.5 * (high - low)
+    return to_env_action(np.clip(actions, -1.0, 1.0), low, high)
 
 
 def gather(
@@ -329,35 +341,51 @@ class PrompLearner:
         self.updates = 0  # outer gradient steps
         self.iterations = 0
 
+    def _objective(
+        self,
+        batches: list[Episodes],
+        old_params: list[Params],
+        acted_logp: list[torch.Tensor],
+        post: Episodes,
+        create_graph: bool,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """J_clip of the policy rebuilt from theta through the inner steps, and the KL of each
+        inner step's policy to the one that acted [K]."""
+        pro = self.config.promp
+        params_M = per_task(self.params, len(post.obs))
+        kls = []
+        for k, data in enumerate(batches):
+            kl = masked_mean(gaussian_kl(old_params[k], params_M, data.obs), data.mask)
+            kls.append(kl.mean())
+            params_M = inner_step(params_M, data, pro.inner_lr, create_graph, acted_logp[k])
+        ratio = torch.exp(log_prob(params_M, post.obs, post.actions) - acted_logp[-1])
+        clipped = torch.minimum(
+            ratio * post.advantages, ratio.clamp(1 - pro.clip, 1 + pro.clip) * post.advantages
+        )
+        return masked_mean(clipped, post.mask).mean(), torch.stack(kls)
+
     def meta_update(
         self, batches: list[Episodes], old_params: list[Params], post: Episodes
     ) -> tuple[float, list[float]]:
         """`outer_steps` steps of ProMP's objective. `old_params[k]` acted in batches[k] and
-        old_params[K] in `post`. Returns the last step's J_clip and the inner KLs."""
+        old_params[K] in `post`. Returns J_clip and the inner KLs after the last step, which
+        set the KL penalties."""
         pro = self.config.promp
-        tasks = len(post.obs)
         with torch.no_grad():
-            old_logp = log_prob(old_params[-1], post.obs, post.actions)
+            acted_logp = [
+                log_prob(params, data.obs, data.actions)
+                for params, data in zip(old_params, [*batches, post], strict=True)
+            ]
         for _ in range(pro.outer_steps):
-            params_M = per_task(self.params, tasks)
-            kls = []
-            for k, data in enumerate(batches):
-                kls.append(masked_mean(gaussian_kl(old_params[k], params_M, data.obs), data.mask))
-                params_M = inner_step(params_M, data, pro.inner_lr, create_graph=True)
-            ratio = torch.exp(log_prob(params_M, post.obs, post.actions) - old_logp)
-            clipped = torch.minimum(
-                ratio * post.advantages,
-                ratio.clamp(1 - pro.clip, 1 + pro.clip) * post.advantages,
-            )
-            surrogate = masked_mean(clipped, post.mask).mean()
-            kl_terms = torch.stack([kl.mean() for kl in kls])
+            surrogate, kls = self._objective(batches, old_params, acted_logp, post, True)
             penalty = torch.tensor(self.kl_penalty, device=self.device)
-            loss = -surrogate + (penalty * kl_terms).sum()
+            loss = -surrogate + (penalty * kls).mean()  # ProMP averages the inner steps' terms
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
             self.updates += 1
-        inner_kl = [float(v) for v in kl_terms.detach()]
+        surrogate, kls = self._objective(batches, old_params, acted_logp, post, False)
+        inner_kl = [float(v) for v in kls.detach()]
         for k, kl in enumerate(inner_kl):  # ProMP's adaptive penalty
             if kl < pro.target_inner_kl / 1.5:
                 self.kl_penalty[k] /= 2

@@ -68,11 +68,15 @@ def load_run(path: Path) -> Run:
             results = None
     curve = []
     metrics = path / "metrics.csv"
+    # promp evaluates at the end of the iteration that crosses a multiple of eval_every: its
+    # steps are put back on that multiple, so seeds line up
+    every = config.eval_every or 1
     if metrics.is_file():
         with metrics.open(encoding="utf-8", newline="") as handle:
             for row in csv.reader(handle):
                 if len(row) == 4 and row[2] == "eval/changing/return_mean":
-                    curve.append((int(row[0]), float(row[3])))
+                    step = min(int(row[0]), config.total_steps)
+                    curve.append((step // every * every, float(row[3])))
     return Run(path, config, results, curve)
 
 
@@ -245,14 +249,20 @@ def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Pat
     if not inside or not trace:
         return None
     plt = _figure()
+    from matplotlib.colors import Normalize
+
     fig, (scatter, lines) = plt.subplots(1, 2, figsize=(11, 4))
+    colours = [p["context"][0] for p in inside + ood]
+    scale = Normalize(min(colours), max(colours))  # one scale for both sets of points
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
         if not points:
             continue
         z = np.array([p["latent"] for p in points])
         colour = np.array([p["context"][0] for p in points])
         y = z[:, 1] if z.shape[1] > 1 else np.zeros(len(z))
-        drawn = scatter.scatter(z[:, 0], y, c=colour, marker=marker, cmap="viridis", label=label)
+        drawn = scatter.scatter(
+            z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
+        )
     fig.colorbar(drawn, ax=scatter, label="true context, first component")
     scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}: task latents")
     scatter.legend(fontsize=7)

@@ -59,7 +59,7 @@ def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
     run_dir = Path(run_dir)
     if resume:
         stored = read_config(run_dir)
-        changes = _unresumable_changes(stored, config)
+        changes = unresumable_changes(stored, config)
         if changes:
             raise RunError(
                 "--resume with a configuration that differs from the run's:\n  "
@@ -127,7 +127,7 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
 RESUMABLE_CHANGES = ("total_steps:", "device:")  # what --resume may change
 
 
-def _unresumable_changes(stored: Config, config: Config) -> list[str]:
+def unresumable_changes(stored: Config, config: Config) -> list[str]:
     """The differences 'name: a -> b' that --resume does not allow."""
     return [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
 
@@ -141,7 +141,7 @@ def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config
         stored = from_dict(state["config"])
     except ConfigError as error:
         raise RunError(f"{run_dir}/checkpoint.pt has a damaged configuration: {error}") from error
-    changes = _unresumable_changes(stored, config)
+    changes = unresumable_changes(stored, config)
     if changes:
         raise RunError(
             f"{run_dir}/checkpoint.pt belongs to another run: its configuration differs from "

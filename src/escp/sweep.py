@@ -40,7 +40,13 @@ def plan(
     make_config: Callable[[str, str, int], Config],
 ) -> list[SweepRun]:
     """Every (suite, algo, seed), named SUITE-ALGO-SEED; `make_config` builds (and so checks)
-    each configuration before anything runs."""
+    each configuration before anything runs. A repeated suite, algo or seed is an error: two
+    processes would train into one folder."""
+    for kind, values in (("suite", suites), ("algo", algos), ("seed", seeds)):
+        values = list(values)
+        repeated = sorted({str(v) for v in values if values.count(v) > 1})
+        if repeated:
+            raise ConfigError(f"--{kind}s names {', '.join(repeated)} more than once")
     return [
         SweepRun(f"{suite}-{algo}-{seed}", make_config(suite, algo, seed))
         for suite in suites
@@ -49,14 +55,16 @@ def plan(
     ]
 
 
-def _state(run_dir: Path, total_steps: int) -> str:
-    """finished (to at least `total_steps`), resumable (a checkpoint to continue from), or
-    fresh (nothing usable yet)."""
+def _state(run_dir: Path, config: Config) -> str:
+    """finished (with this configuration, to at least its total_steps), resumable (a checkpoint
+    to continue from; a run of other settings fails there, naming them), or fresh."""
     status = run_dir / "status.json"
     if status.is_file() and (run_dir / "eval.json").is_file():
         try:
             finished = json.loads(status.read_text(encoding="utf-8")).get("state") == "finished"
-            if finished and runs.read_config(run_dir).total_steps >= total_steps:
+            stored = runs.read_config(run_dir)
+            same = not runs.unresumable_changes(stored, config)
+            if finished and same and stored.total_steps >= config.total_steps:
                 return "finished"
         except (json.JSONDecodeError, UnicodeDecodeError, ConfigError):
             pass
@@ -74,7 +82,7 @@ def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
     started = time.time()
     try:
         config = from_dict(config_data)
-        state = _state(run_dir, config.total_steps)
+        state = _state(run_dir, config)
         if state == "finished":
             return {"name": name, "outcome": "skipped", "detail": "already finished"}
         # A run killed before its first checkpoint starts over, as `escp train --resume` does.
@@ -94,28 +102,45 @@ def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
 def _local(tasks: list[tuple[str, dict, str]], workers: int, report) -> list[dict[str, Any]]:
     # spawn: a fresh interpreter per worker, no torch state forked mid-use
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, *task) for task in tasks]
+        futures = {pool.submit(run_one, *task): task[0] for task in tasks}
         outcomes = []
         for future in as_completed(futures):
-            outcomes.append(future.result())
+            try:
+                outcomes.append(future.result())
+            except Exception as error:  # the worker died (memory, a signal): record it
+                outcomes.append(_crashed(futures[future], error))
             report(outcomes[-1])
         return outcomes
 
 
-def _ray(tasks: list[tuple[str, dict, str]], address: str, report) -> list[dict[str, Any]]:
+def _crashed(name: str, error: BaseException) -> dict[str, Any]:
+    return {"name": name, "outcome": "failed", "error": f"worker died: {error!r}"}
+
+
+def _connect_ray(address: str):
     try:
         import ray
     except ImportError as error:
         raise ConfigError(
             'the ray executor needs Ray: pip install -e ".[ray]" (or use --executor local)'
         ) from error
-    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    except Exception as error:  # Ray raises several types for an unreachable cluster
+        raise ConfigError(f"cannot connect to the Ray cluster at {address}: {error}") from error
+    return ray
+
+
+def _ray(ray, tasks: list[tuple[str, dict, str]], report) -> list[dict[str, Any]]:
     remote = ray.remote(num_cpus=1)(run_one)
     pending = {remote.remote(*task): task[0] for task in tasks}
     outcomes = []
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
-        outcomes.append(ray.get(done[0]))
+        try:
+            outcomes.append(ray.get(done[0]))
+        except Exception as error:  # the worker or its node died
+            outcomes.append(_crashed(pending[done[0]], error))
         del pending[done[0]]
         report(outcomes[-1])
     return outcomes
@@ -140,10 +165,10 @@ def sweep(
         raise ConfigError(f"--workers must be an integer >= 1, got {workers}")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} exists and is not a folder")
+    ray = _connect_ray(address) if executor == "ray" else None  # before anything is written
     out.mkdir(parents=True, exist_ok=True)
     tasks = [(run.name, to_dict(run.config), str(out)) for run in planned]
-    ray = executor == "ray"
-    outcomes = _ray(tasks, address, report) if ray else _local(tasks, workers, report)
+    outcomes = _ray(ray, tasks, report) if ray else _local(tasks, workers, report)
     order = {run.name: i for i, run in enumerate(planned)}
     outcomes.sort(key=lambda outcome: order[outcome["name"]])
     runs.write_json(out / "sweep.json", {"runs": outcomes})
