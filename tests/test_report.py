@@ -44,7 +44,11 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     assert f"| `{escp_label}` | 2 |" in md  # seeds 0 and 1; seed 2 has no eval.json
     assert "escp-2: no eval.json" in md
     assert "one seed, no standard error" in md  # sac
-    for name in ("learning-gridworld", "adaptation-gridworld", "recovery-gridworld"):
+    assert (
+        "| method | seeds | reward recovery (per seed) | latent identification (per seed) |" in md
+    )
+    for name in ("learning", "adaptation", "recovery", "reward"):
+        name = f"{name}-gridworld"
         assert f"({name}.png)" in md
     latents = sorted(out.glob("latents-gridworld-*.png"))
     assert len(latents) == 1  # escp has latents, sac none

@@ -171,6 +171,26 @@ def adaptation_table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
+def _per_seed(values: list[int | None]) -> str:
+    return ", ".join("never" if v is None else str(v) for v in values) or "-"
+
+
+def change_table(groups: dict[str, list[Run]]) -> list[str]:
+    """Steps after a change until the reward is back near the new task's, and until the latent
+    is near the new task's (test tasks, changing setting), per seed."""
+    lines = [
+        "| method | seeds | reward recovery (per seed) | latent identification (per seed) |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name, group in groups.items():
+        changing = [r.results.get("changing") or {} for r in group]
+        rewards = [c.get("reward_recovery_steps") for c in changing if "reward_curve" in c]
+        ids = [c.get("identification_steps") for c in changing if "identification_curve" in c]
+        if rewards or ids:
+            lines.append(f"| `{name}` | {len(group)} | {_per_seed(rewards)} | {_per_seed(ids)} |")
+    return lines if len(lines) > 2 else []
+
+
 def _figure():
     import matplotlib
 
@@ -236,6 +256,27 @@ def adaptation_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Pa
     right.axhline(0.1, color="grey", linestyle=":", linewidth=1)
     right.legend(fontsize=7)
     return _save(fig, plt, out / f"adaptation-{suite}.png")
+
+
+def reward_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+    """Reward per step aligned on changes (test tasks, changing setting), mean over seeds."""
+    plt = _figure()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    drawn = False
+    for name, group in groups.items():
+        curves = [(r.results.get("changing") or {}).get("reward_curve") for r in group]
+        curves = [np.array(c, dtype=float) for c in curves if c]
+        if curves:
+            _band(ax, np.arange(len(curves[0])), curves, name)
+            drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set(
+        xlabel="steps after a change", ylabel="reward per step", title=f"{suite}: after a change"
+    )
+    ax.legend(fontsize=7)
+    return _save(fig, plt, out / f"reward-{suite}.png")
 
 
 def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Path | None:
@@ -348,6 +389,13 @@ def _suite_section(
         md += adaptation_table(groups)
     else:
         notes.append(f"- {suite}: no per-step action difference (not a grid world)")
+    changes = change_table(groups)
+    if changes:
+        md += ["", "After a change: steps until the reward stays within 10% of the new task's,", ""]
+        md += ["and until the latent stays within 10% of its range of the new task's:", ""]
+        md += changes
+    else:
+        notes.append(f"- {suite}: no recovery or identification steps (eval.json from before them)")
     notes += [
         f"- {suite}, `{name}`: one seed, no standard error or interval"
         for name, group in groups.items()
@@ -356,6 +404,7 @@ def _suite_section(
     made = [
         learning_curves(suite, groups, out),
         adaptation_figure(suite, groups, out),
+        reward_figure(suite, groups, out),
         recovery_figure(suite, groups, out),
     ]
     made += [
