@@ -231,24 +231,28 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Path) -> Path
     return _save(fig, plt, out / f"learning-{suite}.png")
 
 
+def _draw_groups(ax, groups: dict[str, list[Run]], curve_of) -> bool:
+    """Each method's curves (`curve_of(results)`, per seed) as a mean with a standard-error band
+    against the offset; whether any was drawn."""
+    drawn = False
+    for name, group in groups.items():
+        curves = [curve_of(r.results) for r in group if r.results]
+        curves = [np.array(c, dtype=float) for c in curves if c]
+        if curves:
+            _band(ax, np.arange(len(curves[0])), curves, name)
+            drawn = True
+    return drawn
+
+
 def adaptation_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
     """Action difference on seen tasks: per step when stationary, aligned on changes when
     changing (the paper's Fig. 4)."""
     plt = _figure()
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    drawn = False
-    for name, group in groups.items():
-        done = [r.results for r in group if r.results]
-        stationary = [_diff(r, "stationary", "seen").get("curve") for r in done]
-        aligned = [_diff(r, "changing", "seen").get("adaptation_curve") for r in done]
-        stationary = [np.array(c, dtype=float) for c in stationary if c]
-        aligned = [np.array(c, dtype=float) for c in aligned if c]
-        if stationary:
-            _band(left, np.arange(len(stationary[0])), stationary, name)
-        if aligned:
-            _band(right, np.arange(len(aligned[0])), aligned, name)
-            drawn = True
-    if not drawn:
+    _draw_groups(left, groups, lambda r: _diff(r, "stationary", "seen").get("curve"))
+    if not _draw_groups(
+        right, groups, lambda r: _diff(r, "changing", "seen").get("adaptation_curve")
+    ):
         plt.close(fig)
         return None
     left.set(xlabel="episode step", ylabel="action difference (seen tasks)", title="stationary")
@@ -262,14 +266,7 @@ def reward_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path |
     """Reward per step aligned on changes (test tasks, changing setting), mean over seeds."""
     plt = _figure()
     fig, ax = plt.subplots(figsize=(7, 4))
-    drawn = False
-    for name, group in groups.items():
-        curves = [(r.results.get("changing") or {}).get("reward_curve") for r in group]
-        curves = [np.array(c, dtype=float) for c in curves if c]
-        if curves:
-            _band(ax, np.arange(len(curves[0])), curves, name)
-            drawn = True
-    if not drawn:
+    if not _draw_groups(ax, groups, lambda r: (r.get("changing") or {}).get("reward_curve")):
         plt.close(fig)
         return None
     ax.set(

@@ -6,6 +6,7 @@ envs -> Collector -> ReplayBuffer -> Learner.update -> evaluate -> eval.json / m
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +58,7 @@ def training_env(config: Config) -> NonstationaryEnv:
     )
 
 
-class Checkpointed:
+class Checkpointed(ABC):
     """What every trainer's checkpoint holds: the config (which tells a checkpoint of another run
     apart), the counters, the RNG states, and each of its `parts()` by its state_dict."""
 
@@ -67,8 +68,9 @@ class Checkpointed:
     step: int
     episodes: int
 
+    @abstractmethod
     def parts(self) -> dict[str, Any]:
-        raise NotImplementedError
+        """The objects with state_dict/load_state_dict that a checkpoint holds, by name."""
 
     def checkpoint_state(self) -> dict[str, Any]:
         state = {
