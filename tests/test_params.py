@@ -140,6 +140,10 @@ def test_a_non_finite_action_is_refused_and_a_huge_one_is_a_blow_up(tmp_path, mo
             env.step(bad)
     with pytest.raises(ValueError, match="action must be inside the action space"):
         env.step(np.full(6, 1e30))  # MuJoCo clamps it; the reward would be -6e59
+    with pytest.raises(ValueError, match="action must have 6 numbers.*got shape \\(5,\\)"):
+        env.step(np.zeros(5))
+    with pytest.raises(ValueError, match="action must be inside the action space"):
+        env.step(np.full(6, 1.0 + 1e-3))  # just outside the bounds
     _, reward, _, _, info = env.step(np.ones(6))  # the bounds themselves are fine
     assert np.isfinite(reward) and not info.get("sim_unstable")
 

@@ -89,3 +89,38 @@ def test_acting_window_equals_the_training_window_for_the_same_step():
             obs = next_obs
     training = replay.windows(torch.arange(len(replay)))[:, :H]  # z_t reads transitions < t
     torch.testing.assert_close(torch.stack(acting_windows), training)
+
+
+def test_a_halfcheetah_row_costs_180_bytes_and_int64_checkpoints_still_load():
+    replay = ReplayBuffer(10, 17, 6, 16)  # HalfCheetah: 1M rows in 180 MB
+    tensors = [v for v in replay.state_dict().values() if isinstance(v, torch.Tensor)]
+    assert sum(t.element_size() * t.numel() for t in tensors) == 180 * 10
+    rng = np.random.default_rng(0)
+    for t in range(13):
+        obs, next_obs = rng.normal(size=17), rng.normal(size=17)
+        replay.add(
+            obs, rng.uniform(-1, 1, 6), 1.0, next_obs, False, task_id=t // 6, first=t % 6 == 0
+        )
+    old = {  # a checkpoint written when the ids were int64
+        k: v.long() if isinstance(v, torch.Tensor) and not v.is_floating_point() else v
+        for k, v in replay.state_dict().items()
+    }
+    restored = ReplayBuffer(10, 17, 6, 16)
+    restored.load_state_dict(old)
+    index = torch.arange(10)
+    generator = torch.Generator().manual_seed(0)
+    assert torch.equal(restored.windows(index), replay.windows(index))
+    task_ids = restored.batch(index, generator).task_id
+    assert torch.equal(task_ids, replay.batch(index, generator).task_id)
+    assert task_ids.dtype == torch.int64 and task_ids.tolist() == [
+        1,
+        1,
+        2,
+        0,
+        0,
+        0,
+        1,
+        1,
+        1,
+        1,
+    ]  # 13 into 10 rows

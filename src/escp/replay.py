@@ -65,9 +65,10 @@ class ReplayBuffer:
         self.transitions = zeros(capacity, 2 * obs_dim + act_dim)
         self.reward = zeros(capacity)
         self.terminated = zeros(capacity)
-        self.task_id = zeros(capacity, dtype=torch.int64)
-        self.episode = torch.full((capacity,), -1, dtype=torch.int64, device=self.device)
-        self.step = zeros(capacity, dtype=torch.int64)  # position in its episode
+        # int32 ids: 12 bytes a row fewer than int64 (a 1M replay fits in 200 MB)
+        self.task_id = zeros(capacity, dtype=torch.int32)
+        self.episode = torch.full((capacity,), -1, dtype=torch.int32, device=self.device)
+        self.step = zeros(capacity, dtype=torch.int32)  # position in its episode
         self.memory = zeros(capacity, memory_dim) if memory_dim else None
         self.size = 0
         self.cursor = 0
@@ -163,7 +164,7 @@ class ReplayBuffer:
             reward=self.reward[index],
             next_obs=row[:, o + a :],
             terminated=self.terminated[index],
-            task_id=self.task_id[index],
+            task_id=self.task_id[index].long(),  # an index into per-task tables
             context_BKD=context[0],
             context_mask_BK=context[1],
             context_count_B=context[2],

@@ -69,7 +69,8 @@ class NonstationaryEnv(gym.Wrapper):
         self.contexts.flags.writeable = False
         self._context_rows = list(self.contexts)
         data = getattr(env.unwrapped, "data", None)
-        self._warnings = data.warning if isinstance(data, mujoco.MjData) else None
+        # A live view of the simulator's warning counters (mj_resetData zeroes them in place).
+        self._warning_counts = data.warning.number if isinstance(data, mujoco.MjData) else None
         space_of_actions = env.action_space
         if not isinstance(space_of_actions, gym.spaces.Box):
             raise ConfigError(f"the env needs a Box action space, got {space_of_actions}")
@@ -77,8 +78,11 @@ class NonstationaryEnv(gym.Wrapper):
             space_of_actions.low.astype(np.float64),
             space_of_actions.high.astype(np.float64),
         )
-        self._action_mid = (low + high) / 2
-        self._action_reach = (high - low) / 2 + 1e-6  # float rounding of a scaled tanh action
+        slack = 1e-6  # float rounding of a scaled tanh action
+        # Python floats: for a handful of numbers, a loop beats numpy's per-call dispatch.
+        self._action_bounds = list(
+            zip((low - slack).tolist(), (high + slack).tolist(), strict=True)
+        )
         self._pending_seed = seed
         self._rng = _schedule_rng(seed)
         self._step = 0
@@ -142,7 +146,11 @@ class NonstationaryEnv(gym.Wrapper):
 
     def step(self, action):
         # The hot path: between changes it costs one comparison and a few dict writes.
-        if not (np.abs(action - self._action_mid) <= self._action_reach).all():  # NaN fails too
+        values = np.asarray(action).ravel().tolist()
+        if len(values) != len(self._action_bounds) or not all(
+            low <= value <= high
+            for value, (low, high) in zip(values, self._action_bounds, strict=True)
+        ):  # NaN fails too
             self._refuse(action)
         changed = False
         if self._step == self._next_change:
@@ -155,7 +163,7 @@ class NonstationaryEnv(gym.Wrapper):
             self._set_task(task_id)
         self._step += 1
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self._warnings is not None and self._warnings.number.any():
+        if self._warning_counts is not None and self._warning_counts.any():
             # Any simulator warning (bad state, bad control such as 1e30, full buffers) means
             # the step is not a real transition. mj_resetData (every env reset) clears the
             # counters, so a count is this episode's.
@@ -168,6 +176,11 @@ class NonstationaryEnv(gym.Wrapper):
 
     def _refuse(self, action) -> None:
         values = np.asarray(action, dtype=np.float64)
+        if values.size != len(self._action_bounds):
+            raise ValueError(
+                f"action must have {len(self._action_bounds)} numbers {self.action_space}, "
+                f"got shape {values.shape}"
+            )
         problem = "finite numbers" if not np.isfinite(values).all() else "inside the action space"
         raise ValueError(
             f"action must be {problem} {self.action_space}, got {values.tolist()} (MuJoCo "
