@@ -289,7 +289,8 @@ def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Pat
     plt = _figure()
     from matplotlib.colors import Normalize
 
-    fig, (scatter, lines) = plt.subplots(1, 2, figsize=(11, 4))
+    # constrained: the colour bar's label and the trace's axis label never overlap
+    fig, (scatter, lines) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
     colours = [p["context"][0] for p in inside + ood]
     scale = Normalize(min(colours), max(colours))  # one scale for both sets of points
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
@@ -311,7 +312,8 @@ def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Pat
     twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
     lines.set(xlabel="step of a changing episode", ylabel="latent", title="latent trace")
     twin.set_ylabel("true context, first component")
-    lines.legend(fontsize=7, loc="upper left")
+    handles = lines.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
+    lines.legend(handles=handles, fontsize=7, loc="best")
     return _save(fig, plt, out / f"latents-{suite}-{index}.png")
 
 
@@ -388,8 +390,12 @@ def _suite_section(
         notes.append(f"- {suite}: no per-step action difference (not a grid world)")
     changes = change_table(groups)
     if changes:
-        md += ["", "After a change: steps until the reward stays within 10% of the new task's,", ""]
-        md += ["and until the latent stays within 10% of its range of the new task's:", ""]
+        md += [
+            "",
+            "After a change: steps until the reward stays within 10% of the new task's, and "
+            "until the latent stays within 10% of its range of the new task's:",
+            "",
+        ]
         md += changes
     else:
         notes.append(f"- {suite}: no recovery or identification steps (eval.json from before them)")
