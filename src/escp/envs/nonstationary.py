@@ -103,7 +103,8 @@ class NonstationaryEnv(gym.Wrapper):
     @property
     def context(self) -> np.ndarray:
         """The context vector of the task in force."""
-        return self._context_rows[self.task_id].copy()  # a copy: users keep what info hands them
+        # a copy: users keep what info hands them (check_env: infos share nothing)
+        return self._context_rows[self.task_id].copy()
 
     def _set_task(self, task_id: int) -> None:
         self.task_id = task_id
@@ -145,7 +146,8 @@ class NonstationaryEnv(gym.Wrapper):
         self._pending_seed = None
 
     def step(self, action):
-        # The hot path: between changes it costs one comparison and a few dict writes.
+        # The hot path (about 1 us of Python here against some 40 us of HalfCheetah's physics):
+        # between changes, the action's bounds, one comparison and a few dict writes.
         values = np.asarray(action).ravel().tolist()
         if len(values) != len(self._action_bounds) or not all(
             low <= value <= high
@@ -163,7 +165,7 @@ class NonstationaryEnv(gym.Wrapper):
             self._set_task(task_id)
         self._step += 1
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self._warning_counts is not None and self._warning_counts.any():
+        if self._warning_counts is not None and np.count_nonzero(self._warning_counts):
             # Any simulator warning (bad state, bad control such as 1e30, full buffers) means
             # the step is not a real transition. mj_resetData (every env reset) clears the
             # counters, so a count is this episode's.
