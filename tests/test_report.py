@@ -52,6 +52,7 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
         assert f"({name}.png)" in md
     latents = sorted(out.glob("latents-gridworld-*.png"))
     assert len(latents) == 1  # escp has latents, sac none
+    assert latents[0].name.startswith("latents-gridworld-escp-total-steps-300")
     for png in [*out.glob("*.png")]:
         image = matplotlib.image.imread(png)
         assert image.shape[0] > 200 and image.shape[1] > 300, png

@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import base64
 import csv
+import hashlib
 import html
 import json
+import re
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -276,7 +278,7 @@ def reward_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path |
     return _save(fig, plt, out / f"reward-{suite}.png")
 
 
-def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Path | None:
+def latent_figure(suite: str, name: str, run: Run, out: Path) -> Path | None:
     """One run's latents: segment means coloured by the true context (in-distribution dots,
     OOD crosses), and the latent through one changing episode beside the true context."""
     results = run.results or {}
@@ -314,7 +316,12 @@ def latent_figure(suite: str, name: str, run: Run, out: Path, index: int) -> Pat
     twin.set_ylabel("true context, first component")
     handles = lines.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
     lines.legend(handles=handles, fontsize=7, loc="best")
-    return _save(fig, plt, out / f"latents-{suite}-{index}.png")
+    # 'escp --encoder.history 2' -> latents-SUITE-escp-encoder.history-2.png; a long name is
+    # cut and told apart by a hash of it
+    slug = re.sub(r"[^A-Za-z0-9.]+", "-", name).strip("-")
+    if len(slug) > 60:
+        slug = f"{slug[:48]}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+    return _save(fig, plt, out / f"latents-{suite}-{slug}.png")
 
 
 def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
@@ -410,10 +417,7 @@ def _suite_section(
         reward_figure(suite, groups, out),
         recovery_figure(suite, groups, out),
     ]
-    made += [
-        latent_figure(suite, name, group[0], out, index)
-        for index, (name, group) in enumerate(groups.items())
-    ]
+    made += [latent_figure(suite, name, group[0], out) for name, group in groups.items()]
     figures = [path for path in made if path is not None]
     for path in figures:
         md += ["", f"![{path.stem}]({path.name})"]
