@@ -111,6 +111,22 @@ def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
     assert not next_shared.requires_grad
 
 
+@pytest.mark.parametrize("kind", ["gru", "mlp"])
+def test_the_latent_pair_is_one_pass_with_gradient_for_z_only(kind):
+    learner, replay = _setup(**{"encoder.kind": kind})
+    encoder, windows = learner.context.encoder, replay.sample(32, learner.generator).windows_BTD
+    z, next_z = encoder.pair(windows)
+    assert z.requires_grad and not next_z.requires_grad
+    torch.testing.assert_close(z, encoder.last(windows[:, :-1]))
+    if kind == "gru":  # the GRU's z' continues from z's state: the window's H+1 transitions
+        every_step = encoder(windows)
+        torch.testing.assert_close(z, every_step[:, -2])
+        torch.testing.assert_close(next_z, every_step[:, -1])
+        torch.testing.assert_close(encoder.last(windows), every_step[:, -1])
+    else:  # the MLP reads exactly H: z' is the last H
+        torch.testing.assert_close(next_z, encoder.last(windows[:, 1:]))
+
+
 def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder(monkeypatch):
     learner, replay = _setup(
         **{"objective.dynamics_weight": 1.0, "objective.dynamics_hidden": (8,)}

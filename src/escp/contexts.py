@@ -153,14 +153,13 @@ def window_latents(
     encoder: WindowEncoder, windows_BTD: torch.Tensor, exact_next: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """z for s (after the window's first H transitions, with gradient) and z' for s' (without):
-    one pass over all H+1, or with `exact_next` (always, for an encoder that is not sequential)
-    a second, gradient-free pass over exactly the last H (as acting reads them)."""
-    if exact_next or not encoder.sequential:
+    the encoder's own pair (one GRU pass over all H+1), or with `exact_next` a second,
+    gradient-free pass over exactly the last H (as acting reads them)."""
+    if exact_next:
         z = encoder.last(windows_BTD[:, :-1])
         with torch.no_grad():
             return z, encoder.last(windows_BTD[:, 1:])
-    latents_BTZ = encoder(windows_BTD)
-    return latents_BTZ[:, -2], latents_BTZ[:, -1].detach()
+    return encoder.pair(windows_BTD)
 
 
 class EncoderContext(ContextModel):

@@ -31,8 +31,6 @@ def transition_features(obs_dim: int, act_dim: int) -> int:
 
 
 class ContextEncoder(nn.Module):
-    sequential = True  # its outputs after each step of a window are latents (one pass: z, z')
-
     """z from transitions: Linear -> LeakyReLU -> GRU (zero initial state) -> Linear -> tanh.
 
     `bounded=False` drops the tanh, for a latent that predicts a quantity (OSI's context, which
@@ -52,23 +50,32 @@ class ContextEncoder(nn.Module):
         self.gru = nn.GRU(pre_hidden, gru_hidden, batch_first=True)
         self.head = nn.Linear(gru_hidden, latent_dim)
 
+    def _latent(self, hidden: torch.Tensor) -> torch.Tensor:
+        out = self.head(hidden)
+        return torch.tanh(out) if self.bounded else out
+
     def forward(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """Latents after each step of the windows: [B, T, Z] from [B, T, D]."""
-        hidden_BTH, _ = self.gru(self.pre(windows_BTD))
-        out = self.head(hidden_BTH)
-        return torch.tanh(out) if self.bounded else out
+        return self._latent(self.gru(self.pre(windows_BTD))[0])
 
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent after the whole window: [B, Z]."""
-        return self(windows_BTD)[:, -1]
+        return self._latent(self.gru(self.pre(windows_BTD))[1][0])
+
+    def pair(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The latent after all but the last step (with gradient) and after all (without):
+        one pass, its last step outside autograd, whose backward would carry only zeros."""
+        _, state_1BH = self.gru(self.pre(windows_BTD[:, :-1]))
+        with torch.no_grad():
+            _, next_1BH = self.gru(self.pre(windows_BTD[:, -1:]), state_1BH)
+            next_z = self._latent(next_1BH[0])
+        return self._latent(state_1BH[0]), next_z
 
 
 class WindowMLPEncoder(nn.Module):
     """The fast encoder: an MLP over the flattened window of the last H transitions ->
     Linear -> tanh. It reads exactly what the GRU reads (Eq. 7's principle: the last H
     transitions and nothing older) without stepping through them one by one."""
-
-    sequential = False  # a latent needs a whole window of H: z and z' are two passes
 
     def __init__(
         self,
@@ -86,6 +93,13 @@ class WindowMLPEncoder(nn.Module):
         """The latent of a window of exactly H transitions: [B, Z]."""
         out = self.net(windows_BTD.flatten(1))
         return torch.tanh(out) if self.bounded else out
+
+    def pair(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The latents of the first H and the last H of H+1 transitions, the second without
+        gradient: a latent needs a whole window, so these are two passes."""
+        with torch.no_grad():
+            next_z = self.last(windows_BTD[:, 1:])
+        return self.last(windows_BTD[:, :-1]), next_z
 
 
 WindowEncoder = ContextEncoder | WindowMLPEncoder  # what reads the last H transitions to a z
