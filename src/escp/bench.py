@@ -94,10 +94,13 @@ def _steps_per_second(env: gym.Env, steps: int) -> float:
 
 
 def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
+    """The wrapper's own cost: both envs run the default dynamics (task u = 0) from the same
+    seeds, so they simulate the same trajectories. (Over the training tasks' gravities a step
+    costs up to some 20% more or less than at the default: physics, not the wrapper.)"""
     spec = get_suite(SUITE)
     with quiet_model_compile():
         bare = gym.make(spec.env_id)
-    wrapped = spec.make("train")
+    wrapped = spec.make("train", tasks=np.zeros((1, len(spec.params))))
     _steps_per_second(wrapped, 100), _steps_per_second(bare, 100)  # warm-up
     rates = {"wrapper": [], "bare": []}
     for _ in range(budget.repeats):
