@@ -146,8 +146,8 @@ class NonstationaryEnv(gym.Wrapper):
         self._pending_seed = None
 
     def step(self, action):
-        # The hot path (about 1 us of Python here against some 40 us of HalfCheetah's physics):
-        # between changes, the action's bounds, one comparison and a few dict writes.
+        # The hot path (about 2.5 us here against some 35 us of HalfCheetah's physics): between
+        # changes, the action's bounds, one comparison and a few dict writes.
         values = np.asarray(action).ravel().tolist()
         if len(values) != len(self._action_bounds) or not all(
             low <= value <= high
