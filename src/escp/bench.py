@@ -95,8 +95,8 @@ def _steps_per_second(env: gym.Env, steps: int) -> float:
 
 def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
     """The wrapper's own cost: both envs run the default dynamics (task u = 0) from the same
-    seeds, so they simulate the same trajectories. (Over the training tasks' gravities a step
-    costs up to some 20% more or less than at the default: physics, not the wrapper.)"""
+    seeds, so they simulate the same trajectories. (Under the training tasks' gravities the
+    bare env itself steps up to 30% slower or 8% faster than at the default: physics.)"""
     spec = get_suite(SUITE)
     with quiet_model_compile():
         bare = gym.make(spec.env_id)
