@@ -1,9 +1,12 @@
 """MuJoCo parameter spaces: sampling by split, applying mid-episode, contexts, bad input."""
 
+import re
+
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+import torch
 
 from escp.envs import Explicit, MujocoParams, NonstationaryEnv, Stationary, make
 from escp.envs.params import PARAMETERS
@@ -140,12 +143,18 @@ def test_a_non_finite_action_is_refused_and_a_huge_one_is_a_blow_up(tmp_path, mo
             env.step(bad)
     with pytest.raises(ValueError, match="action must be inside the action space"):
         env.step(np.full(6, 1e30))  # MuJoCo clamps it; the reward would be -6e59
-    with pytest.raises(ValueError, match="action must have 6 numbers.*got shape \\(5,\\)"):
-        env.step(np.zeros(5))
+    for shape in [(5,), (1, 6), (6, 1), ()]:
+        with pytest.raises(
+            ValueError, match=rf"action must have shape \(6,\).*got shape {re.escape(str(shape))}"
+        ):
+            env.step(np.zeros(shape))
     with pytest.raises(ValueError, match="action must be inside the action space"):
         env.step(np.full(6, 1.0 + 1e-3))  # just outside the bounds
     _, reward, _, _, info = env.step(np.ones(6))  # the bounds themselves are fine
     assert np.isfinite(reward) and not info.get("sim_unstable")
+    for same in ([0.5] * 6, torch.full((6,), 0.5)):  # a list or a CPU tensor is an array
+        _, reward, _, _, _ = env.step(same)
+        assert np.isfinite(reward)
 
 
 def test_any_simulator_warning_is_a_blow_up(tmp_path, monkeypatch):

@@ -6,7 +6,7 @@ import pytest
 import escp
 from escp.cli import main
 from escp.config import preset
-from escp.report import method
+from escp.report import file_slug, method
 
 TINY = {
     "total_steps": 300,
@@ -66,6 +66,13 @@ def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():
     config = preset("paper", "gridworld", algo="escp", seed=3, **{"encoder.history": 2})
     assert method(config) == "escp --encoder.history 2"
     assert method(preset("paper", "gridworld", algo="sac", seed=1)) == "sac"
+
+
+def test_figure_names_keep_a_plain_method_name_and_never_share_one():
+    assert file_slug("sac-rnn") == "sac-rnn" and file_slug("escp") == "escp"
+    minus, plus = file_slug("escp --promp.x -0.5"), file_slug("escp --promp.x 0.5")
+    assert minus != plus and minus.startswith("escp-promp.x-0.5-")
+    assert len(file_slug("escp " + "--encoder.history 2 " * 20)) <= 57
 
 
 def test_a_report_refuses_what_is_not_a_run_before_writing(tmp_path, capsys):

@@ -100,7 +100,8 @@ def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
     spec = get_suite(SUITE)
     with quiet_model_compile():
         bare = gym.make(spec.env_id)
-    wrapped = spec.make("train", tasks=np.zeros((1, len(spec.params))))
+    dim = spec.make("train").space.dim  # the task space's width (a field may vary per row)
+    wrapped = spec.make("train", tasks=np.zeros((1, dim)))
     _steps_per_second(wrapped, 100), _steps_per_second(bare, 100)  # warm-up
     rates = {"wrapper": [], "bare": []}
     for _ in range(budget.repeats):

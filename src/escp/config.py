@@ -41,7 +41,8 @@ class EncoderConfig:
     the flattened window of the last H transitions"""
     exact_next_latent: bool = False
     """give the target policy z' from a second, gradient-free pass over exactly H transitions (as
-    when acting); off: z' is the shared pass's output after H+1 transitions (one pass fewer)"""
+    when acting); off: the GRU's z' continues z's pass by one step, the state after H+1
+    transitions (the MLP reads the last H either way)"""
     full_history: bool = True
     """sac-rnn: carry the GRU state over the whole episode (stored in the replay; updates
     back-propagate through the last H transitions); False: read only the last H"""

@@ -153,8 +153,9 @@ def window_latents(
     encoder: WindowEncoder, windows_BTD: torch.Tensor, exact_next: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """z for s (after the window's first H transitions, with gradient) and z' for s' (without):
-    the encoder's own pair (one GRU pass over all H+1), or with `exact_next` a second,
-    gradient-free pass over exactly the last H (as acting reads them)."""
+    the encoder's own pair (the GRU: H steps, then one more without gradient; the MLP: its two
+    windows of H), or with `exact_next` a second, gradient-free pass over exactly the last H
+    (as acting reads them)."""
     if exact_next:
         z = encoder.last(windows_BTD[:, :-1])
         with torch.no_grad():

@@ -315,13 +315,18 @@ def latent_figure(suite: str, name: str, run: Run, out: Path) -> Path | None:
     lines.set(xlabel="step of a changing episode", ylabel="latent", title="latent trace")
     twin.set_ylabel("true context, first component")
     handles = lines.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
-    lines.legend(handles=handles, fontsize=7, loc="best")
-    # 'escp --encoder.history 2' -> latents-SUITE-escp-encoder.history-2.png; a long name is
-    # cut and told apart by a hash of it
-    slug = re.sub(r"[^A-Za-z0-9.]+", "-", name).strip("-")
-    if len(slug) > 60:
-        slug = f"{slug[:48]}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
-    return _save(fig, plt, out / f"latents-{suite}-{slug}.png")
+    twin.legend(handles=handles, fontsize=7, loc="best")  # on the twin: drawn above its line
+    return _save(fig, plt, out / f"latents-{suite}-{file_slug(name)}.png")
+
+
+def file_slug(name: str) -> str:
+    """A file-name part for a method: its name where that is one already ('sac-rnn'), else the
+    name's safe characters with a hash of the whole name, so that two names never share one
+    ('escp --sac.target-entropy -3' and '... 3')."""
+    slug = re.sub(r"[^A-Za-z0-9.]*[^A-Za-z0-9.-][^A-Za-z0-9.]*", "-", name).strip("-")
+    if slug == name and len(slug) <= 60:
+        return slug
+    return f"{slug[:48]}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
 
 
 def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:

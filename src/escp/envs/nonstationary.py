@@ -78,6 +78,7 @@ class NonstationaryEnv(gym.Wrapper):
             space_of_actions.low.astype(np.float64),
             space_of_actions.high.astype(np.float64),
         )
+        self._action_shape = space_of_actions.shape  # the property walks the wrapper chain
         slack = 1e-6  # float rounding of a scaled tanh action
         # Python floats: for a handful of numbers, a loop beats numpy's per-call dispatch.
         self._action_bounds = list(
@@ -148,10 +149,10 @@ class NonstationaryEnv(gym.Wrapper):
     def step(self, action):
         # The hot path (about 2.5 us here against some 35 us of HalfCheetah's physics): between
         # changes, the action's bounds, one comparison and a few dict writes.
-        values = np.asarray(action).ravel().tolist()
-        if len(values) != len(self._action_bounds) or not all(
+        action = np.asarray(action)  # a list or a CPU tensor steps the inner env as an array
+        if action.shape != self._action_shape or not all(
             low <= value <= high
-            for value, (low, high) in zip(values, self._action_bounds, strict=True)
+            for value, (low, high) in zip(action.ravel().tolist(), self._action_bounds, strict=True)
         ):  # NaN fails too
             self._refuse(action)
         changed = False
@@ -178,9 +179,9 @@ class NonstationaryEnv(gym.Wrapper):
 
     def _refuse(self, action) -> None:
         values = np.asarray(action, dtype=np.float64)
-        if values.size != len(self._action_bounds):
+        if values.shape != self.action_space.shape:
             raise ValueError(
-                f"action must have {len(self._action_bounds)} numbers {self.action_space}, "
+                f"action must have shape {self.action_space.shape} ({self.action_space}), "
                 f"got shape {values.shape}"
             )
         problem = "finite numbers" if not np.isfinite(values).all() else "inside the action space"
