@@ -196,9 +196,10 @@ class Config:
     device: str = "auto"
     """auto (cuda when present), cpu or cuda"""
     threads: int = 1
-    """torch CPU threads (0: torch's default, one per core). On 2 cores, 2 threads train 1.4x
-    faster alone but 4x slower beside any other busy process (`escp bench`, docs/speed.md), so
-    1 is the default; for a single run alone on a bigger machine, try up to the cores"""
+    """torch CPU threads (0: torch's default, one per core). On 2 cores, 2 threads train ESCP
+    1.1x faster alone but 6x slower beside any other busy process (`escp bench`,
+    docs/speed.md), so 1 is the default; for a single run alone on a bigger machine, try up to
+    the cores"""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)

@@ -36,9 +36,8 @@ def rollout(
 
     Returns per-env returns [E]; per-step rewards, change flags, true contexts of the task in
     force, its task id and (grid world) action differences [E, T] (NaN after an env's episode
-    ended). The
-    agent is given the context of the last step's info (only the oracle reads it), so it learns
-    of a change one step after the change took effect, like everyone else.
+    ended). The agent is given the context of the last step's info (only the oracle reads it),
+    so it learns of a change one step after the change took effect, like everyone else.
     """
     envs = [make_env(i) for i in range(num_envs)]
     starts = [
@@ -167,25 +166,31 @@ def change_metrics(
       `identification_steps`, the first offset from which it stays below 0.1.
     Tasks without a steady level (not in `steady`) are left out."""
     changed, tasks = result["changed"], result["task_ids"]
-    known = np.isin(tasks, list(steady["reward"]))
+    level = _by_task(tasks, steady["reward"], tasks.shape)
+    known = np.isfinite(level)
     starts = changed & known
     out: dict[str, object] = {
         "reward_curve": [_number(v) for v in adaptation_curve(result["rewards"], changed, period)]
     }
-    level = np.vectorize(lambda k: steady["reward"].get(int(k), np.nan))(tasks)
     relative = np.abs(result["rewards"] - level) / np.maximum(np.abs(level), 1e-6)
     curve = adaptation_curve(np.where(known, relative, np.nan), changed, period, starts)
     out["reward_recovery_steps"] = recovery_steps(curve) if starts.any() else None
     if result["latents"].shape[-1] > 0 and steady["latent"]:
         means = np.array(list(steady["latent"].values()))
         spread = float(np.linalg.norm(np.ptp(means, axis=0))) or 1.0
-        targets = np.full(result["latents"].shape, np.nan)
-        for task, z in steady["latent"].items():
-            targets[tasks == task] = z
+        targets = _by_task(tasks, steady["latent"], result["latents"].shape)
         distance = np.linalg.norm(result["latents"] - targets, axis=-1) / spread
         curve = adaptation_curve(distance, changed, period, starts)
         out["identification_curve"] = [_number(v) for v in curve]
         out["identification_steps"] = recovery_steps(curve) if starts.any() else None
+    return out
+
+
+def _by_task(tasks_ET: np.ndarray, table: dict[int, object], shape: tuple[int, ...]) -> np.ndarray:
+    """Each step's value in `table` of the task in force (NaN for a task not in it)."""
+    out = np.full(shape, np.nan)
+    for task, value in table.items():
+        out[tasks_ET == task] = value
     return out
 
 

@@ -160,14 +160,11 @@ def adaptation_table(groups: dict[str, list[Run]]) -> list[str]:
         def values(setting, grp, key, done=done):
             return [v for r in done if (v := _diff(r, setting, grp).get(key)) is not None]
 
-        recovery = ", ".join(
-            "never" if (v := _diff(r, "changing", "seen").get("recovery_steps")) is None else str(v)
-            for r in done
-        )
+        recovery = _per_seed([_diff(r, "changing", "seen").get("recovery_steps") for r in done])
         lines.append(
             f"| `{name}` | {len(done)} | {_mean_se(values('stationary', 'seen', 'settled'), 3)} | "
             f"{_mean_se(values('changing', 'seen', 'settled'), 3)} | "
-            f"{_mean_se(values('changing', 'seen', 'at_10'), 3)} | {recovery or '-'} | "
+            f"{_mean_se(values('changing', 'seen', 'at_10'), 3)} | {recovery} | "
             f"{_mean_se(values('changing', 'unseen', 'settled'), 3)} |"
         )
     return lines
@@ -334,11 +331,10 @@ def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path
     `never` drawn at the period, hatched."""
     rows = []
     for name, group in groups.items():
-        done = [r for r in group if r.results and _diff(r.results, "changing", "seen")]
-        if done:
-            steps = [_diff(r.results, "changing", "seen").get("recovery_steps") for r in done]
-            period = len(_diff(done[0].results, "changing", "seen").get("adaptation_curve", []))
-            rows.append((name, steps, period))
+        seen = [d for r in group if r.results and (d := _diff(r.results, "changing", "seen"))]
+        if seen:
+            period = len(seen[0].get("adaptation_curve", []))
+            rows.append((name, [d.get("recovery_steps") for d in seen], period))
     if not rows:
         return None
     plt = _figure()
