@@ -84,3 +84,52 @@ def test_the_bounds_train_checkpoint_and_load(tmp_path, algo):
     agent = escp.load(tmp_path / "run")
     obs = np.zeros(2, dtype=np.float32)
     assert agent.act(obs, context=np.zeros(2)).shape == (2,)
+
+
+def _as_stored_before_escp_dyn(config_data: dict, algo: str, weight: float) -> dict:
+    """A config as versions before the `escp-dyn` entry wrote it."""
+    objective = {k: v for k, v in config_data["objective"].items() if k != "authors_rbf_alpha"}
+    objective.update(dynamics_weight=weight, diversity_weight=0.025)  # then the default
+    return {**config_data, "algo": algo, "objective": objective}
+
+
+def test_an_authors_variant_run_from_before_keeps_the_kernel_width_it_trained_with():
+    from escp.algos import upgrade_stored_config
+    from escp.config import from_dict, to_dict
+
+    new = preset("paper", "gridworld", **{"objective.variant": "authors"})
+    old = _as_stored_before_escp_dyn(to_dict(new), "escp", 0.0)
+    objective = from_dict(upgrade_stored_config(old)).objective
+    assert (objective.authors_rbf_alpha, objective.diversity_weight) == (80.0, 0.025)
+    assert upgrade_stored_config(to_dict(new)) == to_dict(new)  # today's: as it is
+
+
+@pytest.mark.parametrize(("weight", "today"), [(10.0, "escp-dyn"), (0.0, "escp")])
+def test_a_run_folder_of_escp_from_before_escp_dyn_loads_resumes_and_reports_by_todays_name(
+    tmp_path, weight, today
+):
+    import json
+
+    from escp import runs
+    from escp.cli import main
+    from escp.report import method
+
+    config = preset("quick", "gridworld", algo=today, total_steps=200, threads=1, **SMALL)
+    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
+    run = tmp_path / "run"
+    escp.train(config, run, progress=False)
+    stored = json.loads((run / "config.json").read_text())
+    old = _as_stored_before_escp_dyn(stored, "escp", weight)
+    (run / "config.json").write_text(json.dumps(old))
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["config"] = old
+    torch.save(state, run / "checkpoint.pt")
+
+    loaded = runs.read_config(run)
+    assert loaded.algo == today and method(loaded) == method(config)  # reported as today's
+    assert loaded == config
+    agent = escp.load(run)
+    assert agent.act(np.zeros(2, dtype=np.float32)).shape == (2,)
+    assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
+    assert main(["eval", str(run), "--envs", "1"]) == 0
+    assert runs.read_config(run).algo == today

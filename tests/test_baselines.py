@@ -18,7 +18,8 @@ from escp.config import preset
 from escp.sac import actor_loss, critic_loss, td_target
 from escp.train import Trainer
 
-WINDOWED = ["escp", "osi", "dm", "escp-no-ce", "escp-curl", "sac-rnn"]  # GRUs over the last H
+# the entries with a GRU over the last H transitions
+WINDOWED = ["escp", "escp-dyn", "osi", "dm", "escp-no-ce", "escp-curl", "sac-rnn"]
 SMALL = {**LEARNER_SMALL, "objective.dynamics_hidden": (16,)}
 CLI_SMALL = [
     "--sac.actor-hidden",
@@ -82,17 +83,21 @@ def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_wri
         ("osi", "--encoder.latent-dim"): "--encoder.history",  # what it does take
         ("escp-no-ce", "--objective.variance-weight"): "not a setting of --algo escp-no-ce",
         ("escp", "--objective.contrastive-momentum"): "not a setting of --algo escp",
+        ("escp", "--objective.dynamics-weight"): "not a setting of --algo escp;",
+        ("escp-dyn", "--objective.dynamics-weight"): "must be > 0 (--algo escp is ESCP without",
         ("sac-rnn", "--encoder.kind"): "not a setting of --algo sac-rnn",
     }
     values = {"--encoder.history": "8", "--encoder.latent-dim": "3", "--encoder.kind": "mlp"}
+    values[("escp-dyn", "--objective.dynamics-weight")] = "0"  # 0 is escp: refused by name
     for (algo, flag), message in cases.items():
         out = tmp_path / algo
-        argv = ["train", "--suite", "gridworld", "--algo", algo, flag, values.get(flag, "0.5")]
+        value = values.get((algo, flag), values.get(flag, "0.5"))
+        argv = ["train", "--suite", "gridworld", "--algo", algo, flag, value]
         assert main([*argv, "--out", str(out)]) == 2
         assert message in capsys.readouterr().err
         assert not out.exists()
     assert main(["train", "--suite", "gridworld", "--algo", "pearl2", "--out", str(out)]) == 2
-    assert "valid choices: escp, sac, oracle, osi, dm" in capsys.readouterr().err
+    assert "valid choices: escp, escp-dyn, sac, oracle, osi, dm" in capsys.readouterr().err
 
 
 def _trainer(tmp_path, algo, steps=600, **overrides):
@@ -153,6 +158,7 @@ def test_curl_tells_the_tasks_apart_as_it_trains(tmp_path):
 # Which loss reaches the encoder, per entry (the docs pages say the same).
 ROUTES = {
     "escp": {"own"},
+    "escp-dyn": {"own"},
     "escp-no-ce": {"actor"},
     "escp-curl": {"own"},
     "osi": {"own"},
@@ -232,12 +238,12 @@ def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean_unless
             torch.testing.assert_close(ctx.critic, z.detach())
 
 
-def test_escp_dynamics_term_takes_either_model(tmp_path):
+def test_escp_dyn_takes_either_dynamics_model(tmp_path):
     from escp.objectives.dynamics import AffineDynamics, MlpDynamics
 
     for name, model in (("affine", AffineDynamics), ("mlp", MlpDynamics)):
         settings = {"objective.dynamics_weight": 1.0, "objective.dynamics_model": name}
-        trainer, batch = _trainer(tmp_path / name, "escp", steps=200, **settings)
+        trainer, batch = _trainer(tmp_path / name, "escp-dyn", steps=200, **settings)
         assert isinstance(trainer.learner.context.objective.dynamics, model)
         assert "model_error" in trainer.learner.context.for_batch(batch, 200).stats
 

@@ -238,6 +238,8 @@ OTHER_FLAG_CASES = [
     ["train", "--suite", "gridworld"],
     ["train", "--resume", "OUT"],
     ["envs", "extra"],
+    ["status"],
+    ["status", "OUT"],
     ["nope"],
 ]
 

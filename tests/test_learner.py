@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from escp.config import preset
+from escp.config import diff, preset
 from escp.objectives import ESCP_LOSSES
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
@@ -17,7 +17,6 @@ SMALL = {
     "sac.critic_hidden": (16,),
     "sac.batch_size": 32,
     "objective.min_transitions": 0,
-    "objective.dynamics_weight": 0.0,  # ESCP's own loss alone, unless a test turns it on
 }
 
 
@@ -127,10 +126,8 @@ def test_the_latent_pair_is_one_pass_with_gradient_for_z_only(kind):
         torch.testing.assert_close(next_z, encoder.last(windows[:, 1:]))
 
 
-def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder(monkeypatch):
-    learner, replay = _setup(
-        **{"objective.dynamics_weight": 1.0, "objective.dynamics_hidden": (8,)}
-    )
+def test_escp_dyn_trains_a_dynamics_model_through_z_that_reaches_the_encoder(monkeypatch):
+    learner, replay = _setup(algo="escp-dyn", **{"objective.dynamics_hidden": (8,)})
     _without_encoder_loss(monkeypatch)  # only the dynamics term is left to move the encoder
     encoder, model = _params(learner.context.encoder), _params(learner.context.objective.dynamics)
     stats = learner.update(replay.sample(32, learner.generator), len(replay))
@@ -138,14 +135,22 @@ def test_the_dynamics_term_trains_a_model_through_z_and_reaches_the_encoder(monk
     assert _changed(model, learner.context.objective.dynamics)
     assert stats.as_floats()["model_error"] > 0
     plain, _ = _setup()
-    assert plain.context.objective.dynamics is None  # weight 0: no model
+    assert plain.context.objective.dynamics is None  # escp: the paper's loss, no model
+    assert "model_error" not in plain.update(replay.sample(32, plain.generator), 400).as_floats()
 
 
-def test_the_grid_presets_add_the_dynamics_term_and_the_mujoco_ones_do_not():
-    for suite in ("gridworld", "gridworld-diagonal"):
-        objective = preset("paper", suite).objective
-        assert (objective.dynamics_weight, objective.dynamics_model) == (10.0, "mlp")
-    assert preset("paper", "halfcheetah-gravity").objective.dynamics_weight == 0.0
+def test_escp_is_the_papers_loss_on_every_suite_and_escp_dyn_adds_the_term_at_weight_10():
+    for suite in ("gridworld", "gridworld-diagonal", "halfcheetah-gravity"):
+        escp, hybrid = preset("paper", suite), preset("paper", suite, algo="escp-dyn")
+        assert (escp.algo, escp.objective.variant) == ("escp", "paper")
+        assert (hybrid.objective.dynamics_weight, hybrid.objective.dynamics_model) == (10.0, "mlp")
+        assert diff(escp, hybrid) == ["algo: 'escp' -> 'escp-dyn'"]  # nothing else differs
+
+
+def test_the_authors_variant_takes_the_authors_gravity_values():
+    objective = preset("paper", "halfcheetah-gravity").objective
+    assert (objective.authors_rbf_alpha, objective.diversity_weight) == (3000.0, 0.004)
+    assert objective.rbf_alpha == 80.0  # the paper variant's own
 
 
 def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error():

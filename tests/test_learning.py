@@ -52,8 +52,8 @@ def test_osi_and_dm_beat_a_wind_blind_policy_after_a_change(tmp_path, algo):
     assert _seen_settled(results) < BLIND
 
 
-def test_escp_beats_a_wind_blind_policy_after_a_change(tmp_path):
-    # The grid world's own preset (with its dynamics term), 10,000 steps, seeds 0, 1, 2, one
-    # thread each: 0.071, 0.156, 0.063 (without the term: 0.347, 0.327, 0.256; docs/escp.md).
-    results = _train(tmp_path, "escp", 10_000, "paper", eval_every=0)
+def test_escp_dyn_beats_a_wind_blind_policy_after_a_change(tmp_path):
+    # The grid world's paper preset, 10,000 steps, seeds 0, 1, 2, one thread each: 0.071,
+    # 0.156, 0.063 (docs/algorithms/escp-dyn.md).
+    results = _train(tmp_path, "escp-dyn", 10_000, "paper", eval_every=0)
     assert _seen_settled(results) < BLIND

@@ -39,6 +39,7 @@ from escp.objectives import (
     EncoderObjective,
     EscpObjective,
     NoObjective,
+    dynamics_model,
 )
 
 # (config, obs_dim, act_dim, training tasks' contexts [M, C], device) -> the context model
@@ -64,6 +65,8 @@ def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple
 
 
 NO_ENCODER = _section(EncoderConfig, "encoder") + _section(ObjectiveConfig, "objective")
+DYNAMICS_TERM = ("objective.dynamics_weight", "objective.dynamics_model")
+DYNAMICS_MODEL = ("objective.dynamics_hidden",)  # read by dm and escp-dyn
 ESCP_LOSS = _section(ObjectiveConfig, "objective", keep=("ema", "contrastive_momentum"))
 CURL_ONLY = ("objective.contrastive_momentum",)
 PEARL_ONLY = ("encoder.set_hidden", "encoder.set_history", "encoder.set_samples")
@@ -71,6 +74,7 @@ RNN_ONLY = ("encoder.full_history",)
 PEARL_READS = ("latent_dim", "lr", "set_hidden", "set_history", "set_samples")
 OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these entries fix
 PROMP = _section(PrompConfig, "promp")  # read by promp alone
+OWN_LOSSES = ("objective.kl_weight", *PROMP)  # pearl's and promp's alone
 REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
 
 
@@ -114,9 +118,18 @@ def _encoder_context(
 
 
 def _escp(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    objective = EscpObjective(config.objective, obs_dim, act_dim, config.encoder.latent_dim)
+    objective = EscpObjective(config.objective)
     encoder = _encoder(config, obs_dim, act_dim)
     return _encoder_context(config, encoder, objective, task_contexts, device)
+
+
+def _escp_dyn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+    obj = config.objective
+    model = dynamics_model(
+        obj.dynamics_model, obs_dim, act_dim, config.encoder.latent_dim, obj.dynamics_hidden
+    )
+    encoder = _encoder(config, obs_dim, act_dim)
+    return _encoder_context(config, encoder, EscpObjective(obj, model), task_contexts, device)
 
 
 def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -189,8 +202,14 @@ ALGOS: dict[str, AlgoSpec] = {
         AlgoSpec(
             "escp",
             _escp,
-            "ESCP: variance + log-det encoder loss; policy sees z, critic z_bar",
-            (*CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "objective.kl_weight", *PROMP),
+            "ESCP (the paper's): variance + log-det encoder loss; policy sees z, critic z_bar",
+            (*DYNAMICS_TERM, *DYNAMICS_MODEL, *CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, *OWN_LOSSES),
+        ),
+        AlgoSpec(
+            "escp-dyn",
+            _escp_dyn,
+            "ESCP's loss plus dm's dynamics model through z (ours, beyond the paper)",
+            (*CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, *OWN_LOSSES),
         ),
         AlgoSpec(
             "sac",
@@ -297,3 +316,30 @@ def check_settings(algo: str, names: list[str]) -> None:
             raise ConfigError(
                 f"--{name.replace('_', '-')} is not a setting of --algo {algo}; {takes}"
             )
+
+
+def upgrade_stored_config(data: dict) -> dict:
+    """A config.json (or a checkpoint's config) written before the `escp-dyn` entry, in today's
+    names; a newer one (it has `objective.authors_rbf_alpha`, added in the same change) as it is.
+
+    Then `escp` with `objective.dynamics_weight` > 0 was the hybrid that is now `escp-dyn`, and
+    `escp` with 0 the paper's method (the weight could be 0; today it is read by escp-dyn alone,
+    which needs it > 0); the authors variant read `objective.rbf_alpha`, and its weight
+    `objective.diversity_weight` had another default."""
+    objective = data.get("objective") if isinstance(data, dict) else None
+    if not isinstance(objective, dict) or "authors_rbf_alpha" in objective:
+        return data
+    objective = dict(objective)
+    if objective.get("variant") == "authors":  # what it read then, under the names of today
+        objective["authors_rbf_alpha"] = objective.get("rbf_alpha", 80.0)
+    else:  # the paper's loss reads neither: today's defaults stand in
+        objective.pop("diversity_weight", None)
+        objective["authors_rbf_alpha"] = ObjectiveConfig().authors_rbf_alpha
+    data = {**data, "objective": objective}
+    weight = objective.get("dynamics_weight")
+    if isinstance(weight, (int, float)) and not isinstance(weight, bool):
+        if weight > 0 and data.get("algo") == "escp":
+            data["algo"] = "escp-dyn"
+        elif weight == 0:  # what no entry but the hybrid read: today's default stands in
+            del objective["dynamics_weight"]
+    return data

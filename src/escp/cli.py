@@ -15,6 +15,7 @@ import tyro
 
 from escp.envs.suites import SUITES, Suite
 from escp.errors import ConfigError
+from escp.safety import Interrupted, RunLock, WriteFailed
 
 
 def _range_text(suite: Suite) -> str:
@@ -122,13 +123,53 @@ def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = Non
     if envs is not None and envs < 1:
         raise ConfigError(f"--envs must be an integer >= 1, got {envs}")
     config = read_config(run_dir)
-    agent, step = load_with_step(run_dir)
-    results = evaluate(agent, config.suite, config.seed, envs, period)
-    path = Path(run_dir) / "eval.json"
-    # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read.
-    write_eval(run_dir, step, results, period=period, envs=envs)
+    with RunLock(run_dir, "escp eval"):  # no training or other evaluation writes meanwhile
+        agent, step = load_with_step(run_dir)
+        results = evaluate(agent, config.suite, config.seed, envs, period)
+        path = Path(run_dir) / "eval.json"
+        # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read.
+        write_eval(run_dir, step, results, period=period, envs=envs)
     print(format_table(results))
     print(f"written: {path}")
+
+
+def status(paths: tuple[Path, ...], /) -> None:
+    """Say what state each run is in, telling a dead "running" run from a live one.
+
+    Args:
+        paths: run folders, or folders of runs (a sweep's output).
+    """
+    from escp.report import find_runs
+    from escp.runs import read_status
+
+    if not paths:
+        raise ConfigError("escp status needs one or more run folders (or folders of runs)")
+    for run_dir in find_runs(list(paths)):
+        print(f"{run_dir}: {describe_status(run_dir, read_status(run_dir))}")
+
+
+def describe_status(run_dir: Path, info: dict) -> str:
+    """One line for a run's status (runs.read_status), with how to go on where there is a way."""
+    state, step = info.get("state"), info.get("step", 0)
+    resume = f"continue with: escp train --resume {run_dir}"
+    if state == "running":
+        return (
+            f"running, checkpoint at step {step} (process {info.get('pid')} on {info.get('host')})"
+        )
+    if state == "fresh":
+        return f"starting, no checkpoint yet (process {info.get('pid')} on {info.get('host')})"
+    if state == "dead":
+        return (
+            f"dead: its status says {info.get('claimed')} at step {step} but no process holds "
+            f"the folder (killed without warning); {resume}"
+        )
+    if state in ("interrupted", "killed"):  # "killed": what older versions wrote for SIGINT
+        return f"interrupted by {info.get('signal', 'SIGINT')}, checkpoint at step {step}; {resume}"
+    if state == "failed":
+        return f"failed at step {step}: {info.get('error')}; after fixing it, {resume}"
+    if state == "finished":
+        return f"finished at step {step} ({info.get('wall_seconds')} s)"
+    return f"no readable status.json; {resume}"
 
 
 def bench(
@@ -302,13 +343,32 @@ def train_command(argv: list[str]) -> None:
     config, run_dir, resume = request
     try:
         results = train(config, run_dir, resume=resume)
-    except TrainingDiverged as error:
+    except (TrainingDiverged, WriteFailed) as error:
         print(f"escp: error: {error}", file=sys.stderr)
+        print(_what_is_left(run_dir), file=sys.stderr)
         raise SystemExit(1) from None
-    except KeyboardInterrupt:
+    except Interrupted as stop:
+        print(
+            f"\ninterrupted by {stop.name}, checkpoint saved; continue with: escp train "
+            f"--resume {run_dir}",
+            file=sys.stderr,
+        )
+        raise SystemExit(stop.exit_code) from None
+    except KeyboardInterrupt:  # before training started: nothing was written yet
         print(f"\ninterrupted; continue with: escp train --resume {run_dir}", file=sys.stderr)
         raise SystemExit(130) from None
     print_results(results, run_dir)
+
+
+def _what_is_left(run_dir: Path) -> str:
+    """After a failed run: what the folder still holds and how to go on from it."""
+    from escp.runs import has_checkpoint
+
+    if not run_dir.is_dir():
+        return f"{run_dir} is gone; nothing of the run is left"
+    if has_checkpoint(run_dir):
+        return f"the last checkpoint is intact; continue with: escp train --resume {run_dir}"
+    return f"no checkpoint was written yet; escp train --resume {run_dir} starts it again"
 
 
 SWEEP_HELP = """usage: escp sweep --suites SUITE ... --algos ALGO ... --seeds N ... --out DIR
@@ -452,6 +512,7 @@ COMMANDS = {
     "demo": (_tyro_command(demo), "roll out a changing env with random actions"),
     "train": (train_command, "train an algorithm into a run folder"),
     "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),
+    "status": (_tyro_command(status), "say what state runs are in (running, dead, ...)"),
     "sweep": (sweep_command, "train suites x algorithms x seeds, locally or on Ray"),
     "report": (report_command, "tables and figures of runs in report.md and report.html"),
     "bench": (_tyro_command(bench), "measure speed and memory against Stable-Baselines3"),
@@ -479,6 +540,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as error:
         print(f"escp: error: {error}", file=sys.stderr)
         return 2
+    except WriteFailed as error:
+        print(f"escp: error: {error}", file=sys.stderr)
+        return 1
     except SystemExit as exit_:
         return int(exit_.code or 0) if isinstance(exit_.code, (int, type(None))) else 2
     return 0

@@ -100,28 +100,32 @@ class ObjectiveConfig:
     variance_weight: float = 1.0
     """lambda: weight of the within-task term (docs/escp.md: 1 beat 50 on the grid world)"""
     rbf_alpha: float = 80.0
-    """alpha of the relational matrix exp(-alpha ||z_bar_i - z_bar_j||^2)"""
+    """paper variant: alpha of the relational matrix exp(-alpha ||z_bar_i - z_bar_j||^2)"""
     jitter: float = 1e-3
     """added to the relational matrix's diagonal"""
     ema: float = 0.995
     """eta of the moving-average latents (Eq. 5)"""
     consistency_weight: float = 50.0
     """authors variant: weight of the pooled std"""
-    diversity_weight: float = 0.025
-    """authors variant: weight of the log-det term"""
+    authors_rbf_alpha: float = 3000.0
+    """authors variant: alpha of its element-wise kernel mean_d exp(-alpha (y_id - y_jd)^2)
+    (the authors' gravity runs used 3000; their code's default is 80)"""
+    diversity_weight: float = 0.004
+    """authors variant: weight of the log-det term (the authors' gravity runs used 0.004; their
+    code's default is 0.025)"""
     std_gate: float = 0.1
     """authors variant: the log-det term is dropped while the pooled std is at least this"""
     min_transitions: int = 100_000
     """authors variant: no encoder loss until the replay holds this many transitions"""
-    dynamics_weight: float = 0.0
-    """adds weight * E||f(s, a, z) - (s' - s)||^2, a dynamics model trained through z, which
-    orders the latent by the dynamics (objectives/dynamics.py). 0 (off) here and in the MuJoCo
-    presets; 10 in the grid-world presets, where it took the settled error on seen winds from
-    0.117 to 0.009 and on unseen ones from 0.301 to 0.120 (docs/escp.md)"""
+    dynamics_weight: float = 10.0
+    """escp-dyn: weight W of its dynamics term W * E||f(s, a, z) - (s' - s)||^2, a model trained
+    through z that orders the latent by the dynamics (objectives/dynamics.py). On the grid world
+    10 took the settled error on seen winds from 0.117 (ESCP's loss alone) to 0.009
+    (docs/algorithms/escp-dyn.md)"""
     dynamics_model: str = "mlp"
-    """ESCP's dynamics term: mlp (f over [s, a, z], as dm) or affine (h(s, a) + M(s, a) z)"""
+    """escp-dyn's dynamics model: mlp (f over [s, a, z], as dm) or affine (h(s, a) + M(s, a) z)"""
     dynamics_hidden: tuple[int, ...] = (128, 64)
-    """hidden widths of the dynamics model f (ESCP's opt-in term and the dm baseline)"""
+    """hidden widths of the dynamics model f (escp-dyn's and the dm baseline's)"""
     contrastive_momentum: float = 0.05
     """escp-curl: step of the momentum key encoder toward the online one (CURL's 0.05)"""
     kl_weight: float = 0.1
@@ -319,6 +323,7 @@ def validate(config: Config) -> None:
     positive = (
         "variance_weight",
         "rbf_alpha",
+        "authors_rbf_alpha",
         "jitter",
         "consistency_weight",
         "diversity_weight",
@@ -327,7 +332,12 @@ def validate(config: Config) -> None:
     for name in positive:
         _check(getattr(obj, name) > 0, f"objective.{name}", "> 0", getattr(obj, name))
     _check(obj.min_transitions >= 0, "objective.min_transitions", ">= 0", obj.min_transitions)
-    _check(obj.dynamics_weight >= 0, "objective.dynamics_weight", ">= 0", obj.dynamics_weight)
+    _check(
+        obj.dynamics_weight > 0,
+        "objective.dynamics_weight",
+        "> 0 (--algo escp is ESCP without the dynamics term)",
+        obj.dynamics_weight,
+    )
     for section, name in (("objective", "dynamics_hidden"), ("promp", "hidden")):
         widths = getattr(getattr(config, section), name)
         _check(len(widths) >= 1 and min(widths) >= 1, f"{section}.{name}", "widths >= 1", widths)
@@ -365,13 +375,8 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
         # ones from 0.403 to 0.301 (3 seeds each, docs/escp.md): the variance term holds z near
         # the lagging z_bar and so resists what the log-det asks. In the diagonal world, where
         # task ids share a wind, it did worse (0.071 -> 0.157): there the variance term is what
-        # keeps the ids of one wind together, so it keeps lambda = 1. A dynamics term of weight
-        # 10 (f(s, a, z) predicting s' - s through z) orders the latent by the wind: settled
-        # 0.117 -> 0.009 on seen winds, 0.301 -> 0.120 on unseen ones, and 0.071 -> 0.028 in the
-        # diagonal world (3 seeds each, docs/escp.md). The MuJoCo presets keep it off: at 20k
-        # steps it spread HalfCheetah's latent five times more within a task.
-        # The authors' 1e5-transition gate would exceed the whole budget, so it starts with the
-        # updates.
+        # keeps the ids of one wind together, so it keeps lambda = 1. The authors' 1e5-transition
+        # gate (authors variant) would exceed the whole budget, so it starts with the updates.
         base = Config(
             suite=suite,
             total_steps=25_000,
@@ -380,7 +385,6 @@ def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
             objective=ObjectiveConfig(
                 variance_weight=0.1 if suite == "gridworld" else 1.0,
                 min_transitions=1_000,
-                dynamics_weight=10.0,
             ),
             replay_capacity=300_000,
         )

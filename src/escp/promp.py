@@ -42,6 +42,7 @@ from escp import runs
 from escp.agent import to_env_action
 from escp.config import Config, PrompConfig
 from escp.evaluate import evaluate
+from escp.safety import StopOnSignal
 from escp.train import Checkpointed, eval_scalars, resolve_device, training_env
 
 Params = list[torch.Tensor]
@@ -565,7 +566,7 @@ class PrompTrainer(Checkpointed):
         agent = self.learner.agent(self.obs_dim, *self.eval_agent_bounds)
         return evaluate(agent, self.config.suite, self.config.seed, num_envs)
 
-    def run(self, logger: runs.MetricsLogger) -> dict[str, dict[str, object]]:
+    def run(self, logger: runs.MetricsLogger, stop: StopOnSignal) -> dict[str, dict[str, object]]:
         cfg = self.config
         bar = tqdm(
             total=cfg.total_steps,
@@ -574,30 +575,32 @@ class PrompTrainer(Checkpointed):
             dynamic_ncols=True,
             disable=not self.progress,
         )
-        started, start_step = time.time(), self.step
-        while self.step < cfg.total_steps:
-            before = self.step
-            stats = self.iterate()
-            rate = (self.step - start_step) / max(time.time() - started, 1e-9)
-            logger.log(
-                self.step,
-                {
-                    "train/episode_return": stats.post_return,
-                    "time/steps_per_second": rate,
-                    "time/updates": self.learner.updates,
-                    **stats.as_floats(),
-                },
-            )
-            bar.set_postfix(ret=f"{stats.post_return:.1f}", refresh=False)
-            if _crossed(before, self.step, cfg.eval_every) and self.step < cfg.total_steps:
-                logger.log(self.step, eval_scalars(self.evaluate(cfg.eval_envs)))
-            if _crossed(before, self.step, cfg.checkpoint_every):
-                self.save()
-                runs.write_status(self.run_dir, "running", self.step)
-            bar.update(min(self.step, cfg.total_steps) - min(before, cfg.total_steps))
-        bar.close()
-        self.save()
-        return self.evaluate(cfg.final_eval_envs or None)
+        try:
+            started, start_step = time.time(), self.step
+            while self.step < cfg.total_steps:
+                before = self.step
+                stats = self.iterate()
+                rate = (self.step - start_step) / max(time.time() - started, 1e-9)
+                logger.log(
+                    self.step,
+                    {
+                        "train/episode_return": stats.post_return,
+                        "time/steps_per_second": rate,
+                        "time/updates": self.learner.updates,
+                        **stats.as_floats(),
+                    },
+                )
+                bar.set_postfix(ret=f"{stats.post_return:.1f}", refresh=False)
+                if _crossed(before, self.step, cfg.eval_every) and self.step < cfg.total_steps:
+                    logger.log(self.step, eval_scalars(self.evaluate(cfg.eval_envs)))
+                if _crossed(before, self.step, cfg.checkpoint_every):
+                    self.save()
+                    runs.write_status(self.run_dir, "running", self.step)
+                bar.update(min(self.step, cfg.total_steps) - min(before, cfg.total_steps))
+                self.stop_if_asked(stop)  # between meta-iterations
+        finally:
+            bar.close()  # its line ends before any message that follows
+        return self.final_evaluation(stop)
 
 
 def _crossed(before: int, after: int, every: int) -> bool:

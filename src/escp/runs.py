@@ -2,8 +2,11 @@
 
 A run folder holds:
   config.json      the resolved configuration (the run's only input)
-  status.json      "fresh" (config only), "running" (with the step of the last checkpoint),
-                   "killed" or "failed" (with the error), "finished"
+  status.json      "fresh" (config only), "running" (with the step of the last checkpoint and
+                   the writer's pid and host), "interrupted" (by a signal, with its name),
+                   "failed" (with the error), "finished"; `read_status` tells a dead
+                   "running" apart ("killed" is what versions before "interrupted" wrote)
+  .lock            held by the one command that writes into the folder (escp.safety)
   metrics.csv      one row per logged value: step, wall time, key, value
   tb/              TensorBoard event files of the same values
   checkpoint.pt    the latest checkpoint, replaced atomically
@@ -12,18 +15,30 @@ A run folder holds:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import os
+import socket
 import time
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from escp.algos import upgrade_stored_config
 from escp.config import Config, diff, dumps, from_dict
 from escp.errors import ConfigError
+from escp.safety import (
+    LIVE_STATES,
+    LOCK_NAME,
+    TEMPORARY_SUFFIX,
+    WriteFailed,
+    free_bytes,
+    liveness,
+    megabytes,
+)
 
 CHECKPOINT_FORMAT = 1
 METRICS_HEADER = ["step", "time", "key", "value"]
@@ -43,7 +58,7 @@ def read_config(run_dir: Path) -> Config:
     if not path.is_file():
         raise RunError(f"{run_dir} is not an escp run (no config.json)")
     try:
-        return from_dict(json.loads(path.read_text(encoding="utf-8")))
+        return from_dict(upgrade_stored_config(json.loads(path.read_text(encoding="utf-8"))))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise RunError(f"{path} is not valid UTF-8 JSON: {error}") from error
     except ConfigError as error:
@@ -65,7 +80,9 @@ def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
                 "--resume with a configuration that differs from the run's:\n  "
                 + "\n  ".join(changes)
             )
-    elif run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+    elif run_dir.exists() and (
+        not run_dir.is_dir() or any(p.name != LOCK_NAME for p in run_dir.iterdir())
+    ):
         if is_run(run_dir):
             raise RunError(
                 f"{run_dir} already holds an escp run; use --resume {run_dir} to "
@@ -84,9 +101,14 @@ def write_config(run_dir: Path, config: Config) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Write through a temporary file and a rename: a kill leaves the old file or the new."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    tmp = path.with_name(path.name + TEMPORARY_SUFFIX)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 def json_safe(data: Any) -> Any:
@@ -112,16 +134,60 @@ def write_eval(run_dir: Path, step: int, results: dict, **about: Any) -> None:
 
 
 def write_status(run_dir: Path, state: str, step: int, **extra: Any) -> None:
+    """status.json; a live state (fresh, running) also names the process and its host."""
     data = {"state": state, "step": step, "time": time.time(), **extra}
-    write_json(Path(run_dir) / "status.json", data)
+    if state in LIVE_STATES:
+        data.update(pid=os.getpid(), host=socket.gethostname())
+    path = Path(run_dir) / "status.json"
+    try:
+        write_json(path, data)
+    except OSError:
+        if not path.is_file():
+            raise
+        # A full disk has no room for a second copy, but the old file's own space is enough for
+        # a few hundred bytes. The status is a record, never needed to resume.
+        path.write_text(json.dumps(json_safe(data), indent=2) + "\n", encoding="utf-8")
+
+
+def read_status(run_dir: Path) -> dict[str, Any]:
+    """status.json as a reader should take it (safety.liveness: a "running" folder that no
+    process holds is "dead"); {"state": "unknown"} when it is missing or unreadable."""
+    try:
+        status = json.loads((Path(run_dir) / "status.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {"state": "unknown"}
+    if not isinstance(status, dict):
+        return {"state": "unknown"}
+    return liveness(run_dir, status)
+
+
+def _tensor_bytes(data: Any) -> int:
+    if isinstance(data, torch.Tensor):
+        return data.numel() * data.element_size()
+    if isinstance(data, dict):
+        return sum(_tensor_bytes(value) for value in data.values())
+    if isinstance(data, (list, tuple)):
+        return sum(_tensor_bytes(value) for value in data)
+    return 0
 
 
 def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
-    """Write checkpoint.pt atomically: a kill mid-write leaves the previous one intact."""
+    """Write checkpoint.pt atomically: a kill mid-write leaves the previous one intact. A write
+    that fails (a full disk: torch reports it as a RuntimeError) removes its temporary file and
+    raises WriteFailed with the space it needed."""
     path = Path(run_dir) / "checkpoint.pt"
-    tmp = path.with_name("checkpoint.pt.tmp")
-    torch.save({"format": CHECKPOINT_FORMAT, **state}, tmp)
-    os.replace(tmp, path)
+    tmp = path.with_name("checkpoint.pt" + TEMPORARY_SUFFIX)
+    try:
+        torch.save({"format": CHECKPOINT_FORMAT, **state}, tmp)
+        os.replace(tmp, path)
+    except (OSError, RuntimeError) as error:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        reason = getattr(error, "strerror", None) or str(error).splitlines()[0]
+        raise WriteFailed(
+            f"could not write {path}: {reason}; a checkpoint of this run needs about "
+            f"{megabytes(_tensor_bytes(state))}, {megabytes(free_bytes(run_dir))} are free there"
+        ) from error
 
 
 RESUMABLE_CHANGES = ("total_steps:", "device:")  # what --resume may change
@@ -138,7 +204,7 @@ def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config
     if "config" not in state:
         return
     try:
-        stored = from_dict(state["config"])
+        stored = from_dict(upgrade_stored_config(state["config"]))
     except ConfigError as error:
         raise RunError(f"{run_dir}/checkpoint.pt has a damaged configuration: {error}") from error
     changes = unresumable_changes(stored, config)

@@ -21,6 +21,7 @@ from typing import Any
 from escp import runs
 from escp.config import Config, from_dict, to_dict
 from escp.errors import ConfigError
+from escp.safety import Interrupted, RunInUse
 
 EXECUTORS = ("local", "ray")
 
@@ -89,6 +90,10 @@ def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
         train(config, run_dir, resume=runs.is_run(run_dir), progress=False)
         outcome = "resumed" if state == "resumable" else "trained"
         return {"name": name, "outcome": outcome, "wall_seconds": round(time.time() - started, 1)}
+    except RunInUse as error:  # another process trains it: leave it to that one
+        return {"name": name, "outcome": "in use", "detail": str(error)}
+    except Interrupted as stop:  # checkpointed: the next sweep resumes it
+        return {"name": name, "outcome": "interrupted", "signal": stop.name}
     except Exception as error:  # isolate it: the sweep goes on
         return {
             "name": name,
@@ -156,7 +161,8 @@ def sweep(
     report: Callable[[dict[str, Any]], None] = lambda outcome: None,
 ) -> list[dict[str, Any]]:
     """Run every planned run into out/NAME and write out/sweep.json: each run's outcome
-    (trained, resumed, skipped or failed with its error), in plan order."""
+    (trained, resumed, skipped, in use by another process, interrupted by a signal, or failed
+    with its error), in plan order."""
     if executor not in EXECUTORS:
         raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     if executor == "ray" and not address:

@@ -5,6 +5,8 @@ envs -> Collector -> ReplayBuffer -> Learner.update -> evaluate -> eval.json / m
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -21,7 +23,15 @@ from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.suites import get_suite
 from escp.evaluate import evaluate, format_table
 from escp.replay import ReplayBuffer
-from escp.sac import Learner, TrainingDiverged
+from escp.sac import Learner
+from escp.safety import (
+    Interrupted,
+    RunLock,
+    StopOnSignal,
+    WriteFailed,
+    quiet_failed_writes_in_threads,
+    remove_temporaries,
+)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -67,6 +77,7 @@ class Checkpointed(ABC):
     device: torch.device
     step: int
     episodes: int
+    saved_step: int | None = None  # the step of the last checkpoint on disk, when known
 
     @abstractmethod
     def parts(self) -> dict[str, Any]:
@@ -92,6 +103,7 @@ class Checkpointed(ABC):
             if self.device.type == "cuda" and state.get("cuda_rng") is not None:
                 torch.cuda.set_rng_state(state["cuda_rng"])
             self.step, self.episodes = int(state["step"]), int(state["episodes"])
+            self.saved_step = self.step
         except (KeyError, ValueError, RuntimeError, TypeError) as error:
             raise runs.RunError(
                 f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
@@ -99,6 +111,23 @@ class Checkpointed(ABC):
 
     def save(self) -> None:
         runs.save_checkpoint(self.run_dir, self.checkpoint_state())
+        self.saved_step = self.step
+
+    def stop_if_asked(self, stop: StopOnSignal) -> None:
+        """The safe point between two units of work: after a signal, checkpoint here (inside an
+        episode if need be: a resume then starts a new one) and stop."""
+        if stop.signum is not None:
+            if self.saved_step != self.step:
+                self.save()
+            stop.check_point()
+
+    def final_evaluation(self, stop: StopOnSignal) -> dict[str, dict[str, object]]:
+        """Checkpoint the end of training, then evaluate; a signal from here on stops at once
+        (the resume evaluates again)."""
+        self.save()
+        stop.at_once = True
+        stop.check_point()
+        return self.evaluate(self.config.final_eval_envs or None)
 
 
 class Trainer(Checkpointed):
@@ -157,7 +186,7 @@ class Trainer(Checkpointed):
                 )
         return episode, stats
 
-    def run(self, logger: runs.MetricsLogger) -> dict[str, dict[str, object]]:
+    def run(self, logger: runs.MetricsLogger, stop: StopOnSignal) -> dict[str, dict[str, object]]:
         cfg = self.config
         bar = tqdm(
             total=cfg.total_steps,
@@ -167,44 +196,50 @@ class Trainer(Checkpointed):
             disable=not self.progress,
             smoothing=0.05,
         )
-        next_checkpoint = (
-            (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-            if cfg.checkpoint_every
-            else None
-        )
-        stats, started, start_step = None, time.time(), self.step
-        while self.step < cfg.total_steps:
-            episode, update_stats = self.train_step()
-            if update_stats is not None:
-                stats = update_stats
-            if episode is not None:  # train/ metrics once per episode: rare enough to sync
-                self.episodes += 1
-                rate = (self.step - start_step) / max(time.time() - started, 1e-9)
-                values = {
-                    "train/episode_return": episode.ret,
-                    "train/episode_length": episode.length,
-                    "time/steps_per_second": rate,
-                    "time/updates": self.learner.updates,
-                }
-                if stats is not None:
-                    values.update({f"train/{k}": v for k, v in stats.as_floats().items()})
-                logger.log(self.step, values)
-                bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
-            if cfg.eval_every and self.step % cfg.eval_every == 0 and self.step < cfg.total_steps:
-                results = self.evaluate(cfg.eval_envs)
-                logger.log(self.step, eval_scalars(results))
-            if (
-                next_checkpoint is not None
-                and self.step >= next_checkpoint
-                and self.collector.at_episode_start
-            ):
-                self.save()  # at an episode boundary, so a resumed run continues exactly
-                runs.write_status(self.run_dir, "running", self.step)
-                next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-            bar.update(1)
-        bar.close()
-        self.save()
-        return self.evaluate(cfg.final_eval_envs or None)
+        try:
+            next_checkpoint = (
+                (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                if cfg.checkpoint_every
+                else None
+            )
+            stats, started, start_step = None, time.time(), self.step
+            while self.step < cfg.total_steps:
+                episode, update_stats = self.train_step()
+                if update_stats is not None:
+                    stats = update_stats
+                if episode is not None:  # train/ metrics once per episode: rare enough to sync
+                    self.episodes += 1
+                    rate = (self.step - start_step) / max(time.time() - started, 1e-9)
+                    values = {
+                        "train/episode_return": episode.ret,
+                        "train/episode_length": episode.length,
+                        "time/steps_per_second": rate,
+                        "time/updates": self.learner.updates,
+                    }
+                    if stats is not None:
+                        values.update({f"train/{k}": v for k, v in stats.as_floats().items()})
+                    logger.log(self.step, values)
+                    bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
+                if (
+                    cfg.eval_every
+                    and self.step % cfg.eval_every == 0
+                    and self.step < cfg.total_steps
+                ):
+                    results = self.evaluate(cfg.eval_envs)
+                    logger.log(self.step, eval_scalars(results))
+                if (
+                    next_checkpoint is not None
+                    and self.step >= next_checkpoint
+                    and self.collector.at_episode_start
+                ):
+                    self.save()  # at an episode boundary, so a resumed run continues exactly
+                    runs.write_status(self.run_dir, "running", self.step)
+                    next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                bar.update(1)
+                self.stop_if_asked(stop)
+        finally:
+            bar.close()  # its line ends before any message that follows
+        return self.final_evaluation(stop)
 
 
 def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
@@ -221,32 +256,46 @@ def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, 
 def train(
     config: Config, run_dir: str | Path, resume: bool = False, progress: bool = True
 ) -> dict[str, dict[str, object]]:
-    """Train `config` into `run_dir` (or continue it) and return the final evaluation."""
+    """Train `config` into `run_dir` (or continue it) and return the final evaluation.
+
+    It holds the folder's lock throughout (safety.RunLock: a second writer is refused); SIGINT
+    and SIGTERM checkpoint at the next step and raise safety.Interrupted; a write that fails
+    raises safety.WriteFailed, leaving the last good checkpoint as it was."""
     run_dir = Path(run_dir)
-    runs.check_run_dir(run_dir, config, resume)
+    runs.check_run_dir(run_dir, config, resume)  # before anything is written
     trainer = make_trainer(config, run_dir, progress)
-    continuing = resume and runs.has_checkpoint(run_dir)  # else fresh: start from step 0
-    if continuing:
-        trainer.restore(runs.load_checkpoint(run_dir))
-    runs.write_config(run_dir, config)  # only once the checkpoint fits
+    with RunLock(run_dir, "escp train"), StopOnSignal() as stop, quiet_failed_writes_in_threads():
+        runs.check_run_dir(run_dir, config, resume)  # again, now that no one else writes
+        remove_temporaries(run_dir)  # of a write that a kill cut off
+        continuing = resume and runs.has_checkpoint(run_dir)  # else fresh: start from step 0
+        if continuing:
+            trainer.restore(runs.load_checkpoint(run_dir))
+        try:
+            return _train_locked(trainer, run_dir, resume, continuing, stop)
+        except OSError as error:  # a write of the metrics, the status or eval.json
+            what = os.fsdecode(error.filename) if error.filename else run_dir
+            raise WriteFailed(f"could not write {what}: {error.strerror or error}") from error
+
+
+def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: StopOnSignal):
+    runs.write_config(run_dir, trainer.config)  # only once the checkpoint fits
     logger = runs.MetricsLogger(run_dir, resume_step=trainer.step if resume else None)
     runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
     started = time.time()
     try:
-        results = trainer.run(logger)
-    except TrainingDiverged as error:
-        runs.write_status(run_dir, "failed", trainer.step, error=str(error))
+        results = trainer.run(logger, stop)
+    except Interrupted as error:
+        runs.write_status(run_dir, "interrupted", trainer.saved_step or 0, signal=error.name)
         raise
     except BaseException as error:
-        runs.write_status(
-            run_dir,
-            "killed" if isinstance(error, KeyboardInterrupt) else "failed",
-            trainer.step,
-            error=repr(error),
-        )
+        if isinstance(error, (OSError, WriteFailed)):
+            remove_temporaries(run_dir)
+        with contextlib.suppress(OSError):  # on a full disk even the status may not fit
+            runs.write_status(run_dir, "failed", trainer.step, error=_one_line(error))
         raise
     finally:
-        logger.close()
+        with contextlib.suppress(OSError):
+            logger.close()
     elapsed = time.time() - started
     runs.write_eval(
         run_dir,
@@ -260,6 +309,11 @@ def train(
     logger.close()
     runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
     return results
+
+
+def _one_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0]}" if text else repr(error)
 
 
 def print_results(results: dict[str, dict[str, object]], run_dir: Path) -> None:

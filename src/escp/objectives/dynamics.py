@@ -1,12 +1,12 @@
 """Dynamics terms: z must let a model predict the next state.
 
 Two uses. The `dm` baseline (CaDM / EPI style) trains its encoder by this loss alone, with an MLP
-f(s, a, z) -> s' - s. ESCP's opt-in term (`objective.dynamics_weight`) adds it to ESCP's loss with
-a model affine in z, f(s, a, z) = h(s, a) + M(s, a) z: ESCP's loss separates the training tasks
-but gives their latents no order, and an MLP that takes z as one more input decodes any injective
-code, ordered or not (measured: it left the grid world's codes scrambled), while an affine map
-makes z a linear coordinate of the dynamics wherever the task acts linearly (a wind adds to the
-move; gravity adds to the acceleration). z at s_t reads transitions before t only: a prediction,
+f(s, a, z) -> s' - s. `escp-dyn` adds it to ESCP's loss (weight `objective.dynamics_weight`),
+with the same MLP by default or, with `objective.dynamics_model affine`, a model affine in z,
+f(s, a, z) = h(s, a) + M(s, a) z. ESCP's loss separates the training tasks but gives their
+latents no order; predicting the dynamics ties z to what the task does. Measured on the grid
+world (docs/algorithms/escp-dyn.md): the affine model at weight 1 did not order the codes within
+25,000 steps, the MLP at weight 10 did. z at s_t reads transitions before t only: a prediction,
 never a copy.
 """
 
@@ -66,3 +66,9 @@ class DynamicsObjective(EncoderObjective):
         loss, error = dynamics_loss(self.model, batch.obs, batch.action, batch.next_obs, z_BZ)
         zbar, seen = tracked_task_latents(z_BZ, batch.task_id, zbar_MZ, seen_M, self.ema)
         return ObjectiveOutput(loss, {"model_error": error}, zbar, seen)
+
+
+def dynamics_model(kind: str, obs_dim: int, act_dim: int, latent_dim: int, hidden) -> nn.Module:
+    """The model of `objective.dynamics_model`: mlp or affine."""
+    model = AffineDynamics if kind == "affine" else MlpDynamics
+    return model(obs_dim, act_dim, latent_dim, hidden)

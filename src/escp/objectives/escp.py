@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from torch import nn
 
 from escp.config import ObjectiveConfig
 from escp.objectives.base import (
@@ -17,7 +18,7 @@ from escp.objectives.base import (
     moving_average,
     task_means,
 )
-from escp.objectives.dynamics import AffineDynamics, MlpDynamics, dynamics_loss
+from escp.objectives.dynamics import dynamics_loss
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enou
     squared = (z_BZ - zbar_new[task_id]).pow(2).sum(-1)
     std = torch.sqrt(squared.sum() / z_BZ.numel() + 1e-12)
     rows = torch.where(present.unsqueeze(1), means, zbar_new)[seen_new]
-    logdet = rbf_logdet(rows, cfg.rbf_alpha, cfg.jitter, element_wise=True)
+    logdet = rbf_logdet(rows, cfg.authors_rbf_alpha, cfg.jitter, element_wise=True)
     diversity = torch.where(
         std < cfg.std_gate, -cfg.diversity_weight * logdet, torch.zeros_like(logdet)
     )
@@ -91,16 +92,13 @@ ESCP_LOSSES = {"paper": escp_paper_loss, "authors": escp_authors_loss}
 
 
 class EscpObjective(EncoderObjective):
-    """ESCP's encoder loss (`objective.variant`), plus the opt-in dynamics term when
-    `objective.dynamics_weight` > 0 (objectives/dynamics.py, `objective.dynamics_model`)."""
+    """ESCP's encoder loss (`objective.variant`); given a dynamics model (escp-dyn), plus
+    `objective.dynamics_weight` times its error through z (objectives/dynamics.py)."""
 
-    def __init__(self, cfg: ObjectiveConfig, obs_dim: int, act_dim: int, latent_dim: int):
+    def __init__(self, cfg: ObjectiveConfig, dynamics: nn.Module | None = None):
         super().__init__()
         self.cfg = cfg
-        self.dynamics = None
-        if cfg.dynamics_weight > 0:
-            model = AffineDynamics if cfg.dynamics_model == "affine" else MlpDynamics
-            self.dynamics = model(obs_dim, act_dim, latent_dim, cfg.dynamics_hidden)
+        self.dynamics = dynamics
 
     def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
         enough = replay_size >= self.cfg.min_transitions

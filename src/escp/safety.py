@@ -1,0 +1,217 @@
+"""How a run folder survives the ways runs really end: one writer at a time, signals from a
+scheduler, and writes that fail.
+
+- `RunLock`: an exclusive `flock` on DIR/.lock for every command that writes into DIR. The
+  kernel releases it when the process ends, however it ends (kill -9 included), so a folder
+  whose status says "running" while nobody holds its lock is a dead run (`liveness`).
+- `StopOnSignal`: SIGINT and SIGTERM (what Slurm, Kubernetes, Ray and `timeout` send) ask the
+  run to stop at its next safe point, where it checkpoints; a second signal, or one while
+  nothing is left to save, ends it at once (`Interrupted`). Every file is replaced through a
+  rename, so ending at once corrupts nothing.
+- `WriteFailed`: a write that failed (a full disk, an I/O error, the folder removed), said in
+  one line with what it needed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+import shutil
+import signal
+import socket
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from escp.errors import ConfigError
+
+LOCK_NAME = ".lock"
+TEMPORARY_SUFFIX = ".tmp"  # what an atomic write leaves behind when it is cut off
+
+
+class RunInUse(ConfigError):
+    """Another process writes into the run folder: the command changes nothing."""
+
+
+class WriteFailed(RuntimeError):
+    """A file of the run could not be written; the message says which, why and what it needs."""
+
+
+class Interrupted(BaseException):
+    """The run was asked to stop by a signal; `exit_code` is the shell's 128 + signal. A
+    BaseException, like KeyboardInterrupt, so that no `except Exception` swallows it."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        self.exit_code = 128 + signum
+        super().__init__(self.name)
+
+
+def _holder(path: Path) -> str:
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+        return f"process {info['pid']} on {info['host']} ({info['command']}, since {info['since']})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "another process"
+
+
+class RunLock:
+    """Holds DIR/.lock exclusively for as long as the `with` block runs; the file names the
+    holder while it is held and is empty otherwise. Taking it creates the folder if needed; a
+    folder this lock created and that holds nothing else at the end (the command failed before
+    writing) is removed again."""
+
+    def __init__(self, run_dir: str | Path, command: str):
+        self.run_dir, self.command = Path(run_dir), command
+        self.path = self.run_dir / LOCK_NAME
+        self._fd: int | None = None
+        self._created = False
+
+    def __enter__(self) -> RunLock:
+        self._created = not self.run_dir.exists()
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as error:
+            raise WriteFailed(f"cannot take {self.path}: {error.strerror}") from error
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise RunInUse(
+                f"{self.run_dir} is in use by {_holder(self.path)}; one command writes into a "
+                "run folder at a time: wait for it to end or stop it"
+            ) from None
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "command": self.command,
+            "since": time.strftime("%Y-%m-%d %H:%M:%S"),
+        }
+        with contextlib.suppress(OSError):  # who holds it is for messages only
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps(info).encode())
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is None:
+            return
+        if self._created and [p.name for p in self.run_dir.iterdir()] == [LOCK_NAME]:
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+                self.run_dir.rmdir()
+        with contextlib.suppress(OSError):  # who held it is of no use once it is free
+            os.ftruncate(self._fd, 0)
+        os.close(self._fd)  # closing releases the flock
+        self._fd = None
+
+
+def lock_is_held(run_dir: str | Path) -> bool:
+    """Whether a live process holds DIR's lock (False for a folder without one)."""
+    path = Path(run_dir) / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # releases the probe's lock, if it got one
+    return False
+
+
+LIVE_STATES = ("fresh", "running")  # the states a live writer leaves in status.json
+
+
+def liveness(run_dir: str | Path, status: dict[str, Any]) -> dict[str, Any]:
+    """`status` as a reader should take it: a live state whose lock nobody holds is `dead`
+    (the process was killed without a chance to say so), with the state it claimed."""
+    if status.get("state") in LIVE_STATES and not lock_is_held(run_dir):
+        return {**status, "state": "dead", "claimed": status.get("state")}
+    return status
+
+
+def remove_temporaries(run_dir: str | Path) -> list[str]:
+    """Delete what cut-off atomic writes left (checkpoint.pt.tmp, ...); their names."""
+    removed = []
+    for path in Path(run_dir).glob(f"*{TEMPORARY_SUFFIX}"):
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed.append(path.name)
+    return removed
+
+
+def free_bytes(path: str | Path) -> int | None:
+    """Free bytes on the file system of `path` (or of its nearest existing parent)."""
+    path = Path(path)
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    try:
+        return shutil.disk_usage(path).free
+    except OSError:
+        return None
+
+
+def megabytes(size: int | None) -> str:
+    return "?" if size is None else f"{size / 1e6:.1f} MB"
+
+
+class StopOnSignal:
+    """While active (in the main thread; elsewhere it does nothing), SIGINT and SIGTERM set
+    `signum` and the run stops at its next `check_point`; a second one, or any once `at_once`
+    is set (nothing left to save: the final evaluation), raises Interrupted where it lands."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.at_once = False
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        again = self.signum is not None
+        self.signum = signum
+        if again or self.at_once:
+            raise Interrupted(signum)
+
+    def check_point(self) -> None:
+        """Raise Interrupted if a signal came (the caller has saved what it needs)."""
+        if self.signum is not None:
+            raise Interrupted(self.signum)
+
+    def __enter__(self) -> StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for signum in self.SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+
+@contextlib.contextmanager
+def quiet_failed_writes_in_threads():
+    """TensorBoard writes from a thread of its own; when a write there fails (a full disk, the
+    folder removed), it prints a traceback and raises the same error again at the next call
+    from the run, where it becomes the one-line WriteFailed. This keeps the traceback away."""
+    previous = threading.excepthook
+
+    def hook(args: threading.ExceptHookArgs) -> None:
+        if not isinstance(args.exc_value, OSError):
+            previous(args)
+
+    threading.excepthook = hook
+    try:
+        yield
+    finally:
+        threading.excepthook = previous

@@ -1,0 +1,346 @@
+"""How runs really end: a second writer, SIGTERM and SIGINT at several points, a full disk, a
+folder removed under the run, and a "running" folder whose process is dead.
+
+Every case is also a row of docs/reliability.md (the last test checks that the page names them).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from test_faults import TOTAL, _results, _snapshot, tiny
+
+import escp
+from escp import runs
+from escp.cli import main
+from escp.collect import Collector
+from escp.safety import LOCK_NAME, RunLock, lock_is_held
+from escp.sweep import run_one
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run: what a run stopped at an episode boundary must end with."""
+    run = tmp_path_factory.mktemp("reference") / "run"
+    escp.train(tiny(), run, progress=False)
+    return run
+
+
+# A child that trains a fresh folder with `escp train --resume` (so its exit code is the CLI's)
+# after a patch that sends itself signals at one point of the run.
+DRIVER = """
+import importlib, os, signal, sys, time
+import torch
+train_module = importlib.import_module("escp.train")
+from escp import runs
+from escp.cli import main
+from escp.collect import Collector
+{patch}
+sys.exit(main(["train", "--resume", sys.argv[1]]))
+"""
+
+SIGNAL_POINTS = {
+    "mid-episode, between checkpoints": """
+        real = Collector.step
+        count = {"n": 0}
+        def step(self, random_action):
+            count["n"] += 1
+            if count["n"] == 450:
+                os.kill(os.getpid(), SIGNAL)
+            return real(self, random_action)
+        Collector.step = step
+    """,
+    "during a checkpoint write": """
+        real = torch.save
+        count = {"n": 0}
+        def save(obj, path, *args, **kwargs):
+            count["n"] += 1
+            if count["n"] == 2:  # the checkpoint at step 600, half written
+                os.kill(os.getpid(), SIGNAL)
+            return real(obj, path, *args, **kwargs)
+        runs.torch.save = save
+    """,
+    "during the final evaluation": """
+        real = train_module.evaluate
+        def evaluate(*args, **kwargs):
+            os.kill(os.getpid(), SIGNAL)
+            return real(*args, **kwargs)
+        train_module.evaluate = evaluate
+    """,
+    "a second signal mid-episode": """
+        real = Collector.step
+        count = {"n": 0}
+        def step(self, random_action):
+            count["n"] += 1
+            if count["n"] == 450:
+                os.kill(os.getpid(), SIGNAL)
+                os.kill(os.getpid(), SIGNAL)  # impatient: end now
+            return real(self, random_action)
+        Collector.step = step
+    """,
+}
+# the step of the checkpoint each point leaves, and whether it is an episode boundary (300 steps)
+# from which the resumed run must reach the uninterrupted run's results exactly
+CHECKPOINT_AFTER = {
+    "mid-episode, between checkpoints": (450, False),
+    "during a checkpoint write": (600, True),
+    "during the final evaluation": (TOTAL, True),
+    "a second signal mid-episode": (300, True),
+}
+
+
+def _fresh_folder(path: Path) -> Path:
+    runs.write_config(path, tiny())
+    runs.write_status(path, "fresh", 0)
+    return path
+
+
+def _child(run: Path, patch: str, signum: int = signal.SIGTERM) -> subprocess.CompletedProcess:
+    script = DRIVER.format(patch=textwrap.dedent(patch).replace("SIGNAL", str(int(signum))))
+    return subprocess.run(
+        [sys.executable, "-c", script, str(run)], capture_output=True, text=True, timeout=600
+    )
+
+
+def _status(run: Path) -> dict:
+    return json.loads((run / "status.json").read_text())
+
+
+@pytest.mark.parametrize("point", list(SIGNAL_POINTS))
+def test_sigterm_checkpoints_says_how_to_continue_and_the_resume_finishes(
+    tmp_path, reference, point
+):
+    run = _fresh_folder(tmp_path / "run")
+    child = _child(run, SIGNAL_POINTS[point])
+    assert child.returncode == 128 + signal.SIGTERM, child.stderr[-2000:]
+    assert "interrupted by SIGTERM" in child.stderr
+    assert f"escp train --resume {run}" in child.stderr
+    step, at_boundary = CHECKPOINT_AFTER[point]
+    assert runs.load_checkpoint(run)["step"] == step
+    assert _status(run) | {"time": 0} == {
+        "state": "interrupted",
+        "step": step,
+        "time": 0,
+        "signal": "SIGTERM",
+    }
+    assert not list(run.glob("*.tmp")) and not (run / "eval.json").exists()
+    assert not lock_is_held(run)  # the kernel let go of it
+    assert main(["train", "--resume", str(run)]) == 0
+    assert _status(run)["state"] == "finished"
+    if at_boundary:
+        assert _results(run) == _results(reference)
+
+
+def test_sigint_ends_the_same_way_with_its_own_exit_code(tmp_path):
+    run = _fresh_folder(tmp_path / "run")
+    child = _child(run, SIGNAL_POINTS["mid-episode, between checkpoints"], signal.SIGINT)
+    assert child.returncode == 128 + signal.SIGINT, child.stderr[-2000:]
+    assert "interrupted by SIGINT" in child.stderr
+    assert _status(run)["state"] == "interrupted" and runs.load_checkpoint(run)["step"] == 450
+
+
+def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, reference, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(reference, run)
+    before = _snapshot(run)
+    with RunLock(run, "a test"):
+        for argv in (
+            ["train", "--resume", str(run), "--total-steps", "1200"],
+            ["eval", str(run), "--envs", "1"],
+        ):
+            assert main(argv) == 2
+            err = capsys.readouterr().err.strip()
+            assert err.count("\n") == 0
+            assert f"is in use by process {os.getpid()}" in err and "(a test, since" in err
+        outcome = run_one(run.name, json.loads((run / "config.json").read_text()), str(tmp_path))
+    snapshot = {k: v for k, v in _snapshot(run).items() if k != LOCK_NAME}
+    assert snapshot == {k: v for k, v in before.items() if k != LOCK_NAME}
+    assert outcome["outcome"] in ("skipped", "in use")  # finished: a sweep leaves it alone
+    assert main(["eval", str(run), "--envs", "1"]) == 0  # once the lock is free
+
+
+def test_a_sweep_never_starts_a_run_that_another_process_holds(tmp_path):
+    run = _fresh_folder(tmp_path / "gridworld-escp-0")
+    with RunLock(run, "another sweep"):
+        outcome = run_one(run.name, json.loads((run / "config.json").read_text()), str(tmp_path))
+    assert outcome["outcome"] == "in use" and "another sweep" in outcome["detail"]
+    assert not runs.has_checkpoint(run)
+
+
+WAIT_AT_STEP = """
+        real = Collector.step
+        count = {"n": 0}
+        def step(self, random_action):
+            count["n"] += 1
+            if count["n"] == 450:
+                open(sys.argv[1] + ".reached", "w").close()
+                time.sleep(600)  # until the test kills it
+            return real(self, random_action)
+        Collector.step = step
+"""
+
+
+def test_two_trainings_of_one_folder_and_a_dead_running_folder(tmp_path, reference, capsys):
+    run = _fresh_folder(tmp_path / "run")
+    script = DRIVER.format(patch=textwrap.dedent(WAIT_AT_STEP))
+    child = subprocess.Popen([sys.executable, "-c", script, str(run)], stderr=subprocess.PIPE)
+    try:
+        deadline = time.time() + 300
+        while not Path(f"{run}.reached").exists():
+            assert child.poll() is None and time.time() < deadline, "the child never got there"
+            time.sleep(0.2)
+        assert main(["train", "--resume", str(run)]) == 2  # the second writer
+        assert f"in use by process {child.pid}" in capsys.readouterr().err
+        assert main(["status", str(run)]) == 0
+        assert f"running, checkpoint at step 300 (process {child.pid} on" in capsys.readouterr().out
+    finally:
+        child.kill()  # SIGKILL: no chance to say anything
+        child.wait()
+    assert _status(run)["state"] == "running"  # what the dead process left
+    assert runs.read_status(run)["state"] == "dead"
+    assert main(["status", str(tmp_path)]) == 0  # a folder of runs works too
+    out = capsys.readouterr().out
+    assert "dead: its status says running at step 300" in out
+    assert f"continue with: escp train --resume {run}" in out
+    assert main(["train", "--resume", str(run)]) == 0
+    assert _results(run) == _results(reference)
+
+
+def _fill_disk_at_step(monkeypatch, step: int, fill) -> None:
+    real, count = Collector.step, {"n": 0}
+
+    def patched(self, random_action):
+        count["n"] += 1
+        if count["n"] == step:
+            fill()
+        return real(self, random_action)
+
+    monkeypatch.setattr(Collector, "step", patched)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 4 MB tmpfs (root only; skipped elsewhere)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)])
+    if done.returncode != 0:
+        pytest.skip("this machine does not allow mounting a tmpfs")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)])
+
+
+def _fill(folder: Path) -> None:
+    with open(folder / "filler", "wb") as handle:
+        try:
+            while True:
+                handle.write(b"\0" * 65536)
+                handle.flush()
+        except OSError:
+            pass
+
+
+def test_a_full_disk_keeps_the_last_checkpoint_and_resumes_once_space_is_free(
+    small_disk, reference, monkeypatch, capsys
+):
+    run = _fresh_folder(small_disk / "run")
+    real, count = runs.save_checkpoint, {"n": 0}
+
+    def save(run_dir, state):
+        count["n"] += 1
+        if count["n"] == 2:  # the disk fills just before the checkpoint at step 600
+            _fill(small_disk)
+        real(run_dir, state)
+
+    monkeypatch.setattr(runs, "save_checkpoint", save)
+    assert main(["train", "--resume", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert f"could not write {run}/checkpoint.pt" in err
+    assert "a checkpoint of this run needs about" in err and "are free there" in err
+    assert f"the last checkpoint is intact; continue with: escp train --resume {run}" in err
+    assert not list(run.glob("*.tmp"))
+    assert runs.load_checkpoint(run)["step"] == 300  # intact and loadable
+    assert _status(run)["state"] == "failed" and "could not write" in _status(run)["error"]
+    (small_disk / "filler").unlink()
+    monkeypatch.undo()
+    assert main(["train", "--resume", str(run)]) == 0
+    assert _results(run) == _results(reference)
+
+
+def test_a_failing_checkpoint_write_is_said_in_one_line_without_a_small_disk(
+    tmp_path, monkeypatch, capsys
+):
+    # what torch.save raises on a full disk, for machines where no tmpfs can be mounted
+    def full(*args, **kwargs):
+        raise RuntimeError("[enforce fail at inline_container.cc:778] . unexpected pos 64")
+
+    run = _fresh_folder(tmp_path / "run")
+    monkeypatch.setattr(runs.torch, "save", full)
+    assert main(["train", "--resume", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert f"could not write {run}/checkpoint.pt: [enforce fail" in err
+    assert not list(run.glob("*.tmp")) and not runs.has_checkpoint(run)
+    assert f"no checkpoint was written yet; escp train --resume {run} starts it again" in err
+    assert _status(run)["state"] == "failed"
+
+
+def test_a_run_folder_removed_under_the_run_ends_in_one_line(tmp_path, monkeypatch, capsys):
+    run = _fresh_folder(tmp_path / "run")
+    _fill_disk_at_step(monkeypatch, 450, lambda: shutil.rmtree(run))
+    assert main(["train", "--resume", str(run)]) == 1
+    lines = capsys.readouterr().err.splitlines()
+    err = [line for line in lines if line.strip() and "step/s" not in line]  # no progress bar
+    assert len(err) == 2 and err[0].startswith(f"escp: error: could not write {run}/"), err
+    assert err[1] == f"{run} is gone; nothing of the run is left"
+
+
+def test_status_names_every_state(tmp_path, reference, capsys):
+    cases = {"finished": "finished at step 900"}
+    for state, extra, expected in (
+        ("interrupted", {"signal": "SIGTERM"}, "interrupted by SIGTERM, checkpoint at step 300"),
+        ("killed", {}, "interrupted by SIGINT, checkpoint at step 300"),  # older versions
+        ("failed", {"error": "boom"}, "failed at step 300: boom"),
+        ("running", {}, "dead: its status says running at step 300"),
+    ):
+        run = tmp_path / state
+        shutil.copytree(reference, run)
+        runs.write_status(run, state, 300, **extra)
+        cases[state] = expected
+    shutil.copytree(reference, tmp_path / "finished")
+    assert main(["status", str(tmp_path)]) == 0
+    lines = dict(line.split(": ", 1) for line in capsys.readouterr().out.splitlines())
+    for state, expected in cases.items():
+        assert lines[str(tmp_path / state)].startswith(expected), lines[str(tmp_path / state)]
+
+
+def test_a_run_trains_with_no_lock_left_behind_to_block_the_next_command(tmp_path):
+    run = tmp_path / "run"
+    escp.train(tiny(), run, progress=False)
+    assert not lock_is_held(run)
+    assert main(["eval", str(run), "--envs", "1"]) == 0
+
+
+def test_a_refused_new_run_leaves_no_folder_behind(tmp_path):
+    out = tmp_path / "new"
+    config = tiny()
+    with pytest.raises(escp.errors.ConfigError):
+        escp.train(escp.config.replace(config, device="cuda"), out, progress=False)
+    assert not out.exists()
+
+
+def test_the_reliability_page_lists_every_ending():
+    page = (Path(__file__).parents[1] / "docs" / "reliability.md").read_text()
+    for case in SIGNAL_POINTS:
+        assert case in page, case
+    assert "escp status" in page
