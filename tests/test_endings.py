@@ -83,6 +83,7 @@ SIGNAL_POINTS = {
             count["n"] += 1
             if count["n"] == 450:
                 os.kill(os.getpid(), SIGNAL)
+                time.sleep(1.5)  # sooner would be the same request, sent twice
                 os.kill(os.getpid(), SIGNAL)  # impatient: end now
             return real(self, random_action)
         Collector.step = step
@@ -122,8 +123,10 @@ def test_sigterm_checkpoints_says_how_to_continue_and_the_resume_finishes(
     run = _fresh_folder(tmp_path / "run")
     child = _child(run, SIGNAL_POINTS[point])
     assert child.returncode == 128 + signal.SIGTERM, child.stderr[-2000:]
-    assert "interrupted by SIGTERM" in child.stderr
-    assert f"escp train --resume {run}" in child.stderr
+    assert (
+        "interrupted by SIGTERM; the last checkpoint is intact; continue with: escp train "
+        f"--resume {run}" in child.stderr
+    )
     step, at_boundary = CHECKPOINT_AFTER[point]
     assert runs.load_checkpoint(run)["step"] == step
     assert _status(run) | {"time": 0} == {
@@ -192,7 +195,7 @@ WAIT_AT_STEP = """
 def test_two_trainings_of_one_folder_and_a_dead_running_folder(tmp_path, reference, capsys):
     run = _fresh_folder(tmp_path / "run")
     script = DRIVER.format(patch=textwrap.dedent(WAIT_AT_STEP))
-    child = subprocess.Popen([sys.executable, "-c", script, str(run)], stderr=subprocess.PIPE)
+    child = subprocess.Popen([sys.executable, "-c", script, str(run)], stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 300
         while not Path(f"{run}.reached").exists():
@@ -344,3 +347,28 @@ def test_the_reliability_page_lists_every_ending():
     for case in SIGNAL_POINTS:
         assert case in page, case
     assert "escp status" in page
+
+
+def test_sigterm_to_a_sweep_checkpoints_its_running_run_and_starts_no_other(tmp_path):
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
+    argv += ["--out", str(out), "--workers", "1", "--preset", "quick", "--total-steps", "6000"]
+    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
+    command = [sys.executable, "-m", "escp.cli", *argv]
+    parent = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first = out / "gridworld-sac-0"
+    deadline = time.time() + 300
+    while not runs.has_checkpoint(first):
+        assert parent.poll() is None and time.time() < deadline, parent.stderr.read()[-2000:]
+        time.sleep(0.2)
+    parent.send_signal(signal.SIGTERM)
+    err = parent.communicate(timeout=300)[1]
+    assert parent.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "interrupted by SIGTERM" in err and "the same command again continues" in err
+    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    assert outcomes["gridworld-sac-0"]["outcome"] == "interrupted"
+    assert [outcomes[f"gridworld-sac-{s}"]["outcome"] for s in (1, 2)] == ["not started"] * 2
+    assert _status(first)["state"] == "interrupted" and not lock_is_held(first)
+    assert not (out / "gridworld-sac-1").exists() and not (out / ".stopping").exists()
+    assert main([*argv[:7], "--out", str(out), *argv[11:]]) == 0  # the same, seed 0 alone
+    assert _status(first)["state"] == "finished"

@@ -226,6 +226,7 @@ OTHER_FLAG_CASES = [
     ["eval", "RUN", "--period", "0"],
     ["eval", "RUN", "--period", "-3"],
     ["eval", "RUN", "--bogus", "1"],
+    ["eval", "RUN", "--threads", "-1"],
     ["demo", "--steps", "x"],
     ["demo", "--steps", "0"],
     ["demo", "--steps", "-1"],

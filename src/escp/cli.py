@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import sys
 import typing
 from pathlib import Path
@@ -106,14 +107,20 @@ def demo(
     env.close()
 
 
-def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = None) -> None:
+def eval_run(
+    run_dir: Path, /, period: int | None = None, envs: int | None = None, threads: int = 1
+) -> None:
     """Evaluate a run's checkpoint in the three settings; writes DIR/eval.json and prints a table.
 
     Args:
         run_dir: the run folder.
         period: steps between changes (the suite's by default).
         envs: environments per setting (default: every task of the split).
+        threads: torch CPU threads (0: one per core). One, as for training: beside any other
+            busy process two threads on 2 cores evaluated 10x slower (40.9 s against 4.1 s).
     """
+    import torch
+
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
     from escp.runs import load_with_step, read_config, write_eval
@@ -122,6 +129,9 @@ def eval_run(run_dir: Path, /, period: int | None = None, envs: int | None = Non
         check_period(period)
     if envs is not None and envs < 1:
         raise ConfigError(f"--envs must be an integer >= 1, got {envs}")
+    if threads < 0:
+        raise ConfigError(f"--threads must be an integer >= 0, got {threads}")
+    torch.set_num_threads(threads or os.cpu_count() or 1)
     config = read_config(run_dir)
     with RunLock(run_dir, "escp eval"):  # no training or other evaluation writes meanwhile
         agent, step = load_with_step(run_dir)
@@ -343,16 +353,15 @@ def train_command(argv: list[str]) -> None:
     config, run_dir, resume = request
     try:
         results = train(config, run_dir, resume=resume)
-    except (TrainingDiverged, WriteFailed) as error:
+    except TrainingDiverged as error:  # its message says what is kept; a resume would retrace it
+        print(f"escp: error: {error}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except WriteFailed as error:
         print(f"escp: error: {error}", file=sys.stderr)
         print(_what_is_left(run_dir), file=sys.stderr)
         raise SystemExit(1) from None
     except Interrupted as stop:
-        print(
-            f"\ninterrupted by {stop.name}, checkpoint saved; continue with: escp train "
-            f"--resume {run_dir}",
-            file=sys.stderr,
-        )
+        print(f"\ninterrupted by {stop.name}; {_what_is_left(run_dir)}", file=sys.stderr)
         raise SystemExit(stop.exit_code) from None
     except KeyboardInterrupt:  # before training started: nothing was written yet
         print(f"\ninterrupted; continue with: escp train --resume {run_dir}", file=sys.stderr)
@@ -361,14 +370,18 @@ def train_command(argv: list[str]) -> None:
 
 
 def _what_is_left(run_dir: Path) -> str:
-    """After a failed run: what the folder still holds and how to go on from it."""
-    from escp.runs import has_checkpoint
+    """After a failed or stopped run: what the folder still holds and how to go on from it."""
+    from escp.runs import has_checkpoint, is_run
 
     if not run_dir.is_dir():
         return f"{run_dir} is gone; nothing of the run is left"
+    if not os.access(run_dir, os.W_OK):
+        return f"{run_dir} cannot be written to; give this user write access and run it again"
     if has_checkpoint(run_dir):
         return f"the last checkpoint is intact; continue with: escp train --resume {run_dir}"
-    return f"no checkpoint was written yet; escp train --resume {run_dir} starts it again"
+    if is_run(run_dir):
+        return f"no checkpoint was written yet; escp train --resume {run_dir} starts it again"
+    return "nothing of the run was written"
 
 
 SWEEP_HELP = """usage: escp sweep --suites SUITE ... --algos ALGO ... --seeds N ... --out DIR
@@ -418,14 +431,22 @@ def sweep_command(argv: list[str]) -> None:
         print(f"{outcome['name']}: {outcome['outcome']}{wall} {detail}".rstrip(), flush=True)
 
     print(f"{len(planned)} runs into {known.out}", flush=True)
-    outcomes = sweep(
-        planned,
-        known.out,
-        workers=workers,
-        executor=known.executor,
-        address=known.address,
-        report=report,
-    )
+    try:
+        outcomes = sweep(
+            planned,
+            known.out,
+            workers=workers,
+            executor=known.executor,
+            address=known.address,
+            report=report,
+        )
+    except Interrupted as stop:
+        print(
+            f"interrupted by {stop.name}: the running runs checkpointed, the others did not "
+            f"start; the same command again continues ({known.out / 'sweep.json'})",
+            file=sys.stderr,
+        )
+        raise SystemExit(stop.exit_code) from None
     failed = [o["name"] for o in outcomes if o["outcome"] == "failed"]
     summary = f"; failed: {', '.join(failed)}" if failed else ""
     print(f"written: {known.out / 'sweep.json'}{summary}")

@@ -105,7 +105,7 @@ def atomic_write_text(path: Path, text: str) -> None:
     try:
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
-    except OSError:
+    except BaseException:  # a failed write or a signal: the old file stays, the copy goes
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
@@ -180,10 +180,13 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
     try:
         torch.save({"format": CHECKPOINT_FORMAT, **state}, tmp)
         os.replace(tmp, path)
-    except (OSError, RuntimeError) as error:
+    except BaseException as error:  # a failed write or a signal: the old checkpoint stays
         with contextlib.suppress(OSError):
             tmp.unlink()
-        reason = getattr(error, "strerror", None) or str(error).splitlines()[0]
+        if not isinstance(error, (OSError, RuntimeError)):
+            raise
+        lines = str(error).strip().splitlines()
+        reason = getattr(error, "strerror", None) or (lines[0] if lines else repr(error))
         raise WriteFailed(
             f"could not write {path}: {reason}; a checkpoint of this run needs about "
             f"{megabytes(_tensor_bytes(state))}, {megabytes(free_bytes(run_dir))} are free there"

@@ -23,6 +23,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -30,6 +31,7 @@ from typing import Any
 from escp.errors import ConfigError
 
 LOCK_NAME = ".lock"
+REPEAT_WINDOW_S = 1.0  # a signal repeated sooner is the same request (StopOnSignal)
 TEMPORARY_SUFFIX = ".tmp"  # what an atomic write leaves behind when it is cut off
 
 
@@ -41,9 +43,10 @@ class WriteFailed(RuntimeError):
     """A file of the run could not be written; the message says which, why and what it needs."""
 
 
-class Interrupted(BaseException):
+class Interrupted(KeyboardInterrupt):
     """The run was asked to stop by a signal; `exit_code` is the shell's 128 + signal. A
-    BaseException, like KeyboardInterrupt, so that no `except Exception` swallows it."""
+    KeyboardInterrupt, so that no `except Exception` swallows it and code that catches Ctrl-C
+    around `escp.train` still does."""
 
     def __init__(self, signum: int):
         self.signum = signum
@@ -79,14 +82,13 @@ class RunLock:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as error:
             raise WriteFailed(f"cannot take {self.path}: {error.strerror}") from error
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        if not _try_lock(fd):
+            holder = _holder(self.path)
             os.close(fd)
             raise RunInUse(
-                f"{self.run_dir} is in use by {_holder(self.path)}; one command writes into a "
-                "run folder at a time: wait for it to end or stop it"
-            ) from None
+                f"{self.run_dir} is in use by {holder}; one command writes into a run folder at "
+                "a time: wait for it to end or stop it"
+            )
         info = {
             "pid": os.getpid(),
             "host": socket.gethostname(),
@@ -102,8 +104,8 @@ class RunLock:
     def __exit__(self, *exc: object) -> None:
         if self._fd is None:
             return
-        if self._created and [p.name for p in self.run_dir.iterdir()] == [LOCK_NAME]:
-            with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError):  # the folder may be gone: nothing to tidy then
+            if self._created and [p.name for p in self.run_dir.iterdir()] == [LOCK_NAME]:
                 self.path.unlink()
                 self.run_dir.rmdir()
         with contextlib.suppress(OSError):  # who held it is of no use once it is free
@@ -112,30 +114,61 @@ class RunLock:
         self._fd = None
 
 
-def lock_is_held(run_dir: str | Path) -> bool:
-    """Whether a live process holds DIR's lock (False for a folder without one)."""
+def _try_lock(fd: int, tries: int = 5) -> bool:
+    """Take the flock; a few tries apart, since a reader's probe (`lock_is_held`) holds it for
+    an instant."""
+    for attempt in range(tries):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if attempt + 1 < tries:
+                time.sleep(0.05)
+    return False
+
+
+def lock_holder(run_dir: str | Path) -> dict[str, Any] | None:
+    """What DIR's lock file says of the live process that holds it ({} when it says nothing),
+    or None when no process holds it (or the folder has no lock file)."""
     path = Path(run_dir) / LOCK_NAME
     try:
-        fd = os.open(path, os.O_RDONLY)
+        fd = os.open(path, os.O_RDWR)
     except OSError:
-        return False
+        return None
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
-        return True
+        try:
+            info = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            info = {}
+        return info if isinstance(info, dict) else {}
+    except OSError:  # a file system without flock: nothing can be told
+        return None
     finally:
         os.close(fd)  # releases the probe's lock, if it got one
-    return False
+    return None
+
+
+def lock_is_held(run_dir: str | Path) -> bool:
+    """Whether a live process holds DIR's lock (False for a folder without one)."""
+    return lock_holder(run_dir) is not None
 
 
 LIVE_STATES = ("fresh", "running")  # the states a live writer leaves in status.json
 
 
 def liveness(run_dir: str | Path, status: dict[str, Any]) -> dict[str, Any]:
-    """`status` as a reader should take it: a live state whose lock nobody holds is `dead`
-    (the process was killed without a chance to say so), with the state it claimed."""
-    if status.get("state") in LIVE_STATES and not lock_is_held(run_dir):
-        return {**status, "state": "dead", "claimed": status.get("state")}
+    """`status` as a reader should take it: a live state that no live process stands behind is
+    `dead` (killed without a chance to say so), with the state it claimed. Only the writer's
+    own host can tell: elsewhere the state stays as written, with `elsewhere` set."""
+    if status.get("state") not in LIVE_STATES:
+        return status
+    if status.get("host", socket.gethostname()) != socket.gethostname():
+        return {**status, "elsewhere": True}
+    holder = lock_holder(run_dir)
+    if holder is None or holder.get("pid", status.get("pid")) != status.get("pid"):
+        return {**status, "state": "dead", "claimed": status.get("state"), "holder": holder}
     return status
 
 
@@ -171,16 +204,25 @@ class StopOnSignal:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self) -> None:
+    def __init__(self, on_first: Callable[[int], None] | None = None) -> None:
         self.signum: int | None = None
         self.at_once = False
+        self.on_first = on_first  # called with the first signal (a sweep passes it on)
+        self._first_at = 0.0
         self._previous: dict[int, Any] = {}
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
+        # The same signal again within a second is the same request, sent twice (a scheduler
+        # signals every process of a job, and a sweep passes the signal on to its workers).
+        now = time.monotonic()
+        if signum == self.signum and now - self._first_at < REPEAT_WINDOW_S and not self.at_once:
+            return
         again = self.signum is not None
-        self.signum = signum
+        self.signum, self._first_at = signum, now
         if again or self.at_once:
             raise Interrupted(signum)
+        if self.on_first is not None:
+            self.on_first(signum)
 
     def check_point(self) -> None:
         """Raise Interrupted if a signal came (the caller has saved what it needs)."""
@@ -190,12 +232,15 @@ class StopOnSignal:
     def __enter__(self) -> StopOnSignal:
         if threading.current_thread() is threading.main_thread():
             for signum in self.SIGNALS:
+                if signal.getsignal(signum) is signal.SIG_IGN:  # a background job: stay deaf
+                    continue
                 self._previous[signum] = signal.signal(signum, self._handle)
         return self
 
     def __exit__(self, *exc: object) -> None:
         for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
+            # None: a handler installed outside Python, which cannot be put back
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
         self._previous.clear()
 
 

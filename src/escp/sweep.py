@@ -8,7 +8,10 @@ not stop the others; its error is recorded in DIR/sweep.json beside every run's 
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -21,9 +24,10 @@ from typing import Any
 from escp import runs
 from escp.config import Config, from_dict, to_dict
 from escp.errors import ConfigError
-from escp.safety import Interrupted, RunInUse
+from escp.safety import Interrupted, RunInUse, StopOnSignal
 
 EXECUTORS = ("local", "ray")
+STOP_MARK = ".stopping"  # in the sweep's folder while a signalled sweep winds down
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,8 @@ def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
 
     run_dir = Path(out) / name
     started = time.time()
+    if (Path(out) / STOP_MARK).exists():  # the sweep was stopped before this run's turn
+        return {"name": name, "outcome": "not started", "detail": "the sweep was stopped"}
     try:
         config = from_dict(config_data)
         state = _state(run_dir, config)
@@ -104,18 +110,46 @@ def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
         }
 
 
-def _local(tasks: list[tuple[str, dict, str]], workers: int, report) -> list[dict[str, Any]]:
+def _local(tasks: list[tuple[str, dict, str]], workers: int, report, stop: StopOnSignal):
     # spawn: a fresh interpreter per worker, no torch state forked mid-use
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    spawn = get_context("spawn")
+    with ProcessPoolExecutor(workers, spawn, initializer=_deaf_to_ctrl_c) as pool:
         futures = {pool.submit(run_one, *task): task[0] for task in tasks}
+
+        def pass_on(signum: int) -> None:  # each running run checkpoints; the rest never start
+            _mark_stopping(tasks)
+            for future in futures:
+                future.cancel()
+            for process in list(getattr(pool, "_processes", {}).values()):
+                with contextlib.suppress(OSError):
+                    os.kill(process.pid, signal.SIGTERM)
+
+        stop.on_first = pass_on
         outcomes = []
         for future in as_completed(futures):
+            if future.cancelled():
+                outcome = {"name": futures[future], "outcome": "not started"}
+                outcomes.append({**outcome, "detail": "the sweep was stopped"})
+                continue
             try:
                 outcomes.append(future.result())
             except Exception as error:  # the worker died (memory, a signal): record it
                 outcomes.append(_crashed(futures[future], error))
             report(outcomes[-1])
         return outcomes
+
+
+def _deaf_to_ctrl_c() -> None:
+    """In each worker: Ctrl-C in a terminal reaches every process of the group; the parent
+    alone takes it and passes SIGTERM on, so each run is asked once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _mark_stopping(tasks: list[tuple[str, dict, str]]) -> None:
+    """A run that a worker takes up from now on returns at once (run_one reads the mark)."""
+    if tasks:
+        with contextlib.suppress(OSError):
+            (Path(tasks[0][2]) / STOP_MARK).touch()
 
 
 def _crashed(name: str, error: BaseException) -> dict[str, Any]:
@@ -136,9 +170,16 @@ def _connect_ray(address: str):
     return ray
 
 
-def _ray(ray, tasks: list[tuple[str, dict, str]], report) -> list[dict[str, Any]]:
+def _ray(ray, tasks: list[tuple[str, dict, str]], report, stop: StopOnSignal):
     remote = ray.remote(num_cpus=1)(run_one)
     pending = {remote.remote(*task): task[0] for task in tasks}
+
+    def pass_on(signum: int) -> None:  # Ray stops a task with a KeyboardInterrupt: as SIGINT
+        _mark_stopping(tasks)
+        for ref in list(pending):
+            ray.cancel(ref)
+
+    stop.on_first = pass_on
     outcomes = []
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
@@ -173,9 +214,15 @@ def sweep(
         raise ConfigError(f"{out} exists and is not a folder")
     ray = _connect_ray(address) if executor == "ray" else None  # before anything is written
     out.mkdir(parents=True, exist_ok=True)
+    (out / STOP_MARK).unlink(missing_ok=True)  # of an earlier sweep that was stopped
     tasks = [(run.name, to_dict(run.config), str(out)) for run in planned]
-    outcomes = _ray(ray, tasks, report) if ray else _local(tasks, workers, report)
+
+    with StopOnSignal() as stop:  # the executors pass a signal on to their runs
+        outcomes = _ray(ray, tasks, report, stop) if ray else _local(tasks, workers, report, stop)
     order = {run.name: i for i, run in enumerate(planned)}
     outcomes.sort(key=lambda outcome: order[outcome["name"]])
     runs.write_json(out / "sweep.json", {"runs": outcomes})
+    (out / STOP_MARK).unlink(missing_ok=True)
+    if stop.signum is not None:
+        raise Interrupted(stop.signum)
     return outcomes

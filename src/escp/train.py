@@ -114,20 +114,23 @@ class Checkpointed(ABC):
         self.saved_step = self.step
 
     def stop_if_asked(self, stop: StopOnSignal) -> None:
-        """The safe point between two units of work: after a signal, checkpoint here (inside an
-        episode if need be: a resume then starts a new one) and stop."""
+        """The safe point before each unit of work: after a signal, checkpoint here (inside an
+        episode if need be: a resume then starts a new one; nothing before the first step) and
+        stop."""
         if stop.signum is not None:
-            if self.saved_step != self.step:
+            if self.saved_step != self.step and self.step > 0:
                 self.save()
             stop.check_point()
 
     def final_evaluation(self, stop: StopOnSignal) -> dict[str, dict[str, object]]:
-        """Checkpoint the end of training, then evaluate; a signal from here on stops at once
-        (the resume evaluates again)."""
+        """Checkpoint the end of training, then evaluate; a signal during the evaluation stops
+        at once (the resume evaluates again), one after it lets the run finish its records."""
         self.save()
         stop.at_once = True
         stop.check_point()
-        return self.evaluate(self.config.final_eval_envs or None)
+        results = self.evaluate(self.config.final_eval_envs or None)
+        stop.at_once = False
+        return results
 
 
 class Trainer(Checkpointed):
@@ -204,6 +207,7 @@ class Trainer(Checkpointed):
             )
             stats, started, start_step = None, time.time(), self.step
             while self.step < cfg.total_steps:
+                self.stop_if_asked(stop)
                 episode, update_stats = self.train_step()
                 if update_stats is not None:
                     stats = update_stats
@@ -236,7 +240,6 @@ class Trainer(Checkpointed):
                     runs.write_status(self.run_dir, "running", self.step)
                     next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
                 bar.update(1)
-                self.stop_if_asked(stop)
         finally:
             bar.close()  # its line ends before any message that follows
         return self.final_evaluation(stop)
@@ -278,37 +281,39 @@ def train(
 
 
 def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: StopOnSignal):
-    runs.write_config(run_dir, trainer.config)  # only once the checkpoint fits
-    logger = runs.MetricsLogger(run_dir, resume_step=trainer.step if resume else None)
-    runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
-    started = time.time()
+    logger = None
     try:
+        runs.write_config(run_dir, trainer.config)  # only once the checkpoint fits
+        logger = runs.MetricsLogger(run_dir, resume_step=trainer.step if resume else None)
+        runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
+        started = time.time()
         results = trainer.run(logger, stop)
+        logger.close()
+        elapsed = time.time() - started
+        runs.write_eval(
+            run_dir,
+            trainer.step,
+            results,
+            wall_seconds=round(elapsed, 1),
+            updates=trainer.learner.updates,
+        )
+        logger = runs.MetricsLogger(run_dir, tensorboard=False)
+        logger.log(trainer.step, eval_scalars(results))
+        runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
+        return results
     except Interrupted as error:
+        remove_temporaries(run_dir)  # a write that the second signal cut off
         runs.write_status(run_dir, "interrupted", trainer.saved_step or 0, signal=error.name)
         raise
     except BaseException as error:
-        if isinstance(error, (OSError, WriteFailed)):
-            remove_temporaries(run_dir)
+        remove_temporaries(run_dir)
         with contextlib.suppress(OSError):  # on a full disk even the status may not fit
             runs.write_status(run_dir, "failed", trainer.step, error=_one_line(error))
         raise
     finally:
-        with contextlib.suppress(OSError):
-            logger.close()
-    elapsed = time.time() - started
-    runs.write_eval(
-        run_dir,
-        trainer.step,
-        results,
-        wall_seconds=round(elapsed, 1),
-        updates=trainer.learner.updates,
-    )
-    logger = runs.MetricsLogger(run_dir, tensorboard=False)
-    logger.log(trainer.step, eval_scalars(results))
-    logger.close()
-    runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
-    return results
+        if logger is not None:
+            with contextlib.suppress(OSError):
+                logger.close()
 
 
 def _one_line(error: BaseException) -> str:
