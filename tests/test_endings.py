@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_faults import TOTAL, _results, _snapshot, tiny
+from test_faults import TOTAL, _results, _snapshot, at_collector_step, tiny
 
 import escp
 from escp import runs
@@ -49,16 +49,7 @@ sys.exit(main(["train", "--resume", sys.argv[1]]))
 """
 
 SIGNAL_POINTS = {
-    "mid-episode, between checkpoints": """
-        real = Collector.step
-        count = {"n": 0}
-        def step(self, random_action):
-            count["n"] += 1
-            if count["n"] == 450:
-                os.kill(os.getpid(), SIGNAL)
-            return real(self, random_action)
-        Collector.step = step
-    """,
+    "mid-episode, between checkpoints": at_collector_step(450, "os.kill(os.getpid(), SIGNAL)"),
     "during a checkpoint write": """
         real = torch.save
         count = {"n": 0}
@@ -76,18 +67,14 @@ SIGNAL_POINTS = {
             return real(*args, **kwargs)
         train_module.evaluate = evaluate
     """,
-    "a second signal mid-episode": """
-        real = Collector.step
-        count = {"n": 0}
-        def step(self, random_action):
-            count["n"] += 1
-            if count["n"] == 450:
-                os.kill(os.getpid(), SIGNAL)
-                time.sleep(1.5)  # sooner would be the same request, sent twice
-                os.kill(os.getpid(), SIGNAL)  # impatient: end now
-            return real(self, random_action)
-        Collector.step = step
-    """,
+    "a second signal mid-episode": at_collector_step(
+        450,
+        """
+        os.kill(os.getpid(), SIGNAL)
+        time.sleep(1.5)  # sooner would be the same request, sent twice
+        os.kill(os.getpid(), SIGNAL)  # impatient: end now
+        """,
+    ),
 }
 # the step of the checkpoint each point leaves, and whether it is an episode boundary (300 steps)
 # from which the resumed run must reach the uninterrupted run's results exactly
@@ -179,17 +166,13 @@ def test_a_sweep_never_starts_a_run_that_another_process_holds(tmp_path):
     assert not runs.has_checkpoint(run)
 
 
-WAIT_AT_STEP = """
-        real = Collector.step
-        count = {"n": 0}
-        def step(self, random_action):
-            count["n"] += 1
-            if count["n"] == 450:
-                open(sys.argv[1] + ".reached", "w").close()
-                time.sleep(600)  # until the test kills it
-            return real(self, random_action)
-        Collector.step = step
-"""
+WAIT_AT_STEP = at_collector_step(
+    450,
+    """
+    open(sys.argv[1] + ".reached", "w").close()
+    time.sleep(600)  # until the test kills it
+    """,
+)
 
 
 def test_two_trainings_of_one_folder_and_a_dead_running_folder(tmp_path, reference, capsys):

@@ -44,6 +44,21 @@ def tiny(seed: int = 0):
     return preset("quick", "gridworld", total_steps=TOTAL, seed=seed, **TINY)
 
 
+def at_collector_step(step: int, action: str) -> str:
+    """A patch for a child process: `action` (code lines) runs on the `step`-th env step."""
+    action = textwrap.indent(textwrap.dedent(action).strip(), " " * 8)
+    return f"""
+real = Collector.step
+count = {{"n": 0}}
+def step(self, random_action):
+    count["n"] += 1
+    if count["n"] == {step}:
+{action}
+    return real(self, random_action)
+Collector.step = step
+"""
+
+
 # How each kill point is reached: a patch, in a child process, that sends SIGKILL to itself.
 KILL_POINTS = {
     "before the first checkpoint": """
@@ -52,16 +67,9 @@ KILL_POINTS = {
             os.kill(os.getpid(), signal.SIGKILL)
         runs.save_checkpoint = save
     """,
-    "mid-episode, between checkpoints": """
-        real = Collector.step
-        count = {"n": 0}
-        def step(self, random_action):
-            count["n"] += 1
-            if count["n"] == 450:
-                os.kill(os.getpid(), signal.SIGKILL)
-            return real(self, random_action)
-        Collector.step = step
-    """,
+    "mid-episode, between checkpoints": at_collector_step(
+        450, "os.kill(os.getpid(), signal.SIGKILL)"
+    ),
     "during a checkpoint write": """
         real = torch.save
         count = {"n": 0}
