@@ -1,5 +1,8 @@
 """Evaluation sees what acting sees; adaptation metrics aligned on changes; seen vs unseen."""
 
+import json
+import shutil
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -254,3 +257,18 @@ def test_evaluation_reports_recovery_and_identification_for_test_changes(trained
     assert "reward_recovery_steps" in changing and "identification_steps" in changing
     assert "reward_recovery_steps" not in results["ood_changing"]  # no steady level for OOD
     assert "latent within 10% of its range" in format_table(results)
+
+
+def test_the_papers_ood_split_is_a_fourth_setting_on_request(trained_run, tmp_path, capsys):
+    from escp.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(trained_run, run)
+    agent = escp.load(run)
+    results = evaluate(agent, "gridworld", seed=0, num_envs=4, period=50, paper_ood=True)
+    assert list(results) == ["stationary", "changing", "ood_changing", "ood_paper_changing"]
+    assert "ood_paper_changing" not in evaluate(agent, "gridworld", seed=0, num_envs=4)
+    assert main(["eval", str(run), "--envs", "2", "--paper-ood"]) == 0
+    assert "ood_paper_changing" in capsys.readouterr().out
+    stored = json.loads((run / "eval.json").read_text())
+    assert stored["paper_ood"] is True and "ood_paper_changing" in stored["results"]

@@ -193,3 +193,17 @@ def test_every_declared_parameter_builds_on_halfcheetah():
         space.apply(space.sample("train", 1, seed=0)[0])
         assert len(space.names) == space.dim >= 1
     assert isinstance(base.unwrapped.model, mujoco.MjModel)
+
+
+def test_the_papers_ood_split_draws_the_whole_broader_range_most_of_it_inside():
+    base = gym.make("HalfCheetah-v5")
+    space = MujocoParams(base, ("gravity",), train_limit=3.0, ood_limit=4.0)
+    paper = space.sample("ood-paper", 4000, seed=0)
+    assert np.abs(paper).max() <= 4.0 and np.abs(paper).max() > 3.9
+    inside = np.mean(np.abs(paper[:, 0]) <= 3.0)
+    assert 0.72 < inside < 0.78  # U(-4, 4) against U(-3, 3): three in four
+    np.testing.assert_array_equal(paper, space.sample("ood-paper", 4000, seed=0))
+    # a split of its own: the other splits draw what they drew before it existed
+    first_ood = space.sample("ood", 3, seed=0)
+    np.testing.assert_allclose(first_ood, space.sample("ood", 3, seed=0))
+    assert not np.allclose(paper[:3], first_ood)

@@ -65,7 +65,7 @@ def algos() -> None:
 
 def demo(
     suite: str = "halfcheetah-gravity",
-    split: Annotated[str, tyro.conf.arg(help="train, test or ood")] = "test",
+    split: Annotated[str, tyro.conf.arg(help="train, test, ood or ood-paper")] = "test",
     steps: int = 300,
     period: int | None = None,
     seed: int = 0,
@@ -108,7 +108,12 @@ def demo(
 
 
 def eval_run(
-    run_dir: Path, /, period: int | None = None, envs: int | None = None, threads: int = 1
+    run_dir: Path,
+    /,
+    period: int | None = None,
+    envs: int | None = None,
+    threads: int = 1,
+    paper_ood: bool = False,
 ) -> None:
     """Evaluate a run's checkpoint in the three settings; writes DIR/eval.json and prints a table.
 
@@ -116,6 +121,8 @@ def eval_run(
         run_dir: the run folder.
         period: steps between changes (the suite's by default).
         envs: environments per setting (default: every task of the split).
+        paper_ood: also evaluate on the paper's OOD split (`ood_paper_changing`): tasks from
+            the whole range 33% broader than training, most of them inside it, as in Table 1.
         threads: torch CPU threads (0: one per core). One, as for training: beside any other
             busy process two threads on 2 cores evaluated 10x slower (40.9 s against 4.1 s).
     """
@@ -135,10 +142,10 @@ def eval_run(
     config = read_config(run_dir)
     with RunLock(run_dir, "escp eval"):  # no training or other evaluation writes meanwhile
         agent, step = load_with_step(run_dir)
-        results = evaluate(agent, config.suite, config.seed, envs, period)
+        results = evaluate(agent, config.suite, config.seed, envs, period, paper_ood)
         path = Path(run_dir) / "eval.json"
         # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read.
-        write_eval(run_dir, step, results, period=period, envs=envs)
+        write_eval(run_dir, step, results, period=period, envs=envs, paper_ood=paper_ood)
     print(format_table(results))
     print(f"written: {path}")
 

@@ -4,7 +4,9 @@ Three settings on held-out tasks, deterministic actions, all envs of a setting s
 with one batched forward pass:
 - stationary: one episode per test task;
 - changing: test tasks, a new one every `period` steps (never the one in force);
-- ood_changing: the same over OOD tasks (pre- and post-change tasks both OOD).
+- ood_changing: the same over OOD tasks (pre- and post-change tasks both OOD);
+- ood_paper_changing, when asked for (`paper_ood`): the same over the paper's OOD split, drawn
+  from the whole broader range, most of it inside the training range (envs/params.py).
 In the grid world each step also gives the action difference to the optimal move in the paper's
 units, d_t = (|dx| + |dy|) / 3 with (dx, dy) = move - optimal move.
 """
@@ -25,6 +27,7 @@ SETTINGS = {
     "changing": ("test", True),
     "ood_changing": ("ood", True),
 }
+PAPER_OOD_SETTING = {"ood_paper_changing": ("ood-paper", True)}  # Table 1's OOD, on request
 ADAPT_WINDOW = 10  # steps after a change counted as adaptation; the curve is read at +10
 RECOVERY_THRESHOLD = 0.1  # the paper's level of a recovered action difference (Fig. 4)
 
@@ -317,14 +320,21 @@ def summarize(
 
 
 def evaluate(
-    agent: Agent, suite: str, seed: int, num_envs: int | None = None, period: int | None = None
+    agent: Agent,
+    suite: str,
+    seed: int,
+    num_envs: int | None = None,
+    period: int | None = None,
+    paper_ood: bool = False,
 ) -> dict[str, dict[str, object]]:
-    """All three settings; `num_envs` defaults to the number of tasks of the split. Seen and
-    unseen tasks are told apart by `agent.train_contexts`."""
+    """The three settings (and the paper's OOD split with `paper_ood`); `num_envs` defaults to
+    the number of tasks of the split. Seen and unseen tasks are told apart by
+    `agent.train_contexts`."""
     spec = get_suite(suite)
     period = spec.period if period is None else period
     results, steady = {}, None
-    for setting, (split, changing) in SETTINGS.items():
+    settings = {**SETTINGS, **(PAPER_OOD_SETTING if paper_ood else {})}
+    for setting, (split, changing) in settings.items():
         count = num_envs or spec.num_tasks(split)
 
         def make_env(_index: int, split=split, changing=changing):
@@ -376,7 +386,8 @@ def format_table(results: dict[str, dict[str, object]]) -> str:
     unseen) with the action difference overall, settled, at +10 after a change, and the steps
     after a change until it stays below 0.1."""
     has_diff = any("action_diff" in r for r in results.values())
-    header = f"{'setting':14s} {'return':>17s}"
+    width = max(14, *(len(setting) for setting in results))
+    header = f"{'setting':{width}s} {'return':>17s}"
     if has_diff:
         header += (
             f"  {'tasks':7s} {'steps':>6s} {'act.diff':>8s} {'settled':>8s} {'at +10':>8s} "
@@ -384,7 +395,7 @@ def format_table(results: dict[str, dict[str, object]]) -> str:
         )
     lines = [header, "-" * len(header)]
     for setting, r in results.items():
-        line = f"{setting:14s} {r['return_mean']:9.1f} ± {r['return_std']:5.1f}"
+        line = f"{setting:{width}s} {r['return_mean']:9.1f} ± {r['return_std']:5.1f}"
         if "action_diff" not in r:
             lines.append(line)
             continue

@@ -133,14 +133,20 @@ def _diff(results: dict, setting: str, group: str) -> dict:
     return ((results.get(setting) or {}).get("action_diff") or {}).get(group) or {}
 
 
+PAPER_OOD = "ood_paper_changing"  # `escp eval --paper-ood`: Table 1's OOD split
+
+
 def returns_table(groups: dict[str, list[Run]]) -> list[str]:
+    runs_results = [r.results for group in groups.values() for r in group if r.results]
+    settings = [*SETTINGS, *([PAPER_OOD] if any(PAPER_OOD in r for r in runs_results) else [])]
+    paper = " OOD changing (paper's split) |" if PAPER_OOD in settings else ""
     lines = [
-        "| method | seeds | stationary | changing | OOD changing | IQM changing [95% CI] |",
-        "| --- | --- | --- | --- | --- | --- |",
+        f"| method | seeds | stationary | changing | OOD changing |{paper} IQM changing [95% CI] |",
+        "| --- " * (len(settings) + 3) + "|",
     ]
     for name, group in groups.items():
         done = [r.results for r in group if r.results]
-        cells = [_mean_se([r[s]["return_mean"] for r in done], 1) for s in SETTINGS]
+        cells = [_mean_se([r[s]["return_mean"] for r in done if s in r], 1) for s in settings]
         changing = [r["changing"]["return_mean"] for r in done]
         lines.append(
             f"| `{name}` | {len(done)} | " + " | ".join(cells) + f" | {iqm_interval(changing)} |"

@@ -134,7 +134,9 @@ class WindSpace(TaskSpace):
 
     def pool(self, split: str) -> np.ndarray:
         """All winds a split may draw from."""
-        if split != "ood":
+        if split == "ood-paper":  # the whole broader range, inside included
+            pool = _winds(self.ood_limit)
+        elif split != "ood":
             pool = _winds(self.train_limit)
         else:
             broad = _winds(self.ood_limit)

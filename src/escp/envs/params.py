@@ -6,7 +6,10 @@ holds the exponents u of the multipliers 1.5**u applied to the model's defaults;
 out-of-distribution tasks have at least one component beyond it.
 
 Splits: `train` and `test` draw independently from the training range; `ood` draws from the
-broader range and keeps only tasks with at least one component outside the training range.
+broader range and keeps only tasks with at least one component outside the training range;
+`ood-paper` draws from the whole broader range, inside included, as the paper's OOD
+environments do ("a distribution that is 33% broader than the training distribution": with
+U(-4, 4) against U(-3, 3), three tasks of four in a 1-D space lie inside the training range).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 
 from escp.errors import ConfigError, check_choice, check_positive
 
-SPLITS = ("train", "test", "ood")
+SPLITS = ("train", "test", "ood", "ood-paper")  # appended only: each index seeds its draws
 BASE = 1.5  # the multiplier law 1.5**u of the paper and the authors' code
 
 
@@ -230,6 +233,8 @@ class MujocoParams(TaskSpace):
 
     def sample(self, split: str, n: int, seed: int) -> np.ndarray:
         rng = split_rng(seed, split)
+        if split == "ood-paper":
+            return rng.uniform(-self.ood_limit, self.ood_limit, size=(n, self.dim))
         if split != "ood":
             return rng.uniform(-self.train_limit, self.train_limit, size=(n, self.dim))
         accepted: list[np.ndarray] = []

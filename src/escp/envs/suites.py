@@ -59,7 +59,8 @@ class Suite:
 
     def num_tasks(self, split: str) -> int:
         check_choice("split", split, SPLITS)
-        return {"train": self.num_train, "test": self.num_test, "ood": self.num_ood}[split]
+        counts = {"train": self.num_train, "test": self.num_test, "ood": self.num_ood}
+        return counts.get(split, self.num_ood)  # ood-paper: as many as ood
 
     def space(self, env: gym.Env) -> TaskSpace:
         """The task space of this suite bound to a built base env."""
