@@ -133,6 +133,11 @@ def lock_holder(run_dir: str | Path) -> dict[str, Any] | None:
     path = Path(run_dir) / LOCK_NAME
     try:
         fd = os.open(path, os.O_RDWR)
+    except PermissionError:  # another user's folder: a read-only probe works on local disks
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            return None
     except OSError:
         return None
     try:

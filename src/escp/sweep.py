@@ -116,21 +116,21 @@ def _local(tasks: list[tuple[str, dict, str]], workers: int, report, stop: StopO
     with ProcessPoolExecutor(workers, spawn, initializer=_deaf_to_ctrl_c) as pool:
         futures = {pool.submit(run_one, *task): task[0] for task in tasks}
 
-        def pass_on(signum: int) -> None:  # each running run checkpoints; the rest never start
+        def pass_on(signum: int) -> None:
+            # In the signal handler: nothing that takes a lock the interrupted loop may hold.
+            # Each running run checkpoints on SIGTERM; the queued ones see the mark and return.
             _mark_stopping(tasks)
-            for future in futures:
-                future.cancel()
-            for process in list(getattr(pool, "_processes", {}).values()):
+            try:
+                workers = list(getattr(pool, "_processes", {}).values())
+            except RuntimeError:  # the pool changed its table meanwhile: ask again in a moment
+                workers = []
+            for process in workers:
                 with contextlib.suppress(OSError):
                     os.kill(process.pid, signal.SIGTERM)
 
         stop.on_first = pass_on
         outcomes = []
         for future in as_completed(futures):
-            if future.cancelled():
-                outcome = {"name": futures[future], "outcome": "not started"}
-                outcomes.append({**outcome, "detail": "the sweep was stopped"})
-                continue
             try:
                 outcomes.append(future.result())
             except Exception as error:  # the worker died (memory, a signal): record it
@@ -174,15 +174,17 @@ def _ray(ray, tasks: list[tuple[str, dict, str]], report, stop: StopOnSignal):
     remote = ray.remote(num_cpus=1)(run_one)
     pending = {remote.remote(*task): task[0] for task in tasks}
 
-    def pass_on(signum: int) -> None:  # Ray stops a task with a KeyboardInterrupt: as SIGINT
-        _mark_stopping(tasks)
-        for ref in list(pending):
-            ray.cancel(ref)
-
-    stop.on_first = pass_on
-    outcomes = []
+    stop.on_first = lambda signum: _mark_stopping(tasks)  # queued runs return at once
+    outcomes, cancelled = [], False
     while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
+        if stop.signum is not None and not cancelled:
+            # Ray raises KeyboardInterrupt in a running task: it stops, keeping its last checkpoint
+            for ref in list(pending):
+                ray.cancel(ref)
+            cancelled = True
+        done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+        if not done:
+            continue
         try:
             outcomes.append(ray.get(done[0]))
         except Exception as error:  # the worker or its node died

@@ -301,9 +301,10 @@ def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: 
         logger.log(trainer.step, eval_scalars(results))
         runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
         return results
-    except Interrupted as error:
-        remove_temporaries(run_dir)  # a write that the second signal cut off
-        runs.write_status(run_dir, "interrupted", trainer.saved_step or 0, signal=error.name)
+    except KeyboardInterrupt as error:  # a signal (Interrupted), or Ray's cancel of a task
+        remove_temporaries(run_dir)  # a write that it cut off
+        name = error.name if isinstance(error, Interrupted) else "SIGINT"
+        runs.write_status(run_dir, "interrupted", trainer.saved_step or 0, signal=name)
         raise
     except BaseException as error:
         remove_temporaries(run_dir)
