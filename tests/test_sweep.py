@@ -126,3 +126,12 @@ def test_the_ray_executor_runs_the_sweep_on_a_local_head(tmp_path, ray_head):
     assert _sweep(out, "--executor", "ray", "--address", ray_head) == 0
     assert {r["outcome"] for r in _outcomes(out).values()} == {"trained"}
     assert all((out / f"gridworld-sac-{seed}" / "eval.json").is_file() for seed in (0, 1))
+    # a Ray task never trains a folder that another process holds
+    from escp.safety import RunLock
+
+    with RunLock(out / "gridworld-sac-0", "another sweep"):
+        assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "700") == 0
+    outcomes = _outcomes(out)
+    assert outcomes["gridworld-sac-0"]["outcome"] == "in use"
+    assert "another sweep" in outcomes["gridworld-sac-0"]["detail"]
+    assert outcomes["gridworld-sac-1"]["outcome"] == "resumed"
