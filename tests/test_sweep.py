@@ -2,11 +2,14 @@
 records a failure without stopping the others."""
 
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -135,3 +138,38 @@ def test_the_ray_executor_runs_the_sweep_on_a_local_head(tmp_path, ray_head):
     assert outcomes["gridworld-sac-0"]["outcome"] == "in use"
     assert "another sweep" in outcomes["gridworld-sac-0"]["detail"]
     assert outcomes["gridworld-sac-1"]["outcome"] == "resumed"
+
+
+def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_path, ray_head):
+    from escp import runs
+    from escp.safety import lock_is_held
+
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "--out"]
+    argv += [str(out), "--executor", "ray", "--address", ray_head, *TINY, "--total-steps", "6000"]
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "escp.cli", *argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "RAY_AUTH_MODE": "disabled"},
+    )
+    deadline = time.time() + 300
+    while not any(runs.has_checkpoint(out / f"gridworld-sac-{s}") for s in (0, 1)):
+        assert parent.poll() is None and time.time() < deadline, parent.stderr.read()[-2000:]
+        time.sleep(0.2)
+    parent.send_signal(signal.SIGTERM)
+    err = parent.communicate(timeout=300)[1]
+    assert parent.returncode == 128 + signal.SIGTERM, err[-2000:]
+    outcomes = _outcomes(out)
+    assert set(outcomes) == {"gridworld-sac-0", "gridworld-sac-1"}
+    for name, outcome in outcomes.items():
+        assert outcome["outcome"] in ("interrupted", "not started", "failed"), outcome
+        if (out / name).exists():
+            deadline = time.time() + 60  # a cancelled task's process lets go of its lock
+            while lock_is_held(out / name) and time.time() < deadline:
+                time.sleep(0.5)
+            assert not lock_is_held(out / name)
+            assert runs.read_status(out / name)["state"] in ("interrupted", "fresh", "dead")
+    assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "6000") == 0
+    assert {o["outcome"] for o in _outcomes(out).values()} <= {"resumed", "trained"}

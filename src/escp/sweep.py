@@ -98,8 +98,9 @@ def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
         return {"name": name, "outcome": outcome, "wall_seconds": round(time.time() - started, 1)}
     except RunInUse as error:  # another process trains it: leave it to that one
         return {"name": name, "outcome": "in use", "detail": str(error)}
-    except Interrupted as stop:  # checkpointed: the next sweep resumes it
-        return {"name": name, "outcome": "interrupted", "signal": stop.name}
+    except KeyboardInterrupt as stop:  # a signal, or Ray's cancel: the next sweep resumes it
+        signal_name = stop.name if isinstance(stop, Interrupted) else "SIGINT"
+        return {"name": name, "outcome": "interrupted", "signal": signal_name}
     except Exception as error:  # isolate it: the sweep goes on
         return {
             "name": name,
