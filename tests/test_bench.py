@@ -10,7 +10,9 @@ KEYS = (
     "update_escp_vs_sb3",
     "e2e_sac_vs_sb3",
     "e2e_escp_vs_sb3",
+    "e2e_escp_bf16_vs_sb3",
     "e2e_escp_fast_vs_sb3",
+    "study_tier1_core_hours",
     "eval_share",
     "replay_1m_mb",
     "contention",
@@ -32,6 +34,10 @@ def test_the_quick_bench_writes_every_figure_as_escp_reference_and_ratio(tmp_pat
         entry = results[ratio_of]
         assert abs(entry["ratio"] - entry["escp"] / entry["reference"]) < 0.01
     assert set(results["threads"]) == {"1", "2"}
+    rates = results["study_tier1_rates"]  # what the study's cost is computed from
+    assert set(rates) == {"escp", "sac", "oracle", "osi", "dm"}
+    hours = sum(3 * 300_000 / rate / 3600 for rate in rates.values())
+    assert abs(results["study_tier1_core_hours"]["escp"] - hours) < 0.01 * hours
     printed = capsys.readouterr().out
     assert all(key in printed for key in KEYS)
 

@@ -30,6 +30,7 @@ from escp.nets import (
     RecurrentEncoder,
     WindowEncoder,
     WindowMLPEncoder,
+    cpu_bf16_available,
     transition_features,
 )
 from escp.objectives import (
@@ -78,6 +79,11 @@ OWN_LOSSES = ("objective.kl_weight", *PROMP)  # pearl's and promp's alone
 REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
 
 
+def uses_bf16(config: Config) -> bool:
+    """`--precision bf16` on a CPU that has bf16 matrix units (else the run trains in fp32)."""
+    return config.precision == "bf16" and cpu_bf16_available()
+
+
 def _encoder(
     config: Config, obs_dim: int, act_dim: int, latent_dim: int | None = None, bounded=True
 ) -> WindowEncoder:
@@ -85,10 +91,11 @@ def _encoder(
     enc = config.encoder
     features = transition_features(obs_dim, act_dim)
     latent_dim = enc.latent_dim if latent_dim is None else latent_dim
+    bf16 = uses_bf16(config)
     if enc.kind == "mlp":
         hidden = (enc.pre_hidden, enc.gru_hidden)
-        return WindowMLPEncoder(features, enc.history, hidden, latent_dim, bounded)
-    return ContextEncoder(features, enc.pre_hidden, enc.gru_hidden, latent_dim, bounded)
+        return WindowMLPEncoder(features, enc.history, hidden, latent_dim, bounded, bf16)
+    return ContextEncoder(features, enc.pre_hidden, enc.gru_hidden, latent_dim, bounded, bf16)
 
 
 def _encoder_context(

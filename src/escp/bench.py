@@ -8,8 +8,13 @@ the absolute numbers are given with it. Keys (a contract: each `{"escp", "refere
 - update_sac_vs_sb3, update_escp_vs_sb3: updates/s of escp's `sac` update (256x256, batch 256)
   and of ESCP's (paper sizes, H = 16, batch 256) vs Stable-Baselines3's SAC `train()` at
   256x256, batch 256.
-- e2e_sac_vs_sb3, e2e_escp_vs_sb3, e2e_escp_fast_vs_sb3: env-steps/s of training (one update
-  per step) on halfcheetah-gravity vs SB3 SAC on HalfCheetah-v5; `fast` is `--encoder.kind mlp`.
+- e2e_sac_vs_sb3, e2e_escp_vs_sb3, e2e_escp_bf16_vs_sb3, e2e_escp_fast_vs_sb3: env-steps/s of
+  training (one update per step) on halfcheetah-gravity vs SB3 SAC on HalfCheetah-v5; `bf16` is
+  `--precision bf16`, `fast` is `--encoder.kind mlp`. All of them, and the study's entries
+  below, are timed in interleaved rounds, each figure the median round.
+- study_tier1_core_hours: the HalfCheetah study's first tier (3 seeds x escp, sac, oracle, osi,
+  dm x 300,000 steps, paper preset) costed in core-hours of training from the measured rates of
+  each entry at the default settings; reference: the same 15 runs at SB3 SAC's rate.
 - eval_share: the paper preset's evaluation schedule (every 50,000 steps over 10 envs, and the
   final one over every task) as a share of its training wall time, from a timed evaluation
   and the measured ESCP training rate.
@@ -46,6 +51,7 @@ from escp.sac import Learner
 
 SUITE = "halfcheetah-gravity"
 WIDE = (256, 256)  # SB3's default SAC network, and escp's `sac` in the comparison
+AS_SB3 = {"sac.actor_hidden": WIDE, "sac.critic_hidden": WIDE}
 
 
 @dataclass(frozen=True)
@@ -119,8 +125,6 @@ def _config(algo: str, **changes) -> Config:
         "checkpoint_every": 0,
         "threads": torch.get_num_threads(),
     }
-    if algo == "sac":
-        settings.update({"sac.actor_hidden": WIDE, "sac.critic_hidden": WIDE})
     return replace(preset("paper", SUITE, algo=algo), **{**settings, **changes})
 
 
@@ -202,27 +206,65 @@ def sb3_update_rate(budget: Budget) -> float:
     return statistics.median(rate(budget.updates) for _ in range(budget.repeats))
 
 
-def escp_training_rate(algo: str, budget: Budget, steps: int | None = None, **changes) -> float:
-    """Env-steps/s of `Trainer.train_step` (one env step, one update) after the warm-up steps."""
+def _escp_trainer(algo: str, budget: Budget, **changes):
+    """A Trainer of `algo` on the suite, its warm-up steps and two updates done."""
     from escp.train import Trainer
 
-    warm, steps = budget.warm_steps, steps or budget.e2e_steps
+    warm = budget.warm_steps
     config = _config(algo, random_steps=warm, learning_starts=warm, **changes)
     trainer = Trainer(config, Path("unused"), progress=False)
-    for _ in range(warm + 2):  # two updates of warm-up
+    for _ in range(warm + 2):
         trainer.train_step()
+    return trainer
+
+
+def _timed(step, steps: int) -> float:
     start = time.perf_counter()
     for _ in range(steps):
-        trainer.train_step()
+        step()
     return steps / (time.perf_counter() - start)
 
 
-def sb3_training_rate(budget: Budget) -> float:
+def escp_training_rate(algo: str, budget: Budget, steps: int | None = None, **changes) -> float:
+    """Env-steps/s of `Trainer.train_step` (one env step, one update) after the warm-up steps."""
+    trainer = _escp_trainer(algo, budget, **changes)
+    return _timed(trainer.train_step, steps or budget.e2e_steps)
+
+
+def interleaved_training_rates(
+    runs: dict[str, tuple[str, dict]], budget: Budget
+) -> dict[str, float]:
+    """Env-steps/s of training for each (algo, settings) and for SB3's SAC ("sb3"): every run
+    is warmed up first, then all are timed in turn, `repeats` rounds of e2e_steps / repeats
+    steps each, and each rate is its median round. A slow spell of the machine then falls on
+    every run alike instead of on whichever ran during it."""
+    steps = max(1, budget.e2e_steps // budget.repeats)
+    trainers = {key: _escp_trainer(algo, budget, **kw) for key, (algo, kw) in runs.items()}
     model = _sb3_model(budget.warm_steps)
     model.learn(budget.warm_steps + 2)
-    start = time.perf_counter()
-    model.learn(budget.e2e_steps, reset_num_timesteps=False)
-    return budget.e2e_steps / (time.perf_counter() - start)
+    steppers = {key: trainer.train_step for key, trainer in trainers.items()}
+    steppers["sb3"] = lambda: None  # timed below, a round at a time
+    rounds: dict[str, list[float]] = {key: [] for key in steppers}
+    for _ in range(budget.repeats):
+        for key, step in steppers.items():
+            if key == "sb3":
+                start = time.perf_counter()
+                model.learn(steps, reset_num_timesteps=False)
+                rounds[key].append(steps / (time.perf_counter() - start))
+            else:
+                rounds[key].append(_timed(step, steps))
+    return {key: statistics.median(values) for key, values in rounds.items()}
+
+
+# The HalfCheetah study's first tier (docs/study-halfcheetah.md): what `study_tier1_core_hours`
+# costs, from the measured training rates of its entries at the project's default settings.
+STUDY_TIER1 = ("escp", "sac", "oracle", "osi", "dm")
+STUDY_SEEDS, STUDY_STEPS = 3, 300_000
+
+
+def study_core_hours(rates: dict[str, float]) -> float:
+    """Core-hours of training of the study's first tier at these env-steps/s per entry."""
+    return sum(STUDY_SEEDS * STUDY_STEPS / rates[algo] / 3600 for algo in STUDY_TIER1)
 
 
 def eval_share(budget: Budget, escp_rate: float) -> dict[str, object]:
@@ -329,20 +371,30 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
     record("env_wrapper_overhead", env_wrapper_overhead(budget))
     sb3_update = sb3_update_rate(budget)
     for key, algo, changes in (
-        ("update_sac_vs_sb3", "sac", {}),
+        ("update_sac_vs_sb3", "sac", AS_SB3),
         ("update_escp_vs_sb3", "escp", {}),
     ):
         rate = escp_update_rate(algo, budget, **changes)
         record(key, figure(rate, sb3_update, rate / sb3_update, "updates/s"))
-    sb3_e2e = sb3_training_rate(budget)
-    e2e = {}
-    for key, algo, changes in (
-        ("e2e_sac_vs_sb3", "sac", {}),
-        ("e2e_escp_vs_sb3", "escp", {}),
-        ("e2e_escp_fast_vs_sb3", "escp", {"encoder.kind": "mlp"}),
-    ):
-        e2e[key] = escp_training_rate(algo, budget, **changes)
-        record(key, figure(e2e[key], sb3_e2e, e2e[key] / sb3_e2e, "env steps/s"))
+    e2e_runs = {
+        "e2e_sac_vs_sb3": ("sac", AS_SB3),
+        "e2e_escp_vs_sb3": ("escp", {}),
+        "e2e_escp_bf16_vs_sb3": ("escp", {"precision": "bf16"}),
+        "e2e_escp_fast_vs_sb3": ("escp", {"encoder.kind": "mlp"}),
+    }
+    # the study's other entries at the paper's sizes (its `sac` is not the 256x256 one above)
+    study_runs = {f"study_{algo}": (algo, {}) for algo in STUDY_TIER1 if algo != "escp"}
+    rates = interleaved_training_rates(e2e_runs | study_runs, budget)
+    sb3_e2e = rates["sb3"]
+    for key in e2e_runs:
+        record(key, figure(rates[key], sb3_e2e, rates[key] / sb3_e2e, "env steps/s"))
+    e2e = {key: rates[key] for key in e2e_runs}
+    study_rates = {"escp": rates["e2e_escp_vs_sb3"]}
+    study_rates |= {algo: rates[f"study_{algo}"] for algo in STUDY_TIER1 if algo != "escp"}
+    hours = study_core_hours(study_rates)
+    reference = study_core_hours({algo: sb3_e2e for algo in STUDY_TIER1})
+    record("study_tier1_core_hours", figure(hours, reference, hours / reference, "core-hours"))
+    results["study_tier1_rates"] = {algo: round(rate, 2) for algo, rate in study_rates.items()}
     record("eval_share", eval_share(budget, e2e["e2e_escp_vs_sb3"]))
     record("replay_1m_mb", replay_mb())
     with BusyProcess():

@@ -18,6 +18,7 @@ OBJECTIVE_VARIANTS = ("paper", "authors")
 DYNAMICS_MODELS = ("affine", "mlp")
 CRITIC_CONTEXTS = ("task_mean", "latent")
 ENCODER_KINDS = ("gru", "mlp")
+PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass(frozen=True)
@@ -204,6 +205,10 @@ class Config:
     1.1x faster alone but 6x slower beside any other busy process (`escp bench`,
     docs/speed.md), so 1 is the default; for a single run alone on a bigger machine, try up to
     the cores"""
+    precision: str = "fp32"
+    """fp32, or bf16: the context encoder's products over all steps of a window in bfloat16
+    while training (where the CPU has bf16 matrix units; elsewhere fp32, said at the start).
+    Parameters, optimizer state, the recurrence and the losses stay float32"""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -267,6 +272,7 @@ def validate(config: Config) -> None:
     check_choice("suite", config.suite, SUITES)
     check_choice("algo", config.algo, ALGOS)
     check_choice("device", config.device, ("auto", "cpu", "cuda"))
+    check_choice("precision", config.precision, PRECISIONS)
     check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
     check_choice("objective.dynamics_model", config.objective.dynamics_model, DYNAMICS_MODELS)
     check_choice("sac.critic_context", config.sac.critic_context, CRITIC_CONTEXTS)

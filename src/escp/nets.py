@@ -11,7 +11,15 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from escp import fused_gru
+
 LOG_STD_MIN, LOG_STD_MAX = -7.0, 2.0  # the authors' clamp
+
+
+def cpu_bf16_available() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices natively (AVX512-BF16 or AMX), where
+    `--precision bf16` pays; elsewhere bf16 would be emulated, slower than float32."""
+    return torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
 
 
 def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
@@ -43,9 +51,12 @@ class ContextEncoder(nn.Module):
         gru_hidden: int,
         latent_dim: int,
         bounded: bool = True,
+        bf16: bool = False,
     ):
+        """`bf16`: the products over all steps of a window (the input layer and the GRU's input
+        gates) in bfloat16 while training; the recurrence and everything else in float32."""
         super().__init__()
-        self.latent_dim, self.bounded = latent_dim, bounded
+        self.latent_dim, self.bounded, self.bf16 = latent_dim, bounded, bf16
         self.pre = nn.Sequential(nn.Linear(features, pre_hidden), nn.LeakyReLU())
         self.gru = nn.GRU(pre_hidden, gru_hidden, batch_first=True)
         self.head = nn.Linear(gru_hidden, latent_dim)
@@ -58,18 +69,27 @@ class ContextEncoder(nn.Module):
         """Latents after each step of the windows: [B, T, Z] from [B, T, D]."""
         return self._latent(self.gru(self.pre(windows_BTD))[0])
 
+    def _final_state(self, windows_BTD: torch.Tensor) -> torch.Tensor:
+        """The GRU's state after the whole window [B, H], from a zero state; trained through
+        the fused recurrence (fused_gru.py), time-major so that no step is a strided copy."""
+        if not fused_gru.uses_kernel(self.gru, windows_BTD):
+            return self.gru(self.pre(windows_BTD))[1][0]
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            inputs_TBP = self.pre(windows_BTD.transpose(0, 1).contiguous())
+        return fused_gru.final_state_time_major(self.gru, inputs_TBP, self.bf16)
+
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent after the whole window: [B, Z]."""
-        return self._latent(self.gru(self.pre(windows_BTD))[1][0])
+        return self._latent(self._final_state(windows_BTD))
 
     def pair(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The latent after all but the last step (with gradient) and after all (without):
         one pass, its last step outside autograd, whose backward would carry only zeros."""
-        _, state_1BH = self.gru(self.pre(windows_BTD[:, :-1]))
+        state_BH = self._final_state(windows_BTD[:, :-1])
         with torch.no_grad():
-            _, next_1BH = self.gru(self.pre(windows_BTD[:, -1:]), state_1BH)
+            _, next_1BH = self.gru(self.pre(windows_BTD[:, -1:]), state_BH.unsqueeze(0))
             next_z = self._latent(next_1BH[0])
-        return self._latent(state_1BH[0]), next_z
+        return self._latent(state_BH), next_z
 
 
 class WindowMLPEncoder(nn.Module):
@@ -84,14 +104,19 @@ class WindowMLPEncoder(nn.Module):
         hidden: tuple[int, ...],
         latent_dim: int,
         bounded: bool = True,
+        bf16: bool = False,
     ):
+        """`bf16`: the MLP's products in bfloat16 while training (its output in float32)."""
         super().__init__()
-        self.history, self.latent_dim, self.bounded = history, latent_dim, bounded
+        self.history, self.latent_dim, self.bounded, self.bf16 = history, latent_dim, bounded, bf16
         self.net = mlp(history * features, hidden, latent_dim)
 
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent of a window of exactly H transitions: [B, Z]."""
-        out = self.net(windows_BTD.flatten(1))
+        low = self.bf16 and torch.is_grad_enabled() and windows_BTD.device.type == "cpu"
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low):
+            out = self.net(windows_BTD.flatten(1))
+        out = out.float()
         return torch.tanh(out) if self.bounded else out
 
     def pair(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

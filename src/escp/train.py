@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import time
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -16,7 +17,7 @@ import torch
 from tqdm import tqdm
 
 from escp import runs
-from escp.algos import ALGOS
+from escp.algos import ALGOS, uses_bf16
 from escp.collect import Collector
 from escp.config import Config, to_dict
 from escp.envs.nonstationary import NonstationaryEnv
@@ -133,6 +134,23 @@ class Checkpointed(ABC):
         return results
 
 
+def say_precision(config: Config, device: torch.device) -> None:
+    """Where `--precision bf16` cannot run as asked, say what the run does instead."""
+    if config.precision != "bf16":
+        return
+    if device.type != "cpu":
+        print(
+            f"escp: --precision bf16 applies on the CPU; on {device.type} this run trains in fp32",
+            file=sys.stderr,
+        )
+    elif not uses_bf16(config):
+        print(
+            "escp: this CPU has no bf16 matrix units (AVX512-BF16 or AMX), where bf16 would "
+            "be emulated and slower; this run trains in fp32",
+            file=sys.stderr,
+        )
+
+
 class Trainer(Checkpointed):
     """The state of one run in memory; `run()` drives it to total_steps."""
 
@@ -141,6 +159,7 @@ class Trainer(Checkpointed):
         if config.threads:
             torch.set_num_threads(config.threads)
         self.device = resolve_device(config.device)
+        say_precision(config, self.device)
         self.env = training_env(config)
         obs_dim = self.env.observation_space.shape[0]
         act_dim = self.env.action_space.shape[0]

@@ -1,0 +1,121 @@
+"""The context encoder's GRU from a zero state, trained through a compiled recurrence.
+
+`final_state(gru, inputs)` is `gru(inputs)[1][0]` with the same parameters (a checkpoint does
+not know which ran). Where autograd records it on a CPU in float32, the input products of all
+steps are one big product (in bf16 when `bf16=True`: the part of the encoder's arithmetic that
+AMX tiles speed up) and the recurrence runs in gru_kernel.cpp, compiled on first use with the
+machine's C++ compiler into torch's extension cache (about a minute, once). Without a compiler
+or elsewhere (CUDA, no gradient, float64) it is `nn.GRU` itself, and `kernel_unavailable()`
+says why.
+
+Shape letters: B batch, T time steps, P inputs, H units.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+import warnings
+from pathlib import Path
+from types import ModuleType
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+SOURCE = Path(__file__).with_name("gru_kernel.cpp")
+
+
+NAME = "escp_gru_kernel"
+
+
+@functools.cache
+def _build() -> tuple[ModuleType | None, str]:
+    """The compiled kernel, or None and the reason it could not be built."""
+    try:
+        from torch.utils.cpp_extension import _get_build_directory, load
+
+        if not (Path(_get_build_directory(NAME, verbose=False)) / f"{NAME}.so").exists():
+            print(
+                "escp: building the fused GRU kernel for this machine (once, about a minute)",
+                file=sys.stderr,
+                flush=True,
+            )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            module = load(
+                name=NAME,
+                sources=[str(SOURCE)],
+                extra_cflags=["-O3", "-march=native", "-mprefer-vector-width=512", "-fopenmp-simd"],
+                verbose=False,
+            )
+        return module, ""
+    except Exception as error:  # no compiler, no headers, a failed build: fall back, say why
+        return None, f"{type(error).__name__}: {str(error).strip().splitlines()[-1:]}"
+
+
+@functools.cache
+def kernel() -> ModuleType | None:
+    """The compiled recurrence (built on first call), or None where it cannot be built: said
+    once per process."""
+    module, reason = _build()
+    if module is None:
+        warnings.warn(
+            f"escp: the fused GRU kernel could not be built ({reason}); the encoder trains "
+            "with torch.nn.GRU, the same numbers more slowly",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return module
+
+
+def kernel_unavailable() -> str:
+    """Why the kernel cannot be used here ('' when it can)."""
+    return _build()[1]
+
+
+class _Recurrence(torch.autograd.Function):
+    """h_T from the input gates gi [T, B, 3H] and the hidden weights; the state starts at 0."""
+
+    @staticmethod
+    def forward(ctx, gi_TBG, w_hh, b_hh):
+        last, *saved = kernel().forward(gi_TBG, w_hh, b_hh)
+        ctx.save_for_backward(w_hh, *saved)
+        ctx.bf16_gates = gi_TBG.dtype == torch.bfloat16
+        return last
+
+    @staticmethod
+    def backward(ctx, grad_last):
+        w_hh, *saved = ctx.saved_tensors
+        return tuple(kernel().backward(grad_last, w_hh, *saved, ctx.bf16_gates))
+
+
+def uses_kernel(gru: nn.GRU, inputs: torch.Tensor) -> bool:
+    """Whether these inputs train through the compiled recurrence: on a CPU, in float32, where
+    autograd records, for a one-layer, one-way GRU with biases; and where it could be built."""
+    return (
+        torch.is_grad_enabled()
+        and inputs.device.type == "cpu"
+        and inputs.dtype == torch.float32
+        and gru.num_layers == 1
+        and not gru.bidirectional
+        and gru.bias
+        and kernel() is not None
+    )
+
+
+def final_state_time_major(gru: nn.GRU, inputs_TBP: torch.Tensor, bf16: bool) -> torch.Tensor:
+    """The state [B, H] after all T steps of time-major inputs (float32 or, under `bf16`,
+    bfloat16) from a zero state, through the compiled recurrence."""
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        gi_TBG = F.linear(inputs_TBP, gru.weight_ih_l0, gru.bias_ih_l0)
+    # bf16 gates are read as they are: the kernel converts while it reads, not in a pass of its own
+    return _Recurrence.apply(gi_TBG, gru.weight_hh_l0, gru.bias_hh_l0)
+
+
+def final_state(gru: nn.GRU, inputs_BTP: torch.Tensor, bf16: bool = False) -> torch.Tensor:
+    """The state [B, H] after all T steps from a zero state: `gru(inputs)[1][0]` (batch-first
+    inputs), trained through the compiled recurrence where `uses_kernel` says so."""
+    if not gru.batch_first or not uses_kernel(gru, inputs_BTP):
+        return gru(inputs_BTP)[1][0]
+    return final_state_time_major(gru, inputs_BTP.transpose(0, 1).contiguous(), bf16)

@@ -1,0 +1,132 @@
+"""The fused GRU recurrence: the numbers of torch.nn.GRU, bf16 within its rounding, and the
+fallback where it cannot be built."""
+
+import pytest
+import torch
+from torch import nn
+
+from escp import fused_gru
+from escp.config import Config, replace
+from escp.errors import ConfigError
+from escp.nets import ContextEncoder, WindowMLPEncoder, cpu_bf16_available
+
+needs_kernel = pytest.mark.skipif(
+    fused_gru.kernel() is None, reason=f"no fused GRU kernel: {fused_gru.kernel_unavailable()}"
+)
+needs_bf16 = pytest.mark.skipif(not cpu_bf16_available(), reason="no bf16 matrix units")
+
+
+def _encoder(bf16=False, seed=0):
+    torch.manual_seed(seed)
+    return ContextEncoder(features=11, pre_hidden=24, gru_hidden=16, latent_dim=3, bf16=bf16)
+
+
+def _windows(batch=9, steps=7, seed=1):
+    return torch.randn(batch, steps, 11, generator=torch.Generator().manual_seed(seed)) * 2
+
+
+def _loss_and_grads(encoder, windows, fused: bool, monkeypatch):
+    if not fused:  # the reference: torch.nn.GRU's own forward and backward
+        monkeypatch.setattr(fused_gru, "uses_kernel", lambda gru, inputs: False)
+    encoder.zero_grad()
+    z, next_z = encoder.pair(windows)
+    weights = torch.linspace(-1, 1, z.numel()).view_as(z)
+    (z * weights).sum().backward()
+    monkeypatch.undo()
+    return z.detach(), next_z, {name: p.grad.clone() for name, p in encoder.named_parameters()}
+
+
+@needs_kernel
+def test_the_fused_recurrence_gives_nn_grus_latents_and_gradients(monkeypatch):
+    encoder, windows = _encoder(), _windows()
+    assert fused_gru.uses_kernel(encoder.gru, windows)
+    z_ref, next_ref, grads_ref = _loss_and_grads(encoder, windows, False, monkeypatch)
+    z, next_z, grads = _loss_and_grads(encoder, windows, True, monkeypatch)
+    torch.testing.assert_close(z, z_ref, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(next_z, next_ref, rtol=1e-5, atol=1e-6)
+    assert set(grads) == set(grads_ref)
+    for name in grads:
+        torch.testing.assert_close(grads[name], grads_ref[name], rtol=1e-4, atol=1e-6)
+    assert grads["gru.weight_hh_l0"].abs().sum() > 0  # the recurrence's own weights learn
+
+
+@needs_kernel
+def test_the_fused_recurrence_matches_at_saturated_gates(monkeypatch):
+    """Large inputs drive the gates to 0 and 1, where exp over- and underflows."""
+    encoder, windows = _encoder(seed=3), _windows(seed=4) * 40
+    z_ref, _, grads_ref = _loss_and_grads(encoder, windows, False, monkeypatch)
+    z, _, grads = _loss_and_grads(encoder, windows, True, monkeypatch)
+    torch.testing.assert_close(z, z_ref, rtol=1e-5, atol=1e-6)
+    for name in grads:
+        assert torch.isfinite(grads[name]).all()
+        torch.testing.assert_close(grads[name], grads_ref[name], rtol=1e-4, atol=1e-5)
+
+
+@needs_kernel
+@needs_bf16
+def test_bf16_products_stay_within_bf16_rounding_of_fp32(monkeypatch):
+    windows = _windows(batch=64, steps=16)
+    z_ref, _, grads_ref = _loss_and_grads(_encoder(), windows, False, monkeypatch)
+    z, _, grads = _loss_and_grads(_encoder(bf16=True), windows, True, monkeypatch)
+    assert (z - z_ref).abs().max() < 0.02
+    assert (z - z_ref).abs().max() > 0  # bf16 really ran
+    for name in grads:
+        scale = grads_ref[name].abs().max()
+        assert (grads[name] - grads_ref[name]).abs().max() < 0.05 * scale, name
+
+
+def test_without_gradient_the_encoder_is_nn_gru_itself():
+    encoder, windows = _encoder(), _windows()
+    with torch.no_grad():
+        assert not fused_gru.uses_kernel(encoder.gru, windows)
+        z = encoder.last(windows)
+        reference = encoder._latent(encoder.gru(encoder.pre(windows))[1][0])
+    torch.testing.assert_close(z, reference)
+
+
+def test_where_the_kernel_cannot_be_built_training_falls_back_to_nn_gru_and_says_why(
+    monkeypatch,
+):
+    monkeypatch.setattr(fused_gru, "_build", lambda: (None, "CalledProcessError: no compiler"))
+    fused_gru.kernel.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="no compiler.*torch.nn.GRU"):
+            assert fused_gru.kernel() is None
+        encoder, windows = _encoder(), _windows()
+        assert not fused_gru.uses_kernel(encoder.gru, windows)
+        z, _ = encoder.pair(windows)
+        z.sum().backward()
+        assert encoder.gru.weight_hh_l0.grad.abs().sum() > 0
+    finally:
+        monkeypatch.undo()
+        fused_gru.kernel.cache_clear()
+
+
+def test_final_state_is_the_state_nn_gru_ends_in():
+    torch.manual_seed(0)
+    gru = nn.GRU(5, 4, batch_first=True)
+    inputs = torch.randn(3, 6, 5, requires_grad=True)
+    torch.testing.assert_close(
+        fused_gru.final_state(gru, inputs), gru(inputs)[1][0], rtol=1e-5, atol=1e-6
+    )
+
+
+@needs_bf16
+def test_the_mlp_encoder_trains_in_bf16_and_acts_in_fp32():
+    torch.manual_seed(0)
+    encoder = WindowMLPEncoder(features=11, history=7, hidden=(32, 16), latent_dim=3, bf16=True)
+    windows = _windows()
+    z = encoder.last(windows)
+    assert z.dtype == torch.float32
+    with torch.no_grad():
+        acting = encoder.last(windows)
+        exact = torch.tanh(encoder.net(windows.flatten(1)))
+    torch.testing.assert_close(acting, exact)
+    assert 0 < (z.detach() - exact).abs().max() < 0.02
+
+
+def test_precision_accepts_fp32_and_bf16_only():
+    assert Config().precision == "fp32"
+    assert replace(Config(), precision="bf16").precision == "bf16"
+    with pytest.raises(ConfigError, match="precision.*fp32.*bf16"):
+        replace(Config(), precision="fp16")
