@@ -382,15 +382,14 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
         "e2e_escp_bf16_vs_sb3": ("escp", {"precision": "bf16"}),
         "e2e_escp_fast_vs_sb3": ("escp", {"encoder.kind": "mlp"}),
     }
-    # the study's other entries at the paper's sizes (its `sac` is not the 256x256 one above)
-    study_runs = {f"study_{algo}": (algo, {}) for algo in STUDY_TIER1 if algo != "escp"}
+    # the study's entries at the paper's sizes (its `sac` is not the 256x256 one above)
+    study_runs = {f"study_{algo}": (algo, {}) for algo in STUDY_TIER1}
     rates = interleaved_training_rates(e2e_runs | study_runs, budget)
     sb3_e2e = rates["sb3"]
     for key in e2e_runs:
         record(key, figure(rates[key], sb3_e2e, rates[key] / sb3_e2e, "env steps/s"))
     e2e = {key: rates[key] for key in e2e_runs}
-    study_rates = {"escp": rates["e2e_escp_vs_sb3"]}
-    study_rates |= {algo: rates[f"study_{algo}"] for algo in STUDY_TIER1 if algo != "escp"}
+    study_rates = {algo: rates[f"study_{algo}"] for algo in STUDY_TIER1}
     hours = study_core_hours(study_rates)
     reference = study_core_hours({algo: sb3_e2e for algo in STUDY_TIER1})
     record("study_tier1_core_hours", figure(hours, reference, hours / reference, "core-hours"))
