@@ -130,3 +130,26 @@ def test_precision_accepts_fp32_and_bf16_only():
     assert replace(Config(), precision="bf16").precision == "bf16"
     with pytest.raises(ConfigError, match="precision.*fp32.*bf16"):
         replace(Config(), precision="fp16")
+
+
+def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch, tmp_path, capsys):
+    from escp import algos
+    from escp.config import preset
+    from escp.train import Trainer
+
+    monkeypatch.setattr(algos, "cpu_bf16_available", lambda: False)
+    config = replace(preset("quick", "gridworld"), precision="bf16")
+    trainer = Trainer(config, tmp_path / "run", progress=False)
+    assert "no bf16 matrix units" in capsys.readouterr().err
+    assert trainer.learner.context.encoder.bf16 is False
+
+
+@needs_bf16
+def test_bf16_where_the_cpu_has_it_reaches_the_encoder(tmp_path, capsys):
+    from escp.config import preset
+    from escp.train import Trainer
+
+    config = replace(preset("quick", "gridworld"), precision="bf16")
+    trainer = Trainer(config, tmp_path / "run", progress=False)
+    assert capsys.readouterr().err == ""
+    assert trainer.learner.context.encoder.bf16 is True
