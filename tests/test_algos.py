@@ -119,6 +119,7 @@ def test_a_run_folder_of_escp_from_before_escp_dyn_loads_resumes_and_reports_by_
     run = tmp_path / "run"
     escp.train(config, run, progress=False)
     stored = json.loads((run / "config.json").read_text())
+    stored = {k: v for k, v in stored.items() if k not in runs.PROVENANCE_KEYS}  # settings only
     old = _as_stored_before_escp_dyn(stored, "escp", weight)
     (run / "config.json").write_text(json.dumps(old))
     state = torch.load(run / "checkpoint.pt", weights_only=True)

@@ -23,6 +23,7 @@ import escp
 from escp import runs
 from escp.cli import main
 from escp.collect import Collector
+from escp.config import to_dict
 from escp.safety import LOCK_NAME, RunLock, lock_is_held
 from escp.sweep import run_one
 
@@ -44,6 +45,7 @@ train_module = importlib.import_module("escp.train")
 from escp import runs
 from escp.cli import main
 from escp.collect import Collector
+from escp.config import to_dict
 {patch}
 sys.exit(main(["train", "--resume", sys.argv[1]]))
 """
@@ -151,7 +153,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
             err = capsys.readouterr().err.strip()
             assert err.count("\n") == 0
             assert f"is in use by process {os.getpid()}" in err and "(a test, since" in err
-        outcome = run_one(run.name, json.loads((run / "config.json").read_text()), str(tmp_path))
+        outcome = run_one(run.name, to_dict(runs.read_config(run)), str(tmp_path))
     snapshot = {k: v for k, v in _snapshot(run).items() if k != LOCK_NAME}
     assert snapshot == {k: v for k, v in before.items() if k != LOCK_NAME}
     assert outcome["outcome"] in ("skipped", "in use")  # finished: a sweep leaves it alone
@@ -161,7 +163,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
 def test_a_sweep_never_starts_a_run_that_another_process_holds(tmp_path):
     run = _fresh_folder(tmp_path / "gridworld-escp-0")
     with RunLock(run, "another sweep"):
-        outcome = run_one(run.name, json.loads((run / "config.json").read_text()), str(tmp_path))
+        outcome = run_one(run.name, to_dict(runs.read_config(run)), str(tmp_path))
     assert outcome["outcome"] == "in use" and "another sweep" in outcome["detail"]
     assert not runs.has_checkpoint(run)
 

@@ -236,3 +236,39 @@ def test_train_tasks_sets_the_number_of_training_tasks_and_is_checked_before_wri
     with pytest.raises(escp.ConfigError, match="only 25 distinct winds, 26 requested"):
         escp.train(tiny(train_tasks=26), tmp_path / "too-many", progress=False)
     assert not (tmp_path / "too-many").exists()
+
+
+def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path):
+    from escp.provenance import source_commit
+
+    run = tmp_path / "run"
+    config = tiny(total_steps=300)
+    escp.train(config, run, progress=False)
+    stored = json.loads((run / "config.json").read_text())
+    first = stored["provenance"]
+    assert first["versions"]["torch"] == torch.__version__
+    assert set(first["versions"]) == {"escp", "torch", "gymnasium", "mujoco", "numpy"}
+    assert first["source"] == source_commit()  # this checkout's commit, or None if installed
+    assert "resumed" not in stored
+    assert (
+        json.loads((run / "eval.json").read_text())["provenance"]["versions"] == first["versions"]
+    )
+
+    longer = escp.config.replace(config, total_steps=400)
+    escp.train(longer, run, resume=True, progress=False)
+    stored = json.loads((run / "config.json").read_text())
+    assert stored["provenance"] == first and len(stored["resumed"]) == 1
+    assert runs.read_config(run) == longer
+
+
+def test_every_command_runs_at_one_torch_thread_and_version_is_printed(capsys):
+    from escp.provenance import version
+
+    torch.set_num_threads(2)
+    try:
+        assert main(["envs"]) == 0
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(1)
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"escp {version()}")

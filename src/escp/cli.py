@@ -12,10 +12,12 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
+import torch
 import tyro
 
 from escp.envs.suites import SUITES, Suite
 from escp.errors import ConfigError
+from escp.provenance import version
 from escp.safety import Interrupted, RunLock, WriteFailed
 
 
@@ -126,8 +128,6 @@ def eval_run(
         threads: torch CPU threads (0: one per core). One, as for training: beside any other
             busy process two threads on 2 cores evaluated 10x slower (40.9 s against 4.1 s).
     """
-    import torch
-
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
     from escp.runs import load_with_step, read_config, write_eval
@@ -559,6 +559,12 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
         return 0 if argv else 2
+    if argv[0] in ("-V", "--version"):
+        print(f"escp {version()}")
+        return 0
+    # One torch thread unless a command's --threads says otherwise: on a small machine, two
+    # threads beside any other busy process run many times slower (docs/speed.md, "Threads").
+    torch.set_num_threads(1)
     if argv[0] not in COMMANDS:
         names = ", ".join(COMMANDS)
         print(f"escp: error: unknown command {argv[0]!r}; commands: {names}", file=sys.stderr)

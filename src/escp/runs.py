@@ -28,8 +28,9 @@ from typing import Any
 import torch
 
 from escp.algos import upgrade_stored_config
-from escp.config import Config, diff, dumps, from_dict
+from escp.config import Config, diff, from_dict, to_dict
 from escp.errors import ConfigError
+from escp.provenance import provenance
 from escp.safety import (
     LIVE_STATES,
     LOCK_NAME,
@@ -58,7 +59,10 @@ def read_config(run_dir: Path) -> Config:
     if not path.is_file():
         raise RunError(f"{run_dir} is not an escp run (no config.json)")
     try:
-        return from_dict(upgrade_stored_config(json.loads(path.read_text(encoding="utf-8"))))
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(data, dict):
+            data = {key: value for key, value in data.items() if key not in PROVENANCE_KEYS}
+        return from_dict(upgrade_stored_config(data))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise RunError(f"{path} is not valid UTF-8 JSON: {error}") from error
     except ConfigError as error:
@@ -93,10 +97,32 @@ def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
         )
 
 
+PROVENANCE_KEYS = ("provenance", "resumed")  # config.json's keys that are not settings
+
+
 def write_config(run_dir: Path, config: Config) -> None:
-    """Create the folder if needed and write config.json."""
-    Path(run_dir).mkdir(parents=True, exist_ok=True)
-    atomic_write_text(Path(run_dir) / "config.json", dumps(config))
+    """Create the folder if needed and write config.json: the settings, what started the run
+    (`provenance`) and, for each resume, what continued it (`resumed`)."""
+    path = Path(run_dir) / "config.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = to_dict(config)
+    earlier = _stored_provenance(path)
+    if earlier.get("provenance") is None:
+        data["provenance"] = provenance()
+    else:
+        data |= {"provenance": earlier["provenance"]}
+        data["resumed"] = [*earlier.get("resumed", []), provenance()]
+    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+def _stored_provenance(path: Path) -> dict:
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # no config.json yet (or one a kill cut short)
+        return {}
+    return {
+        key: stored[key] for key in PROVENANCE_KEYS if isinstance(stored, dict) and key in stored
+    }
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -130,7 +156,8 @@ def write_json(path: Path, data: Any) -> None:
 def write_eval(run_dir: Path, step: int, results: dict, **about: Any) -> None:
     """eval.json: the training step of the evaluated checkpoint, what describes the evaluation
     (wall time, period, ...) and the results, written whole."""
-    write_json(Path(run_dir) / "eval.json", {"step": step, **about, "results": results})
+    record = {"step": step, **about, "provenance": provenance(), "results": results}
+    write_json(Path(run_dir) / "eval.json", record)
 
 
 def write_status(run_dir: Path, state: str, step: int, **extra: Any) -> None:
