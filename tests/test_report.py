@@ -83,3 +83,40 @@ def test_a_report_refuses_what_is_not_a_run_before_writing(tmp_path, capsys):
     assert main(["report", str(tmp_path / "nothing"), "--out", str(out)]) == 2
     assert not out.exists()
     assert main(["report", str(tmp_path / "empty")]) == 2
+
+
+def test_without_rliable_the_report_leaves_out_the_intervals_only(sweep_dir, tmp_path, monkeypatch):
+    from escp import report
+
+    monkeypatch.setattr(report, "has_rliable", lambda: False)
+    out = tmp_path / "report"
+    assert main(["report", str(sweep_dir), "--out", str(out)]) == 0
+    md = (out / "report.md").read_text()
+    assert "IQM intervals need rliable" in md
+    assert "seen recovery (per seed)" in md and "(learning-gridworld.png)" in md
+    escp_label = method(escp.runs.read_config(sweep_dir / "escp-0"))
+    row = next(line for line in md.splitlines() if line.startswith(f"| `{escp_label}` | 2 |"))
+    assert row.endswith("| - |")  # the IQM cell, and only it, left empty
+
+
+def test_a_report_that_fails_on_the_way_leaves_its_folder_as_it_was(
+    sweep_dir, tmp_path, monkeypatch
+):
+    from escp import report
+
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "report.md").write_text("the last report")
+
+    def broken(*args):
+        raise RuntimeError("a figure failed")
+
+    monkeypatch.setattr(report, "recovery_figure", broken)
+    with pytest.raises(RuntimeError, match="a figure failed"):
+        main(["report", str(sweep_dir), "--out", str(out)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # no scratch folder left
+    assert {p.name: p.read_text() for p in out.iterdir()} == {
+        "notes.txt": "mine",
+        "report.md": "the last report",
+    }

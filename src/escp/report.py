@@ -17,8 +17,11 @@ import base64
 import csv
 import hashlib
 import html
+import importlib.util
 import json
 import re
+import shutil
+import tempfile
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,15 +114,17 @@ def _mean_se(values: list[float], digits: int) -> str:
     return f"{mean:.{digits}f} ± {se:.{digits}f}"
 
 
+def has_rliable() -> bool:
+    """Whether the report extra's rliable is installed (only the IQM intervals need it)."""
+    return importlib.util.find_spec("rliable") is not None
+
+
 def iqm_interval(values: list[float]) -> str:
-    """IQM over seeds with its 95% stratified-bootstrap interval (rliable)."""
-    if len(values) < 2:
+    """IQM over seeds with its 95% stratified-bootstrap interval (rliable; '-' without it)."""
+    if len(values) < 2 or not has_rliable():
         return "-"
-    try:
-        from rliable import library as rly
-        from rliable import metrics
-    except ImportError as error:
-        raise ConfigError('escp report needs rliable: pip install -e ".[report]"') from error
+    from rliable import library as rly
+    from rliable import metrics
 
     scores = {"m": np.asarray(values, dtype=float)[:, None]}  # [seeds, 1 task]
     point, interval = rly.get_interval_estimates(
@@ -367,15 +372,31 @@ def _save(fig, plt, path: Path) -> Path:
 
 
 def build(paths: list[Path], out: Path) -> list[Path]:
-    """Write OUT/report.md, OUT/report.html and the PNGs; returns the files written."""
+    """Write OUT/report.md, OUT/report.html and the figures; returns the files written. They
+    are made in a scratch folder beside OUT and moved in at the end: a failure on the way
+    leaves OUT as it was."""
     run_dirs = find_runs(paths)  # every input checked before anything is written
     loaded = [load_run(p) for p in run_dirs]
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        written = _write(paths, loaded, scratch)
+        out.mkdir(exist_ok=True)
+        for path in written:
+            path.replace(out / path.name)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return [out / path.name for path in written]
+
+
+def _write(paths: list[Path], loaded: list[Run], out: Path) -> list[Path]:
     by_suite: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
     for run in loaded:
         if run.results:  # the others are listed under Missing
             by_suite[run.config.suite][method(run.config)].append(run)
     notes = [f"- {r.path}: no eval.json (not finished?); left out" for r in loaded if not r.results]
+    if not has_rliable():
+        notes.append('- IQM intervals need rliable (pip install -e ".[report]"); left out')
     md = ["# escp report", "", f"{len(loaded)} runs from {', '.join(map(str, paths))}.", ""]
     figures: list[Path] = []
     for suite, groups in sorted(by_suite.items()):
