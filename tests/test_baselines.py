@@ -267,11 +267,14 @@ def test_pearl_posterior_narrows_as_transitions_arrive_and_ignores_their_order(t
         window = torch.cat(
             [torch.zeros(1, 300 - filled, episode.shape[-1]), episode[:, :filled]], 1
         )
-        stds.append(context.posterior(window, filled)[1].sqrt())
+        stds.append(context.posterior(window, torch.tensor([filled]))[1].sqrt())
     torch.testing.assert_close(stds[0], torch.ones_like(stds[0]))  # no transition: the prior
     assert all((later < earlier).all() for earlier, later in itertools.pairwise(stds))
     shuffled = episode[:, torch.randperm(300)]
-    torch.testing.assert_close(context.posterior(shuffled, 300), context.posterior(episode, 300))
+    torch.testing.assert_close(
+        context.posterior(shuffled, torch.tensor([300])),
+        context.posterior(episode, torch.tensor([300])),
+    )
 
 
 def test_pearl_draws_its_training_context_from_the_same_episode_before_the_transition(tmp_path):

@@ -8,6 +8,8 @@ step, exactly the window the replay builds for the same step.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+
 import numpy as np
 import torch
 
@@ -20,9 +22,23 @@ def to_env_action(action: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.n
     return low + (action.astype(np.float64) + 1.0) * 0.5 * (high - low)
 
 
+@dataclass(frozen=True)
+class AgentState:
+    """What an Agent remembers of each env's episode: the window of its last H transitions, how
+    many of them belong to the episode, the recurrent memory, and the last observation and
+    action (the start of the next transition). `predict` returns it and takes it back."""
+
+    windows_ETD: torch.Tensor | None = None
+    filled_E: torch.Tensor | None = None  # transitions of this episode in the window (<= H)
+    memory_EM: torch.Tensor | None = None  # recurrent state at the current obs
+    prev_obs: torch.Tensor | None = None  # [E, obs]
+    prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
+
+
 class Agent:
-    """reset(), act(obs, deterministic=True, context=None) and `latent` over a batch of envs (or
-    one obs). `context` is the env's `info["context"]`; only the oracle reads it."""
+    """reset(), act(obs, deterministic=True, context=None), SB3's predict and `latent` over a
+    batch of envs (or one obs). `context` is the env's `info["context"]`; only the oracle reads
+    it."""
 
     def __init__(
         self,
@@ -41,29 +57,37 @@ class Agent:
         self.context_model, self.actor = context_model, actor
         self.history, self.obs_dim = history, obs_dim
         self.act_dim = len(action_low)
+        self.action_dtype = np.asarray(action_low).dtype  # the action space's
         self.low = np.asarray(action_low, dtype=np.float64)
         self.high = np.asarray(action_high, dtype=np.float64)
         self.train_contexts = train_contexts
         self.device = torch.device(device)
         self.features = transition_features(obs_dim, self.act_dim)
-        self.windows_ETD: torch.Tensor | None = None
-        self.filled = 0  # transitions of this episode in the window (at most `history`)
-        self.memory: torch.Tensor | None = None  # [E, M] recurrent state at the current obs
-        self._prev_obs: torch.Tensor | None = None  # [E, obs]
-        self._prev_action: torch.Tensor | None = None  # [E, act], in [-1, 1]
+        self.state = AgentState()
         self.latent: np.ndarray | None = None  # the last context the policy saw [E, C]
         self.last_action: np.ndarray | None = None
 
     def reset(self) -> None:
-        """Forget the history: the next act starts from an empty window (a new episode)."""
-        self.windows_ETD, self._prev_obs, self._prev_action = None, None, None
-        self.filled, self.memory = 0, None
+        """Forget the history of every env: the next act starts from empty windows."""
+        self.state = AgentState()
+
+    @property
+    def windows_ETD(self) -> torch.Tensor | None:
+        """The window each env's encoder reads at the current observation."""
+        return self.state.windows_ETD
+
+    @property
+    def memory(self) -> torch.Tensor | None:
+        """The recurrent state [E, M] at the current observation (models with memory)."""
+        return self.state.memory_EM
 
     def adapt(self, make_env, num_envs: int, seed: int) -> None:
         """Before an evaluation's episodes: nothing to do, a context agent adapts within the
         episode from its window (promp's agent takes policy-gradient steps here)."""
 
-    def _observe(self, obs: np.ndarray) -> torch.Tensor:
+    def _observe(self, obs: np.ndarray, starts: np.ndarray | None = None) -> torch.Tensor:
+        """Record the transition that led to `obs` in each env's window; `starts` [E] marks
+        the envs whose episode begins at `obs` (their history is cleared instead)."""
         # A copy, never a view: callers may write the next observation into the same array
         # (evaluate.rollout does), which would rewrite the window's s_t into s_{t+1}.
         obs_t = torch.tensor(np.asarray(obs), dtype=torch.float32, device=self.device).reshape(
@@ -71,43 +95,71 @@ class Agent:
         )
         if not self.context_model.reads_history:  # sac, oracle: no window to keep
             return obs_t
-        if self.windows_ETD is None or len(self.windows_ETD) != len(obs_t):
-            self.windows_ETD = torch.zeros(
-                len(obs_t), self.history, self.features, device=self.device
-            )
-            self.filled = 0
-            memory_dim = self.context_model.memory_dim
-            self.memory = torch.zeros(len(obs_t), memory_dim, device=self.device)
+        state, envs = self.state, len(obs_t)
+        if state.windows_ETD is None or len(state.windows_ETD) != envs:
+            windows = torch.zeros(envs, self.history, self.features, device=self.device)
+            filled = torch.zeros(envs, dtype=torch.long, device=self.device)
+            memory = torch.zeros(envs, self.context_model.memory_dim, device=self.device)
         else:  # the transition that led to obs enters the window; the oldest leaves it
-            step = torch.cat([self._prev_obs, self._prev_action, obs_t], dim=1)
-            self.windows_ETD = torch.cat([self.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
-            self.filled = min(self.filled + 1, self.history)
+            step = torch.cat([state.prev_obs, state.prev_action, obs_t], dim=1)
+            windows = torch.cat([state.windows_ETD[:, 1:], step.unsqueeze(1)], dim=1)
+            filled = (state.filled_E + 1).clamp(max=self.history)
             with torch.no_grad():  # acting state, never trained through
-                self.memory = self.context_model.advance_memory(self.memory, step)
-        self._prev_obs = obs_t
+                memory = self.context_model.advance_memory(state.memory_EM, step)
+            if starts is not None and starts.any():  # new tensors: a returned state stays valid
+                new = torch.as_tensor(starts, dtype=torch.bool, device=self.device)
+                windows = torch.where(new[:, None, None], 0.0, windows)
+                filled = torch.where(new, 0, filled)
+                memory = torch.where(new[:, None], 0.0, memory)
+        self.state = AgentState(windows, filled, memory, obs_t, state.prev_action)
         return obs_t
 
     def _remember(self, action_n: torch.Tensor) -> np.ndarray:
-        self._prev_action = action_n
+        self.state = replace(self.state, prev_action=action_n)
         self.last_action = action_n.cpu().numpy()  # [E, act] in [-1, 1]: what the replay stores
         return to_env_action(self.last_action, self.low, self.high)
 
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: AgentState | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, AgentState]:
+        """Stable-Baselines3's `predict`: the actions for `observation` ([obs_dim] or [E,
+        obs_dim]) in the action space's dtype, and the state to pass with the next call.
+
+        `episode_start` [E] (SB3's, a vector env's `dones` of the step before) marks the envs
+        whose episode begins at this observation: their history is cleared, the others'
+        goes on. `state`: what the previous call returned (None: the agent's own, as `act`)."""
+        if state is not None:
+            self.state = state
+        starts = None if episode_start is None else np.asarray(episode_start, dtype=bool)
+        action = self.act(observation, deterministic, starts=starts)
+        return action.astype(self.action_dtype), self.state
+
     @torch.no_grad()
     def act(
-        self, obs: np.ndarray, deterministic: bool = True, context: np.ndarray | None = None
+        self,
+        obs: np.ndarray,
+        deterministic: bool = True,
+        context: np.ndarray | None = None,
+        starts: np.ndarray | None = None,
     ) -> np.ndarray:
         """The env action for `obs` ([obs_dim] or [E, obs_dim]); records the transition that led
         to it. Deterministic: the context's mean and tanh(mean); else both are sampled.
-        `context` ([C] or [E, C]): the true context, for the oracle."""
+        `context` ([C] or [E, C]): the true context, for the oracle. `starts` [E]: the envs
+        whose episode begins at `obs` (see `predict`)."""
         single = np.ndim(obs) == 1
-        obs_t = self._observe(obs)
+        obs_t = self._observe(obs, starts)
+        state = self.state
         z = self.context_model.for_acting(
             obs_t,
-            self.windows_ETD,
+            state.windows_ETD,
             context,
-            filled=self.filled,
+            filled=state.filled_E,
             sample=not deterministic,
-            memory=self.memory,
+            memory=state.memory_EM,
         )
         self.latent = z.cpu().numpy()
         if deterministic:

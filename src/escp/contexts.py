@@ -69,12 +69,13 @@ class ContextModel(ABC):
         windows_ETD: torch.Tensor | None,
         true_context: np.ndarray | None,
         *,
-        filled: int,
+        filled: torch.Tensor | None,
         sample: bool,
         memory: torch.Tensor | None,
     ) -> torch.Tensor:
         """The policy's context [E, C] while acting: its mean, or a sample when `sample`.
-        `windows_ETD` ends with the last `filled` transitions of the episode (zeros before);
+        Env e's window `windows_ETD[e]` ends with the last `filled[e]` transitions of its
+        episode (zeros before);
         `memory` [E, M] is the recurrent state after them (models with `memory_dim`);
         `true_context` ([C] or [E, C], the env's info["context"]) is read only by the oracle."""
 
@@ -105,6 +106,11 @@ class ContextModel(ABC):
 
     def load_state_dict(self, state: dict) -> None:  # noqa: B027
         pass
+
+
+def _recent(steps: int, filled_E: torch.Tensor) -> torch.Tensor:
+    """[E, T] True on each env's last `filled[e]` of T window rows: its episode's."""
+    return torch.arange(steps, device=filled_E.device) >= steps - filled_E.unsqueeze(1)
 
 
 class NoContext(ContextModel):
@@ -273,11 +279,10 @@ class PearlContext(ContextModel):
         self.history = enc.set_history or episode_steps
         self.episode_samples = enc.set_samples
 
-    def posterior(self, windows_ETD: torch.Tensor, filled: int):
-        """(mean, var) [E, Z] from the last `filled` transitions of the windows."""
-        recent = windows_ETD[:, windows_ETD.shape[1] - filled :]
-        mu, var = self.factors(recent)
-        return gaussian_posterior(mu, var, torch.ones(recent.shape[:2], device=self.device))
+    def posterior(self, windows_ETD: torch.Tensor, filled_E: torch.Tensor):
+        """(mean, var) [E, Z] from the last `filled[e]` transitions of each env's window."""
+        mu, var = self.factors(windows_ETD)
+        return gaussian_posterior(mu, var, _recent(windows_ETD.shape[1], filled_E))
 
     def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         mean, var = self.posterior(windows_ETD, filled)
@@ -358,10 +363,10 @@ class RecurrentContext(ContextModel):
     def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         if self.full_history:
             state = memory[:, : self.split]
-        else:  # the last `filled` transitions of the window, from a zero state
-            valid = torch.arange(self.history, device=self.device) >= self.history - filled
+        else:  # the last `filled` transitions of each window, from a zero state
             start = torch.zeros(len(obs_EO), self.split, device=self.device)
-            state = self.actor_encoder.run(windows_ETD, valid.expand(len(obs_EO), -1), start)[:, -1]
+            valid = _recent(self.history, filled)
+            state = self.actor_encoder.run(windows_ETD, valid, start)[:, -1]
         z = self.actor_encoder.latent(state)
         return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
 
