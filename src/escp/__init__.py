@@ -3,8 +3,19 @@
 from escp import envs
 from escp.config import Config, preset
 from escp.errors import ConfigError
+from escp.export import export_policy, load_policy
 from escp.runs import load
 from escp.train import train
 
 __version__ = "0.1.0"
-__all__ = ["Config", "ConfigError", "__version__", "envs", "load", "preset", "train"]
+__all__ = [
+    "Config",
+    "ConfigError",
+    "__version__",
+    "envs",
+    "export_policy",
+    "load",
+    "load_policy",
+    "preset",
+    "train",
+]

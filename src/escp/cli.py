@@ -484,6 +484,20 @@ def report_command(argv: list[str]) -> None:
     print(f"written: {', '.join(str(p) for p in written[:2])} and {len(written) - 2} figures")
 
 
+def export(run_dir: Path, /, out: Path) -> None:
+    """Write a run's trained policy alone (actor and encoder, no replay or optimizer) to OUT,
+    for `escp.load_policy(OUT)`.
+
+    Args:
+        run_dir: the run folder.
+        out: the file to write (it must not exist).
+    """
+    from escp.export import export_policy
+
+    written = export_policy(run_dir, out)
+    print(f"written: {written} ({written.stat().st_size / 1e3:.0f} kB)")
+
+
 def _tyro_command(function):
     """A subcommand parsed by tyro, whose error panels become one ConfigError line."""
 
@@ -544,6 +558,7 @@ COMMANDS = {
     "sweep": (sweep_command, "train suites x algorithms x seeds, locally or on Ray"),
     "report": (report_command, "tables and figures of runs in report.md and report.html"),
     "bench": (_tyro_command(bench), "measure speed and memory against Stable-Baselines3"),
+    "export": (_tyro_command(export), "write a run's trained policy alone, to act elsewhere"),
 }
 
 

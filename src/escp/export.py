@@ -1,0 +1,93 @@
+"""A trained policy on its own: `export_policy(run, file)` writes the networks that act (the
+actor and the context model's encoder) with what building them needs; `load_policy(file)`
+gives back an Agent that acts exactly as `escp.load(run)`'s. No replay, no critic, no optimizer
+state: a few hundred kB where the checkpoint is megabytes. The file loads with
+`torch.load(..., weights_only=True)`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from escp import runs
+from escp.agent import Agent
+from escp.algos import ALGOS, upgrade_stored_config
+from escp.config import from_dict, to_dict
+from escp.errors import ConfigError
+from escp.nets import Actor
+
+FORMAT = "escp-policy/1"
+
+
+def export_policy(run_dir: str | Path, out: str | Path) -> Path:
+    """Write the acting part of a run's checkpoint to `out` (which must not exist yet)."""
+    run_dir, out = Path(run_dir), Path(out)
+    if out.exists():
+        raise ConfigError(f"{out} exists; give a new file (nothing is overwritten)")
+    if not out.parent.is_dir():
+        raise ConfigError(f"the folder of {out} does not exist")
+    config = runs.read_config(run_dir)
+    if ALGOS[config.algo].on_policy:
+        raise ConfigError(
+            f"{config.algo} adapts by policy-gradient steps in each test env and has no "
+            "stand-alone policy to export; use escp.load on its run folder"
+        )
+    agent, step = runs.load_with_step(run_dir)
+    record = {
+        "format": FORMAT,
+        "config": to_dict(config),
+        "step": step,
+        "obs_dim": agent.obs_dim,
+        "action_low": torch.tensor(agent.low),
+        "action_high": torch.tensor(agent.high),
+        "action_dtype": str(agent.action_dtype),
+        "train_contexts": torch.tensor(agent.train_contexts),
+        "networks": [module.state_dict() for module in _acting(agent)],
+    }
+    temporary = out.with_name(f".{out.name}.tmp")
+    torch.save(record, temporary)
+    temporary.replace(out)
+    return out
+
+
+def _acting(agent: Agent) -> list[torch.nn.Module]:
+    """The modules whose weights decide the actions, in a fixed order."""
+    return [agent.actor, *agent.context_model.modules()]
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> Agent:
+    """The Agent of an exported policy: `act`, `predict`, `reset`, `latent` as `escp.load`'s."""
+    path = Path(path)
+    try:
+        record = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # not a torch file, or one that pickles more than tensors
+        raise ConfigError(f"{path} is not a policy written by escp export: {error}") from error
+    if not isinstance(record, dict) or record.get("format") != FORMAT:
+        raise ConfigError(f"{path} is not a policy written by escp export ({FORMAT})")
+    config = from_dict(upgrade_stored_config(record["config"]))
+    low, high = record["action_low"].numpy(), record["action_high"].numpy()
+    obs_dim, act_dim = int(record["obs_dim"]), len(low)
+    contexts = record["train_contexts"].numpy()
+    torch_device = torch.device(device)
+    context = ALGOS[config.algo].context(config, obs_dim, act_dim, contexts, torch_device)
+    actor = Actor(obs_dim, context.policy_dim, act_dim, config.sac.actor_hidden).to(device)
+    agent = Agent(
+        context,
+        actor,
+        history=context.history,
+        obs_dim=obs_dim,
+        action_low=low.astype(record["action_dtype"]),
+        action_high=high.astype(record["action_dtype"]),
+        device=torch_device,
+        train_contexts=contexts,
+    )
+    modules = _acting(agent)
+    if len(modules) != len(record["networks"]):
+        held = len(record["networks"])
+        raise ConfigError(f"{path} holds {held} networks, expected {len(modules)}")
+    for module, state in zip(modules, record["networks"], strict=True):
+        module.load_state_dict(state)
+        module.eval()
+    return agent

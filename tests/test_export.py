@@ -1,0 +1,82 @@
+"""`escp export`: a run's policy alone, acting exactly as `escp.load` does."""
+
+import numpy as np
+import pytest
+import torch
+
+import escp
+from escp.cli import main
+from escp.config import preset
+from escp.envs import get_suite
+
+TINY = {
+    "total_steps": 300,
+    "random_steps": 100,
+    "learning_starts": 100,
+    "checkpoint_every": 0,
+    "final_eval_envs": 1,
+    "encoder.history": 4,
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+    "sac.batch_size": 16,
+}
+
+
+def _run(tmp_path, algo):
+    run = tmp_path / f"{algo}-run"
+    escp.train(preset("quick", "gridworld", algo=algo, **TINY), run, progress=False)
+    return run
+
+
+def _rollout(agent, steps=60):
+    env = get_suite("gridworld").make("test", changing=True, period=20, seed=3)
+    obs, info = env.reset(seed=3)
+    agent.reset()
+    actions, latents = [], []
+    for _ in range(steps):
+        actions.append(agent.act(obs, context=info["context"]))
+        latents.append(None if agent.latent is None else np.array(agent.latent))
+        obs, _, terminated, truncated, info = env.step(actions[-1])
+        if terminated or truncated:
+            break
+    return np.array(actions), latents
+
+
+@pytest.mark.parametrize("algo", ["escp", "sac-rnn", "pearl", "oracle"])
+def test_an_exported_policy_acts_exactly_as_the_loaded_run(tmp_path, algo):
+    run = _run(tmp_path, algo)
+    out = tmp_path / "policy.pt"
+    escp.export_policy(run, out)
+    actions, latents = _rollout(escp.load(run))
+    exported_actions, exported_latents = _rollout(escp.load_policy(out))
+    np.testing.assert_array_equal(exported_actions, actions)
+    for a, b in zip(latents, exported_latents, strict=True):
+        np.testing.assert_array_equal(a, b)
+    record = torch.load(out, weights_only=True)  # plain tensors and containers only
+    assert "replay" not in str(record.keys()) and "opt" not in str(record)
+    assert out.stat().st_size < (run / "checkpoint.pt").stat().st_size / 5
+
+
+def test_export_from_the_command_line_refuses_to_overwrite(tmp_path, capsys):
+    run = _run(tmp_path, "escp")
+    out = tmp_path / "policy.pt"
+    assert main(["export", str(run), "--out", str(out)]) == 0
+    assert "written:" in capsys.readouterr().out
+    before = out.read_bytes()
+    assert main(["export", str(run), "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert out.read_bytes() == before
+    assert main(["export", str(run), "--out", str(tmp_path / "no" / "p.pt")]) == 2
+    assert main(["export", str(tmp_path / "nothing"), "--out", str(tmp_path / "p.pt")]) == 2
+    assert not (tmp_path / "p.pt").exists()
+
+
+def test_load_policy_refuses_a_file_that_is_not_an_exported_policy(tmp_path):
+    run = _run(tmp_path, "sac")
+    with pytest.raises(escp.ConfigError, match="not a policy written by escp export"):
+        escp.load_policy(run / "checkpoint.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not torch")
+    with pytest.raises(escp.ConfigError, match="not a policy written by escp export"):
+        escp.load_policy(tmp_path / "junk.pt")
