@@ -272,3 +272,33 @@ def test_every_command_runs_at_one_torch_thread_and_version_is_printed(capsys):
         torch.set_num_threads(1)
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip().endswith(f"escp {version()}")
+
+
+def test_help_settings_needs_no_out(capsys):
+    assert main(["train", "--suite", "gridworld", "--help-settings"]) == 0
+    assert "--sac.batch-size" in capsys.readouterr().out
+
+
+def test_a_run_can_be_run_again_from_its_config_json_with_flags_on_top(tmp_path, capsys):
+    first = tmp_path / "first"
+    escp.train(tiny(total_steps=300), first, progress=False)
+    again = tmp_path / "again"
+    argv = ["train", "--config", str(first / "config.json"), "--out", str(again), "--seed", "5"]
+    assert main(argv) == 0
+    assert runs.read_config(again) == escp.config.replace(tiny(total_steps=300), seed=5)
+    capsys.readouterr()
+    for argv, message in (
+        (["train", "--config", str(first / "config.json")], "needs --out"),
+        (
+            ["train", "--config", str(first / "config.json"), "--algo", "sac", "--out", "y"],
+            "the run's algo is 'escp', not 'sac'",
+        ),
+        (["train", "--config", str(first), "--out", str(tmp_path / "z")], "is not a file"),
+        (
+            ["train", "--resume", str(first), "--config", str(first / "config.json")],
+            "drop --config",
+        ),
+    ):
+        assert main(argv) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "z").exists() and not (tmp_path / "y").exists()

@@ -222,29 +222,48 @@ TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--tota
                   [--preset paper|quick] [--checkpoint-every N] [--device auto|cpu|cuda]
                   [--<any setting> VALUE ...]
        escp train --resume DIR [--total-steps N] [--device ...]
+       escp train --config RUN/config.json --out DIR [--<any setting> VALUE ...]
 
 Train into DIR (config.json, metrics.csv, tb/, checkpoint.pt, eval.json). Every setting of
 `escp.config.Config` is a flag (nested ones as --sac.gamma, --objective.variant, ...); the preset
-gives their defaults. `escp train --suite gridworld --out runs/x --help-settings` lists them.
+gives their defaults. `escp train --suite gridworld --help-settings` lists them. `--config`
+starts a new run from another run's config.json (a re-run, a new seed), the flags on top.
 """
 
 
-def _train_base(known: argparse.Namespace):
-    """The configuration the flags apply over: the run's own (resume) or the preset's."""
-    from escp import config as cfg
-    from escp.runs import read_config
+def _check_same(known: argparse.Namespace, base, flag: str, hint: str) -> None:
+    """--suite / --algo given beside --resume or --config must be the stored run's."""
+    for name in ("suite", "algo"):
+        asked, own = getattr(known, name), getattr(base, name)
+        if asked is not None and asked != own:
+            raise ConfigError(f"{flag}: the run's {name} is {own!r}, not {asked!r}{hint}")
 
+
+def _train_base(known: argparse.Namespace):
+    """The configuration the flags apply over: the run's own (resume), another run's
+    (--config) or the preset's."""
+    from escp import config as cfg
+    from escp.runs import read_config, read_config_file
+
+    if known.resume is not None and known.config is not None:
+        raise ConfigError("--resume DIR continues DIR with its own settings; drop --config")
     if known.resume is not None:
         if known.out is not None and known.out != known.resume:
             raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
         base = read_config(known.resume)
-        for name in ("suite", "algo"):
-            asked, own = getattr(known, name), getattr(base, name)
-            if asked is not None and asked != own:
-                raise ConfigError(f"--resume: the run's {name} is {own!r}, not {asked!r}")
+        _check_same(known, base, "--resume", "")
         return base, known.resume
-    if known.suite is None or known.out is None:
-        raise ConfigError("escp train needs --suite SUITE and --out DIR (or --resume DIR)")
+    needs_out = known.out is None and not known.help_settings
+    if known.config is not None:  # another run's settings, to run them again
+        base = read_config_file(known.config)
+        _check_same(known, base, "--config", " (change other settings by their flags)")
+        if needs_out:
+            raise ConfigError("escp train --config FILE needs --out DIR")
+        return base, known.out
+    if known.suite is None or needs_out:
+        raise ConfigError(
+            "escp train needs --suite SUITE and --out DIR (or --resume DIR, or --config FILE)"
+        )
     # The preset knows the algorithm: promp, on-policy, has its own budget.
     algo = {} if known.algo is None else {"algo": known.algo}
     return cfg.preset(known.preset, known.suite, **algo), known.out
@@ -330,6 +349,7 @@ def _parse_train(argv: list[str]):
     first.add_argument("--preset", default="paper")
     first.add_argument("--out", type=Path)
     first.add_argument("--resume", type=Path)
+    first.add_argument("--config", type=Path)
     first.add_argument("-h", "--help", action="store_true")
     first.add_argument("--help-settings", action="store_true")
     known, rest = first.parse_known_args(argv)

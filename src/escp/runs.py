@@ -58,6 +58,14 @@ def read_config(run_dir: Path) -> Config:
     path = Path(run_dir) / "config.json"
     if not path.is_file():
         raise RunError(f"{run_dir} is not an escp run (no config.json)")
+    return read_config_file(path)
+
+
+def read_config_file(path: Path) -> Config:
+    """The configuration in a run's config.json (its provenance aside), from any path."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunError(f"{path} is not a file")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         if isinstance(data, dict):
