@@ -302,3 +302,17 @@ def test_a_run_can_be_run_again_from_its_config_json_with_flags_on_top(tmp_path,
         assert main(argv) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "z").exists() and not (tmp_path / "y").exists()
+
+
+def test_tensorboard_gets_every_evaluation_the_final_one_included_and_the_hparams(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "run"
+    escp.train(tiny(total_steps=400, eval_every=200), run, progress=False)
+    events = EventAccumulator(str(run / "tb"))
+    events.Reload()
+    steps = [event.step for event in events.Scalars("eval/changing/return_mean")]
+    assert steps == [200, 400]  # the periodic one and the final one
+    assert "hparam/eval/changing/return_mean" in events.Tags()["scalars"]
+    plugins = events.PluginTagToContent("hparams")
+    assert plugins  # the settings as hparams (TensorBoard's HPARAMS tab)

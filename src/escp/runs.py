@@ -28,7 +28,7 @@ from typing import Any
 import torch
 
 from escp.algos import upgrade_stored_config
-from escp.config import Config, diff, from_dict, to_dict
+from escp.config import Config, diff, flatten, from_dict, to_dict
 from escp.errors import ConfigError
 from escp.provenance import provenance
 from escp.safety import (
@@ -365,6 +365,18 @@ class MetricsLogger:
             if self._tb is not None:
                 self._tb.add_scalar(key, value, step)
         self._file.flush()
+
+    def hparams(self, config: Config, final: dict[str, float]) -> None:
+        """The run's settings and its final returns as TensorBoard hparams (the HPARAMS tab
+        compares runs by them)."""
+        if self._tb is None:
+            return
+        settings = {
+            key: value if isinstance(value, (int, float, str, bool)) else str(value)
+            for key, value in flatten(to_dict(config)).items()
+        }
+        returns = {f"hparam/{k}": v for k, v in final.items() if k.endswith("/return_mean")}
+        self._tb.add_hparams(settings, returns, run_name=".")
 
     def close(self) -> None:
         self._file.close()

@@ -307,7 +307,6 @@ def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: 
         runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
         started = time.time()
         results = trainer.run(logger, stop)
-        logger.close()
         elapsed = time.time() - started
         runs.write_eval(
             run_dir,
@@ -316,8 +315,11 @@ def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: 
             wall_seconds=round(elapsed, 1),
             updates=trainer.learner.updates,
         )
-        logger = runs.MetricsLogger(run_dir, tensorboard=False)
-        logger.log(trainer.step, eval_scalars(results))
+        final = eval_scalars(results)
+        logger.log(trainer.step, final)  # the final evaluation, in the CSV and TensorBoard
+        logger.hparams(trainer.config, final)
+        logger.close()
+        logger = None
         runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
         return results
     except KeyboardInterrupt as error:  # a signal (Interrupted), or Ray's cancel of a task
