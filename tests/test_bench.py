@@ -21,7 +21,7 @@ KEYS = (
 
 def test_the_quick_bench_writes_every_figure_as_escp_reference_and_ratio(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert main(["bench", str(out), "--quick"]) == 0
+    assert main(["bench", "--out", str(out), "--quick"]) == 0
     results = json.loads(out.read_text())
     for key in KEYS:
         entry = results[key]
@@ -43,9 +43,9 @@ def test_the_quick_bench_writes_every_figure_as_escp_reference_and_ratio(tmp_pat
 
 
 def test_bench_refuses_an_output_it_cannot_write_before_measuring(tmp_path, capsys):
-    assert main(["bench", str(tmp_path)]) == 2
+    assert main(["bench", "--out", str(tmp_path)]) == 2
     assert "is a folder" in capsys.readouterr().err
-    assert main(["bench", str(tmp_path / "missing" / "b.json")]) == 2
+    assert main(["bench", "--out", str(tmp_path / "missing" / "b.json")]) == 2
     assert "does not exist" in capsys.readouterr().err
-    assert main(["bench", str(tmp_path / "b.json"), "--threads", "0"]) == 2
+    assert main(["bench", "--out", str(tmp_path / "b.json"), "--threads", "0"]) == 2
     assert not (tmp_path / "b.json").exists()

@@ -190,8 +190,8 @@ def describe_status(run_dir: Path, info: dict) -> str:
 
 
 def bench(
-    out: Annotated[Path, tyro.conf.arg(help="the JSON file to write")],
-    /,
+    *,
+    out: Path,
     quick: bool = False,
     threads: int = 1,
 ) -> None:
