@@ -274,9 +274,14 @@ def test_every_command_runs_at_one_torch_thread_and_version_is_printed(capsys):
     assert capsys.readouterr().out.strip().endswith(f"escp {version()}")
 
 
-def test_help_settings_needs_no_out(capsys):
+def test_help_settings_needs_no_out_and_shows_only_what_the_algorithm_reads(capsys):
     assert main(["train", "--suite", "gridworld", "--help-settings"]) == 0
-    assert "--sac.batch-size" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "--sac.batch-size 256" in out and "--encoder.history 8" in out  # the grid preset
+    assert "windows per update" in out  # each setting's doc
+    assert main(["train", "--suite", "gridworld", "--algo", "sac", "--help-settings"]) == 0
+    out = capsys.readouterr().out
+    assert "--sac.batch-size" in out and "--encoder.history" not in out
 
 
 def test_a_run_can_be_run_again_from_its_config_json_with_flags_on_top(tmp_path, capsys):

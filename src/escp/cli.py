@@ -338,10 +338,33 @@ def _apply_flags(base, rest: list[str]):
     return config
 
 
+def settings_help(base) -> str:
+    """Every setting `base.algo` reads, as its flag with the value it has here and its doc;
+    the ones the algorithm refuses are left out."""
+    import textwrap
+
+    from escp.algos import ALGOS
+    from escp.config import setting_docs, setting_types
+
+    ignored, docs, types = ALGOS[base.algo].ignores, setting_docs(), setting_types()
+    lines = [
+        f"settings of --algo {base.algo} on --suite {base.suite} (the values this command "
+        "would use; each flag takes a VALUE, lists of widths several, switches True|False):"
+    ]
+    for name, (dotted, value) in _settings(base).items():
+        if dotted in ignored:
+            continue
+        shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
+        lines.append(f"  {name} {shown}  ({types[dotted]})")
+        lines += textwrap.wrap(
+            docs.get(dotted, ""), 92, initial_indent=" " * 6, subsequent_indent=" " * 6
+        )
+    return "\n".join(lines)
+
+
 def _parse_train(argv: list[str]):
     """Two phases: the preset (or resumed run) first, then every setting as a flag over it.
     Returns (config, run_dir, resume), or None when only help was asked for."""
-    from escp.config import Config
 
     first = argparse.ArgumentParser(prog="escp train", add_help=False)
     first.add_argument("--suite")
@@ -358,13 +381,7 @@ def _parse_train(argv: list[str]):
         return None
     base, run_dir = _train_base(known)
     if known.help_settings:
-        tyro.cli(
-            Config,
-            default=base,
-            prog="escp train",
-            args=["--help"],
-            config=(tyro.conf.FlagConversionOff,),  # --x True|False, as the parser takes them
-        )
+        print(settings_help(base))
         return None
     return _apply_flags(base, rest), run_dir, known.resume is not None
 

@@ -5,9 +5,12 @@ The resolved `Config` is saved as the run's `config.json` and is the only input 
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
 import json
 import math
+import textwrap
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -517,3 +520,19 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def dumps(config: Config) -> str:
     """config.json text."""
     return json.dumps(to_dict(config), indent=2) + "\n"
+
+
+def setting_docs(section: type = Config, prefix: str = "") -> dict[str, str]:
+    """Every setting's dotted name -> its docstring (the string under its field)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(section)))
+    body = tree.body[0].body
+    docs: dict[str, str] = {}
+    for node, after in zip(body, [*body[1:], None], strict=True):
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+            continue
+        name = node.target.id
+        if name in SECTIONS and not prefix:
+            docs.update(setting_docs(SECTIONS[name], f"{name}."))
+        elif isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+            docs[prefix + name] = " ".join(str(after.value.value).split())
+    return docs
