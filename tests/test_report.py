@@ -52,7 +52,7 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
         assert f"({name}.png)" in md
     latents = sorted(out.glob("latents-gridworld-*.png"))
     assert len(latents) == 1  # escp has latents, sac none
-    assert latents[0].name.startswith("latents-gridworld-escp-total-steps-300")
+    assert latents[0].name.startswith("latents-gridworld-escp-preset-quick-total-steps-300")
     for png in [*out.glob("*.png")]:
         image = matplotlib.image.imread(png)
         assert image.shape[0] > 200 and image.shape[1] > 300, png
@@ -120,3 +120,37 @@ def test_a_report_that_fails_on_the_way_leaves_its_folder_as_it_was(
         "notes.txt": "mine",
         "report.md": "the last report",
     }
+
+
+def test_figures_for_a_paper_vector_formats_dpi_labels_and_captions(sweep_dir, tmp_path):
+    out = tmp_path / "report"
+    full = method(escp.runs.read_config(sweep_dir / "escp-0"))
+    argv = ["report", str(sweep_dir), "--out", str(out), "--format", "pdf", "svg", "--dpi", "80"]
+    assert main([*argv, "--label", f"{full}=ESCP (quick)"]) == 0
+    for stem in ("learning-gridworld", "adaptation-gridworld", "recovery-gridworld"):
+        for suffix in ("png", "pdf", "svg"):
+            assert (out / f"{stem}.{suffix}").stat().st_size > 1000, (stem, suffix)
+    assert (out / "learning-gridworld.pdf").read_bytes().startswith(b"%PDF")
+    small = matplotlib.image.imread(out / "learning-gridworld.png")
+    md = (out / "report.md").read_text()
+    assert "| `ESCP (quick)` | 2 |" in md and f"- `ESCP (quick)`: `{full}`" in md
+    assert "*Return in the changing setting at each evaluation" in md  # a caption per figure
+    assert md.count("\n*") >= 5
+    assert "<em>Steps after a change until" in (out / "report.html").read_text()
+    wide = tmp_path / "wide"
+    assert main(["report", str(sweep_dir), "--out", str(wide), "--dpi", "160"]) == 0
+    assert matplotlib.image.imread(wide / "learning-gridworld.png").shape[1] > small.shape[1]
+
+
+def test_bad_figure_options_are_refused_before_anything_is_written(sweep_dir, tmp_path, capsys):
+    out = tmp_path / "report"
+    for extra, message in (
+        (["--format", "jpg"], "--format takes png, pdf, svg"),
+        (["--dpi", "5"], "--dpi must be"),
+        (["--label", "nothing=x"], "which no run is"),
+        (["--label", "noequals"], "--label takes METHOD=SHORT"),
+    ):
+        assert main(["report", str(sweep_dir), "--out", str(out), *extra]) == 2
+        assert message in capsys.readouterr().err
+        assert not out.exists()
+    assert list(tmp_path.iterdir()) == []

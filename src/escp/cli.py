@@ -509,15 +509,39 @@ def report_command(argv: list[str]) -> None:
     )
     parser.add_argument("dirs", nargs="+", type=Path, help="run folders or folders of runs")
     parser.add_argument("--out", type=Path, required=True, help="the folder to write")
+    parser.add_argument(
+        "--format",
+        nargs="+",
+        default=["png"],
+        metavar="FMT",
+        help="figure formats besides PNG: pdf, svg (vector, for papers)",
+    )
+    parser.add_argument("--dpi", type=int, default=150, help="resolution of PNG figures")
+    parser.add_argument(
+        "--label",
+        action="append",
+        default=[],
+        metavar="METHOD=SHORT",
+        help="name a method (its full name as the report shows it) by a short label",
+    )
     try:
         args = parser.parse_args(argv)
     except SystemExit as exit_:
         if exit_.code in (0, None):
             raise
-        raise ConfigError("escp report takes DIR... --out OUT (see `escp report --help`)") from None
+        raise ConfigError(
+            "escp report takes DIR... --out OUT [--format pdf svg] [--dpi N] "
+            "[--label METHOD=SHORT] (see `escp report --help`)"
+        ) from None
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError(f"--out {args.out} exists and is not a folder")
-    written = build(args.dirs, args.out)
+    labels = {}
+    for item in args.label:
+        name, sep, short = item.rpartition("=")
+        if not sep or not name.strip() or not short.strip():
+            raise ConfigError(f"--label takes METHOD=SHORT, got {item!r}")
+        labels[name.strip()] = short.strip()
+    written = build(args.dirs, args.out, tuple(args.format), args.dpi, labels)
     print(f"written: {', '.join(str(p) for p in written[:2])} and {len(written) - 2} figures")
 
 

@@ -86,18 +86,23 @@ def load_run(path: Path) -> Run:
 
 
 def method(config: Config) -> str:
-    """The algorithm and the settings it reads that differ from its preset, as flags."""
+    """The algorithm and the settings it reads that differ from its preset, as flags: from
+    the paper preset, or from the quick one (`--preset quick` then leads) where that takes
+    fewer flags."""
     from escp.algos import ALGOS
 
-    base = flatten(to_dict(preset("paper", config.suite, algo=config.algo)))
     own = flatten(to_dict(config))
     unread = set(IGNORED) | set(ALGOS[config.algo].ignores)
-    flags = [
-        f"--{name.replace('_', '-')} {_flag_value(value)}"
-        for name, value in own.items()
-        if name not in unread and value != base.get(name)
-    ]
-    return " ".join([config.algo, *flags])
+    readings = []
+    for name in ("paper", "quick"):
+        base = flatten(to_dict(preset(name, config.suite, algo=config.algo)))
+        flags = [
+            f"--{key.replace('_', '-')} {_flag_value(value)}"
+            for key, value in own.items()
+            if key not in unread and value != base.get(key)
+        ]
+        readings.append(flags if name == "paper" else ["--preset quick", *flags])
+    return " ".join([config.algo, *min(readings, key=len)])
 
 
 def _flag_value(value: object) -> str:
@@ -201,6 +206,34 @@ def change_table(groups: dict[str, list[Run]]) -> list[str]:
     return lines if len(lines) > 2 else []
 
 
+# Okabe & Ito's colour-blind-safe palette, with a line style and a marker of its own for each
+# method, so that ten methods stay apart in print and in grey.
+PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#000000", "#F0E442")
+LINES = ("-", "--", "-.", ":")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+
+
+def method_style(index: int) -> dict[str, object]:
+    """The colour, line style and marker of the index-th method of a figure."""
+    return {
+        "color": PALETTE[index % len(PALETTE)],
+        "linestyle": LINES[(index // len(PALETTE) + index) % len(LINES)],
+        "marker": MARKERS[index % len(MARKERS)],
+    }
+
+
+def _steps_label(steps: float, _position=None) -> str:
+    """25000 -> 25k, 2400000 -> 2.4M: step counts as a reader says them."""
+    if abs(steps) >= 1e6:
+        return f"{steps / 1e6:g}M"
+    return f"{steps / 1e3:g}k" if abs(steps) >= 1e3 else f"{steps:g}"
+
+
+def _legend_outside(ax) -> None:
+    """The legend right of the axes: it never covers a curve."""
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+
+
 def _figure():
     import matplotlib
 
@@ -210,55 +243,81 @@ def _figure():
     return plt
 
 
-def _band(ax, x, rows: list[np.ndarray], label: str) -> None:
-    """Mean over seeds with a standard-error band."""
+def _band(ax, x, rows: list[np.ndarray], label: str, style: dict[str, object]) -> None:
+    """Mean over seeds with a standard-error band; markers on about ten points of it."""
     stacked = np.array(rows, dtype=float)
     mean = np.nanmean(stacked, axis=0)
-    (line,) = ax.plot(x, mean, label=label)
+    every = max(1, len(mean) // 10)
+    label = f"{label} ({len(rows)} seed{'s' if len(rows) > 1 else ''})"
+    ax.plot(x, mean, label=label, markevery=every, markersize=4, linewidth=1.3, **style)
     if len(rows) > 1:
         se = np.nanstd(stacked, axis=0, ddof=1) / np.sqrt(len(rows))
-        ax.fill_between(x, mean - se, mean + se, alpha=0.25, color=line.get_color())
+        ax.fill_between(x, mean - se, mean + se, alpha=0.2, color=style["color"], linewidth=0)
 
 
-def learning_curves(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
-    plt = _figure()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    drawn = False
+def _budget_panels(groups: dict[str, list[Run]]) -> list[list[str]]:
+    """Methods grouped so that no panel mixes budgets more than 4x apart (ProMP's millions of
+    steps beside 25,000 would squash the others into a sliver)."""
+    budgets = {name: max(r.config.total_steps for r in group) for name, group in groups.items()}
+    panels: list[list[str]] = []
+    for name in sorted(budgets, key=budgets.get):
+        if panels and budgets[name] <= 4 * budgets[panels[-1][0]]:
+            panels[-1].append(name)
+        else:
+            panels.append([name])
+    return panels
+
+
+def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> Path | None:
+    curves_of = {}
     for name, group in groups.items():
         curves = [dict(r.curve) for r in group if r.curve]
-        if not curves:
-            continue
-        steps = sorted(set.intersection(*(set(c) for c in curves)))
-        if not steps:
-            continue
-        _band(ax, steps, [np.array([c[s] for s in steps]) for c in curves], name)
-        drawn = True
-    if not drawn:
-        plt.close(fig)
+        steps = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
+        if steps:
+            curves_of[name] = (steps, [np.array([c[s] for s in steps]) for c in curves])
+    if not curves_of:
         return None
-    ax.set(xlabel="env steps", ylabel="return, changing setting", title=f"{suite}: learning")
-    ax.legend(fontsize=7)
-    return _save(fig, plt, out / f"learning-{suite}.png")
+    order = list(groups)
+    panels = _budget_panels({n: groups[n] for n in curves_of})
+    plt = _figure()
+    fig, axes = plt.subplots(
+        1,
+        len(panels),
+        figsize=(7 + 3.5 * (len(panels) - 1), 4),
+        squeeze=False,
+    )
+    for ax, names in zip(axes[0], panels, strict=True):
+        for name in names:
+            steps, rows = curves_of[name]
+            _band(ax, steps, rows, name, method_style(order.index(name)))
+        ax.set(xlabel="env steps", ylabel="return, changing setting")
+        ax.xaxis.set_major_formatter(_steps_label)
+        if len(panels) == 1:
+            _legend_outside(ax)
+        else:  # panels side by side: each legend inside its own, where it covers least
+            ax.legend(fontsize=7, loc="best", frameon=False)
+    fig.suptitle(f"{suite}: learning (mean ± standard error over seeds)", fontsize=10)
+    return out.save(fig, plt, f"learning-{suite}")
 
 
 def _draw_groups(ax, groups: dict[str, list[Run]], curve_of) -> bool:
     """Each method's curves (`curve_of(results)`, per seed) as a mean with a standard-error band
     against the offset; whether any was drawn."""
     drawn = False
-    for name, group in groups.items():
+    for index, (name, group) in enumerate(groups.items()):
         curves = [curve_of(r.results) for r in group if r.results]
         curves = [np.array(c, dtype=float) for c in curves if c]
         if curves:
-            _band(ax, np.arange(len(curves[0])), curves, name)
+            _band(ax, np.arange(len(curves[0])), curves, name, method_style(index))
             drawn = True
     return drawn
 
 
-def adaptation_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+def adaptation_figure(suite: str, groups: dict[str, list[Run]], out: Figures) -> Path | None:
     """Action difference on seen tasks: per step when stationary, aligned on changes when
     changing (the paper's Fig. 4)."""
     plt = _figure()
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     _draw_groups(left, groups, lambda r: _diff(r, "stationary", "seen").get("curve"))
     if not _draw_groups(
         right, groups, lambda r: _diff(r, "changing", "seen").get("adaptation_curve")
@@ -267,26 +326,32 @@ def adaptation_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Pa
         return None
     left.set(xlabel="episode step", ylabel="action difference (seen tasks)", title="stationary")
     right.set(xlabel="steps after a change", title="changing, aligned on changes")
-    right.axhline(0.1, color="grey", linestyle=":", linewidth=1)
-    right.legend(fontsize=7)
-    return _save(fig, plt, out / f"adaptation-{suite}.png")
+    for ax in (left, right):
+        ax.axhline(0.1, color="grey", linestyle=":", linewidth=1, label="recovery threshold 0.1")
+    _legend_outside(right)  # one legend for both panels: the same methods
+    fig.suptitle(
+        f"{suite}: action difference to the optimal move (mean ± standard error)", fontsize=10
+    )
+    return out.save(fig, plt, f"adaptation-{suite}")
 
 
-def reward_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+def reward_figure(suite: str, groups: dict[str, list[Run]], out: Figures) -> Path | None:
     """Reward per step aligned on changes (test tasks, changing setting), mean over seeds."""
     plt = _figure()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(8, 4))
     if not _draw_groups(ax, groups, lambda r: (r.get("changing") or {}).get("reward_curve")):
         plt.close(fig)
         return None
     ax.set(
-        xlabel="steps after a change", ylabel="reward per step", title=f"{suite}: after a change"
+        xlabel="steps after a change",
+        ylabel="reward per step (test tasks)",
+        title=f"{suite}: reward after a change (mean ± standard error)",
     )
-    ax.legend(fontsize=7)
-    return _save(fig, plt, out / f"reward-{suite}.png")
+    _legend_outside(ax)
+    return out.save(fig, plt, f"reward-{suite}")
 
 
-def latent_figure(suite: str, name: str, run: Run, out: Path) -> Path | None:
+def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     """One run's latents: segment means coloured by the true context (in-distribution dots,
     OOD crosses), and the latent through one changing episode beside the true context."""
     results = run.results or {}
@@ -314,7 +379,7 @@ def latent_figure(suite: str, name: str, run: Run, out: Path) -> Path | None:
         )
     fig.colorbar(drawn, ax=scatter, label="true context, first component")
     scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}: task latents")
-    scatter.legend(fontsize=7)
+    scatter.legend(fontsize=7, loc="best")
     latent, context = np.array(trace["latent"]), np.array(trace["context"])
     for d in range(min(latent.shape[1], 3)):
         lines.plot(latent[:, d], label=f"z[{d}]")
@@ -323,8 +388,16 @@ def latent_figure(suite: str, name: str, run: Run, out: Path) -> Path | None:
     lines.set(xlabel="step of a changing episode", ylabel="latent", title="latent trace")
     twin.set_ylabel("true context, first component")
     handles = lines.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
-    twin.legend(handles=handles, fontsize=7, loc="best")  # on the twin: drawn above its line
-    return _save(fig, plt, out / f"latents-{suite}-{file_slug(name)}.png")
+    # below the axes, on the twin (drawn above its line): it covers no trace
+    twin.legend(
+        handles=handles,
+        fontsize=7,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.16),
+        ncol=len(handles),
+        frameon=False,
+    )
+    return out.save(fig, plt, f"latents-{suite}-{file_slug(name)}")
 
 
 def file_slug(name: str) -> str:
@@ -337,7 +410,7 @@ def file_slug(name: str) -> str:
     return f"{slug[:48]}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
 
 
-def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path | None:
+def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Figures) -> Path | None:
     """Steps after a change until the seen-task action difference stays below 0.1, per seed;
     `never` drawn at the period, hatched."""
     rows = []
@@ -350,37 +423,104 @@ def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Path) -> Path
         return None
     plt = _figure()
     fig, ax = plt.subplots(figsize=(7, 0.5 * len(rows) + 1.5))
-    for i, (_, steps, period) in enumerate(rows):
+    order = list(groups)
+    for i, (name, steps, period) in enumerate(rows):
+        colour = method_style(order.index(name))["color"]
         for j, value in enumerate(steps):
             never = value is None
             ax.barh(
                 i + (j - (len(steps) - 1) / 2) * 0.25,
                 period if never else value,
                 height=0.22,
-                color="lightgrey" if never else "tab:blue",
+                color="white" if never else colour,
+                edgecolor=colour,
                 hatch="//" if never else None,
             )
+            ax.annotate(
+                "never" if never else str(value),
+                (period if never else value, i + (j - (len(steps) - 1) / 2) * 0.25),
+                xytext=(2, 0),
+                textcoords="offset points",
+                va="center",
+                fontsize=6,
+            )
     ax.set_yticks(range(len(rows)), [name for name, _, _ in rows], fontsize=7)
-    ax.set(xlabel="recovery steps (hatched: never within the segment)", title=f"{suite}")
-    return _save(fig, plt, out / f"recovery-{suite}.png")
+    ax.invert_yaxis()  # the first method on top, as in the tables
+    ax.set(
+        xlabel="steps after a change until the action difference stays below 0.1",
+        ylabel="method (one bar per seed)",
+        title=f"{suite}: recovery after a change (hatched: never within the segment)",
+    )
+    return out.save(fig, plt, f"recovery-{suite}")
 
 
-def _save(fig, plt, path: Path) -> Path:
-    fig.savefig(path, dpi=110, bbox_inches="tight")  # room for long method names
-    plt.close(fig)
-    return path
+FORMATS = ("png", "pdf", "svg")
+CAPTIONS = {
+    "learning": "Return in the changing setting at each evaluation during training; mean over "
+    "seeds with a standard-error band. Methods whose budgets differ more than 4x get panels of "
+    "their own.",
+    "adaptation": "Action difference to the optimal move on seen tasks: per episode step when "
+    "stationary (left), and aligned on the wind changes when changing (right); mean over seeds "
+    "with a standard-error band. The dotted line is the 0.1 threshold of the recovery steps.",
+    "reward": "Reward per step on the test tasks, aligned on the changes of the changing "
+    "setting; mean over seeds with a standard-error band.",
+    "recovery": "Steps after a change until the action difference on seen tasks stays below "
+    "0.1, one bar per seed; a hatched bar never got there within the segment.",
+    "latents": "Left: the latent of each task segment (its mean), coloured by the true "
+    "context; dots in distribution, crosses out of distribution. Right: the latent through "
+    "one changing episode beside the true context (dashed).",
+}
 
 
-def build(paths: list[Path], out: Path) -> list[Path]:
-    """Write OUT/report.md, OUT/report.html and the figures; returns the files written. They
-    are made in a scratch folder beside OUT and moved in at the end: a failure on the way
+@dataclass(frozen=True)
+class Figures:
+    """Where a report's figures go, in which formats (PNG always: the report's pages show it;
+    PDF and SVG besides, for papers) and at which resolution."""
+
+    folder: Path
+    formats: tuple[str, ...] = ("png",)
+    dpi: int = 150
+
+    def save(self, fig, plt, stem: str) -> Path:
+        """Write the figure in every format; returns its PNG."""
+        for suffix in dict.fromkeys(("png", *self.formats)):
+            fig.savefig(self.folder / f"{stem}.{suffix}", dpi=self.dpi, bbox_inches="tight")
+        plt.close(fig)
+        return self.folder / f"{stem}.png"
+
+    def files(self, png: Path) -> list[Path]:
+        """Every file written for the figure whose PNG is `png`."""
+        return [png.with_suffix(f".{s}") for s in dict.fromkeys(("png", *self.formats))]
+
+
+def build(
+    paths: list[Path],
+    out: Path,
+    formats: tuple[str, ...] = ("png",),
+    dpi: int = 150,
+    labels: dict[str, str] | None = None,
+) -> list[Path]:
+    """Write OUT/report.md, OUT/report.html and the figures (PNG, and `formats` besides);
+    returns the files written. `labels` renames methods (their full name -> a short one). The
+    files are made in a scratch folder beside OUT and moved in at the end: a failure on the way
     leaves OUT as it was."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise ConfigError(f"--format takes {', '.join(FORMATS)}; got {', '.join(bad)}")
+    if not 30 <= dpi <= 1200:
+        raise ConfigError(f"--dpi must be an integer from 30 to 1200, got {dpi}")
     run_dirs = find_runs(paths)  # every input checked before anything is written
     loaded = [load_run(p) for p in run_dirs]
+    labels = labels or {}
+    names = {method(r.config) for r in loaded}
+    unknown = [name for name in labels if name not in names]
+    if unknown:
+        known = ", ".join(sorted(names))
+        raise ConfigError(f"--label names {unknown[0]!r}, which no run is; the methods: {known}")
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
-        written = _write(paths, loaded, scratch)
+        written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels)
         out.mkdir(exist_ok=True)
         for path in written:
             path.replace(out / path.name)
@@ -389,21 +529,25 @@ def build(paths: list[Path], out: Path) -> list[Path]:
     return [out / path.name for path in written]
 
 
-def _write(paths: list[Path], loaded: list[Run], out: Path) -> list[Path]:
+def _write(paths: list[Path], loaded: list[Run], figures_to: Figures, labels) -> list[Path]:
+    out = figures_to.folder
     by_suite: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
     for run in loaded:
         if run.results:  # the others are listed under Missing
-            by_suite[run.config.suite][method(run.config)].append(run)
+            name = method(run.config)
+            by_suite[run.config.suite][labels.get(name, name)].append(run)
     notes = [f"- {r.path}: no eval.json (not finished?); left out" for r in loaded if not r.results]
     if not has_rliable():
         notes.append('- IQM intervals need rliable (pip install -e ".[report]"); left out')
     md = ["# escp report", "", f"{len(loaded)} runs from {', '.join(map(str, paths))}.", ""]
     figures: list[Path] = []
     for suite, groups in sorted(by_suite.items()):
-        lines, made, missing = _suite_section(suite, groups, out)
+        lines, made, missing = _suite_section(suite, groups, figures_to)
         md += lines
-        figures += made
+        figures += [file for png in made for file in figures_to.files(png)]
         notes += missing
+    if labels:
+        md += ["## Labels", "", *[f"- `{short}`: `{name}`" for name, short in labels.items()], ""]
     if notes:
         md += ["## Missing", "", *notes, ""]
     (out / "report.md").write_text("\n".join(md) + "\n", encoding="utf-8")
@@ -412,7 +556,7 @@ def _write(paths: list[Path], loaded: list[Run], out: Path) -> list[Path]:
 
 
 def _suite_section(
-    suite: str, groups: dict[str, list[Run]], out: Path
+    suite: str, groups: dict[str, list[Run]], out: Figures
 ) -> tuple[list[str], list[Path], list[str]]:
     """One suite's tables and figures: (markdown lines, figures written, missing notes)."""
     md = [f"## {suite}", "", "Returns (mean ± standard error over seeds):", ""]
@@ -448,7 +592,7 @@ def _suite_section(
     made += [latent_figure(suite, name, group[0], out) for name, group in groups.items()]
     figures = [path for path in made if path is not None]
     for path in figures:
-        md += ["", f"![{path.stem}]({path.name})"]
+        md += ["", f"![{path.stem}]({path.name})", "", f"*{CAPTIONS[path.stem.split('-')[0]]}*"]
     return [*md, ""], figures, notes
 
 
@@ -472,6 +616,8 @@ def _html(md: list[str], out: Path) -> str:
             body.append(
                 f'<p><img src="data:image/png;base64,{data}" alt="{html.escape(name)}"></p>'
             )
+        elif line.startswith("*") and line.endswith("*") and len(line) > 2:  # a caption
+            body.append(f"<p><em>{html.escape(line[1:-1])}</em></p>")
         elif line.startswith("#"):
             level = len(line) - len(line.lstrip("#"))
             body.append(f"<h{level}>{html.escape(line.lstrip('# '))}</h{level}>")
