@@ -215,6 +215,8 @@ def _bad_values(flag: str, current: object) -> list[str]:
         return ["abc", "-1", *([bounded[flag]] if flag in bounded else [])]
     if isinstance(current, tuple):
         return ["x", "0"]
+    if flag == "--track-project":  # a free name, but one W&B can use
+        return ["bad/name"]
     return ["nope"]
 
 

@@ -321,3 +321,36 @@ def test_tensorboard_gets_every_evaluation_the_final_one_included_and_the_hparam
     assert "hparam/eval/changing/return_mean" in events.Tags()["scalars"]
     plugins = events.PluginTagToContent("hparams")
     assert plugins  # the settings as hparams (TensorBoard's HPARAMS tab)
+
+
+def test_track_wandb_logs_every_scalar_offline_and_a_resume_continues_its_run(
+    tmp_path, monkeypatch
+):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")  # no network: the run is kept on disk
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    run = tmp_path / "run"
+    config = tiny(total_steps=300, track="wandb", track_project="escp-test")
+    escp.train(config, run, progress=False)
+    run_id = (run / "wandb-id").read_text().strip()
+    (record,) = run.glob(f"wandb/offline-run-*-{run_id}/run-{run_id}.wandb")
+    logged = record.read_bytes()
+    for name in (b"eval/changing/return_mean", b"train/critic_loss", b"train/episode_return"):
+        assert name in logged
+    escp.train(escp.config.replace(config, total_steps=400), run, resume=True, progress=False)
+    assert (run / "wandb-id").read_text().strip() == run_id  # the same W&B run, continued
+    assert len(list(run.glob(f"wandb/offline-run-*-{run_id}"))) == 2
+
+
+def test_track_wandb_without_the_package_is_refused_before_anything_is_written(
+    tmp_path, monkeypatch
+):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a)
+    )
+    with pytest.raises(escp.ConfigError, match="pip install"):
+        escp.train(tiny(track="wandb"), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()

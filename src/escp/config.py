@@ -10,6 +10,7 @@ import dataclasses
 import inspect
 import json
 import math
+import re
 import textwrap
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
@@ -22,6 +23,7 @@ DYNAMICS_MODELS = ("affine", "mlp")
 CRITIC_CONTEXTS = ("task_mean", "latent")
 ENCODER_KINDS = ("gru", "mlp")
 PRECISIONS = ("fp32", "bf16")
+TRACKERS = ("none", "wandb")
 
 
 @dataclass(frozen=True)
@@ -208,6 +210,11 @@ class Config:
     1.1x faster alone but 6x slower beside any other busy process (`escp bench`,
     docs/speed.md), so 1 is the default; for a single run alone on a bigger machine, try up to
     the cores"""
+    track: str = "none"
+    """none, or wandb: every scalar of metrics.csv to Weights & Biases as well (`pip install -e
+    ".[track]"`; WANDB_MODE=offline keeps it on disk, `wandb sync` sends it later)"""
+    track_project: str = "escp"
+    """the Weights & Biases project of `--track wandb`"""
     precision: str = "fp32"
     """fp32, or bf16: the context encoder's products over all steps of a window in bfloat16
     while training (where the CPU has bf16 matrix units; elsewhere fp32, said at the start).
@@ -276,6 +283,13 @@ def validate(config: Config) -> None:
     check_choice("algo", config.algo, ALGOS)
     check_choice("device", config.device, ("auto", "cpu", "cuda"))
     check_choice("precision", config.precision, PRECISIONS)
+    check_choice("track", config.track, TRACKERS)
+    _check(
+        re.fullmatch(r"[A-Za-z0-9._-]{1,128}", config.track_project) is not None,
+        "track_project",
+        "a W&B project name (letters, digits, '.', '_', '-'; at most 128)",
+        config.track_project,
+    )
     check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
     check_choice("objective.dynamics_model", config.objective.dynamics_model, DYNAMICS_MODELS)
     check_choice("sac.critic_context", config.sac.critic_context, CRITIC_CONTEXTS)

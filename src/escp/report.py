@@ -34,7 +34,8 @@ from escp.config import Config, flatten, preset, to_dict
 from escp.errors import ConfigError
 
 SETTINGS = ("stationary", "changing", "ood_changing")
-IGNORED = ("seed", "threads", "device")  # settings that do not make another method
+# settings that do not make another method
+IGNORED = ("seed", "threads", "device", "track", "track_project")
 BOOTSTRAP_REPS = 2000
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import importlib.util
 import json
 import math
 import os
@@ -228,7 +229,8 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
         ) from error
 
 
-RESUMABLE_CHANGES = ("total_steps:", "device:")  # what --resume may change
+# what --resume may change: the budget, and where the run computes and logs
+RESUMABLE_CHANGES = ("total_steps:", "device:", "track:", "track_project:")
 
 
 def unresumable_changes(stored: Config, config: Config) -> list[str]:
@@ -341,7 +343,14 @@ class MetricsLogger:
     from the CSV and purged from TensorBoard, so nothing is counted twice.
     """
 
-    def __init__(self, run_dir: Path, tensorboard: bool = True, resume_step: int | None = None):
+    def __init__(
+        self,
+        run_dir: Path,
+        tensorboard: bool = True,
+        resume_step: int | None = None,
+        tracker: Tracker | None = None,
+    ):
+        self._tracker = tracker
         path = Path(run_dir) / "metrics.csv"
         if resume_step is not None and path.exists():
             _truncate_csv(path, resume_step)
@@ -364,6 +373,8 @@ class MetricsLogger:
             self._csv.writerow([step, now, key, f"{value:.6g}"])
             if self._tb is not None:
                 self._tb.add_scalar(key, value, step)
+        if self._tracker is not None:
+            self._tracker.log(step, values)
         self._file.flush()
 
     def hparams(self, config: Config, final: dict[str, float]) -> None:
@@ -382,3 +393,44 @@ class MetricsLogger:
         self._file.close()
         if self._tb is not None:
             self._tb.close()
+        if self._tracker is not None:
+            self._tracker.close()
+            self._tracker = None
+
+
+class Tracker:
+    """An experiment tracker beside metrics.csv: Weights & Biases (`--track wandb`). The run's
+    W&B id is kept in RUN/wandb-id, so that a resumed run continues the same W&B run."""
+
+    def __init__(self, run_dir: Path, config: Config):
+        check_tracker(config)
+        import wandb
+
+        id_file = Path(run_dir) / "wandb-id"
+        run_id = id_file.read_text().strip() if id_file.is_file() else wandb.util.generate_id()
+        atomic_write_text(id_file, run_id + "\n")
+        self._run = wandb.init(
+            project=config.track_project,
+            name=Path(run_dir).name,
+            id=run_id,
+            resume="allow",
+            dir=str(run_dir),
+            config=to_dict(config),
+        )
+
+    def log(self, step: int, values: dict[str, float]) -> None:
+        self._run.log(values, step=step)
+
+    def close(self) -> None:
+        self._run.finish()
+
+
+def check_tracker(config: Config) -> None:
+    """ConfigError, before anything is written, when the tracker asked for is not installed."""
+    if config.track == "wandb" and importlib.util.find_spec("wandb") is None:
+        raise ConfigError('--track wandb needs Weights & Biases: pip install -e ".[track]"')
+
+
+def tracker(run_dir: Path, config: Config) -> Tracker | None:
+    """The experiment tracker `config.track` asks for (None for none)."""
+    return Tracker(run_dir, config) if config.track == "wandb" else None

@@ -45,8 +45,9 @@ def plan(
     make_config: Callable[[str, str, int], Config],
 ) -> list[SweepRun]:
     """Every (suite, algo, seed), named SUITE-ALGO-SEED; `make_config` builds (and so checks)
-    each configuration before anything runs. A repeated suite, algo or seed is an error: two
-    processes would train into one folder."""
+    each configuration before anything runs. Seed by seed: every method of the first seed
+    runs before the second seed's, so a sweep cut short holds whole comparisons. A repeated
+    suite, algo or seed is an error: two processes would train into one folder."""
     for kind, values in (("suite", suites), ("algo", algos), ("seed", seeds)):
         values = list(values)
         repeated = sorted({str(v) for v in values if values.count(v) > 1})
@@ -54,9 +55,9 @@ def plan(
             raise ConfigError(f"--{kind}s names {', '.join(repeated)} more than once")
     return [
         SweepRun(f"{suite}-{algo}-{seed}", make_config(suite, algo, seed))
+        for seed in seeds
         for suite in suites
         for algo in algos
-        for seed in seeds
     ]
 
 

@@ -285,6 +285,7 @@ def train(
     raises safety.WriteFailed, leaving the last good checkpoint as it was."""
     run_dir = Path(run_dir)
     runs.check_run_dir(run_dir, config, resume)  # before anything is written
+    runs.check_tracker(config)
     trainer = make_trainer(config, run_dir, progress)
     with RunLock(run_dir, "escp train"), StopOnSignal() as stop, quiet_failed_writes_in_threads():
         runs.check_run_dir(run_dir, config, resume)  # again, now that no one else writes
@@ -303,7 +304,11 @@ def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: 
     logger = None
     try:
         runs.write_config(run_dir, trainer.config)  # only once the checkpoint fits
-        logger = runs.MetricsLogger(run_dir, resume_step=trainer.step if resume else None)
+        logger = runs.MetricsLogger(
+            run_dir,
+            resume_step=trainer.step if resume else None,
+            tracker=runs.tracker(run_dir, trainer.config),
+        )
         runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
         started = time.time()
         results = trainer.run(logger, stop)
