@@ -11,6 +11,7 @@ KEYS = (
     "e2e_sac_vs_sb3",
     "e2e_escp_vs_sb3",
     "e2e_escp_bf16_vs_sb3",
+    "e2e_escp_fp32_vs_sb3",
     "e2e_escp_fast_vs_sb3",
     "study_tier1_core_hours",
     "eval_share",

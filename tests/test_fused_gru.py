@@ -126,8 +126,8 @@ def test_the_mlp_encoder_trains_in_bf16_and_acts_in_fp32():
 
 
 def test_precision_accepts_fp32_and_bf16_only():
-    assert Config().precision == "fp32"
-    assert replace(Config(), precision="bf16").precision == "bf16"
+    assert Config().precision == "bf16"
+    assert replace(Config(), precision="fp32").precision == "fp32"
     with pytest.raises(ConfigError, match="precision.*fp32.*bf16"):
         replace(Config(), precision="fp16")
 

@@ -98,12 +98,13 @@ def test_critic_target_follows_by_polyak_averaging():
 
 
 def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
-    learner, replay = _setup(**{"encoder.exact_next_latent": True})
+    # fp32: which transitions are read is compared exactly (bf16 trains, fp32 acts)
+    learner, replay = _setup(**{"encoder.exact_next_latent": True, "precision": "fp32"})
     batch = replay.sample(32, learner.generator)
     z, next_z = learner.context._latents(batch.windows_BTD)
     torch.testing.assert_close(z, learner.context.encoder.last(batch.windows_BTD[:, :-1]))
     torch.testing.assert_close(next_z, learner.context.encoder.last(batch.windows_BTD[:, 1:]))
-    shared, _ = _setup()
+    shared, _ = _setup(precision="fp32")
     shared.context.encoder.load_state_dict(learner.context.encoder.state_dict())
     z_shared, next_shared = shared.context._latents(batch.windows_BTD)
     torch.testing.assert_close(z_shared, z)  # z is the same either way
@@ -112,7 +113,8 @@ def test_exact_next_latent_reads_the_same_h_transitions_as_acting():
 
 @pytest.mark.parametrize("kind", ["gru", "mlp"])
 def test_the_latent_pair_is_one_pass_with_gradient_for_z_only(kind):
-    learner, replay = _setup(**{"encoder.kind": kind})
+    # fp32: the pair is compared exactly with the acting path (bf16 trains, fp32 acts)
+    learner, replay = _setup(**{"encoder.kind": kind, "precision": "fp32"})
     encoder, windows = learner.context.encoder, replay.sample(32, learner.generator).windows_BTD
     z, next_z = encoder.pair(windows)
     assert z.requires_grad and not next_z.requires_grad
@@ -164,7 +166,7 @@ def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error(
 
 
 def test_the_mlp_encoder_reads_exactly_the_last_h_transitions_of_each_window():
-    learner, replay = _setup(**{"encoder.kind": "mlp"})
+    learner, replay = _setup(**{"encoder.kind": "mlp", "precision": "fp32"})  # compared exactly
     batch = replay.sample(32, learner.generator)
     windows = batch.windows_BTD  # [B, H + 1, D]: z reads rows 0..H-1, z' rows 1..H
     z, next_z = learner.context._latents(windows)

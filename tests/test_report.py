@@ -43,6 +43,7 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     escp_label = method(escp.runs.read_config(sweep_dir / "escp-0"))
     assert f"| `{escp_label}` | 2 |" in md  # seeds 0 and 1; seed 2 has no eval.json
     assert "escp-2: no eval.json" in md
+    assert "## Provenance" in md and "torch 2.13.0" in md and "4 runs" in md
     assert "one seed, no standard error" in md  # sac
     assert (
         "| method | seeds | reward recovery (per seed) | latent identification (per seed) |" in md

@@ -326,8 +326,19 @@ def check_settings(algo: str, names: list[str]) -> None:
 
 
 def upgrade_stored_config(data: dict) -> dict:
-    """A config.json (or a checkpoint's config) written before the `escp-dyn` entry, in today's
-    names; a newer one (it has `objective.authors_rbf_alpha`, added in the same change) as it is.
+    """A stored config.json (or a checkpoint's config) in today's names and meanings.
+
+    Written before `--precision`: it trained in fp32, whatever today's default. Written before
+    the `escp-dyn` entry (it has no `objective.authors_rbf_alpha`, added in the same change):
+    see `_upgrade_before_escp_dyn`."""
+    if isinstance(data, dict) and "precision" not in data:
+        data = {**data, "precision": "fp32"}
+    return _upgrade_before_escp_dyn(data)
+
+
+def _upgrade_before_escp_dyn(data: dict) -> dict:
+    """A config written before the `escp-dyn` entry, in today's names; a newer one (it has
+    `objective.authors_rbf_alpha`, added in the same change) as it is.
 
     Then `escp` with `objective.dynamics_weight` > 0 was the hybrid that is now `escp-dyn`, and
     `escp` with 0 the paper's method (the weight could be 0; today it is read by escp-dyn alone,

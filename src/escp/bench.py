@@ -8,9 +8,10 @@ the absolute numbers are given with it. Keys (a contract: each `{"escp", "refere
 - update_sac_vs_sb3, update_escp_vs_sb3: updates/s of escp's `sac` update (256x256, batch 256)
   and of ESCP's (paper sizes, H = 16, batch 256) vs Stable-Baselines3's SAC `train()` at
   256x256, batch 256.
-- e2e_sac_vs_sb3, e2e_escp_vs_sb3, e2e_escp_bf16_vs_sb3, e2e_escp_fast_vs_sb3: env-steps/s of
-  training (one update per step) on halfcheetah-gravity vs SB3 SAC on HalfCheetah-v5; `bf16` is
-  `--precision bf16`, `fast` is `--encoder.kind mlp`. All of them, and the study's entries
+- e2e_sac_vs_sb3, e2e_escp_vs_sb3, e2e_escp_bf16_vs_sb3, e2e_escp_fp32_vs_sb3,
+  e2e_escp_fast_vs_sb3: env-steps/s of training (one update per step) on halfcheetah-gravity vs
+  SB3 SAC on HalfCheetah-v5; `e2e_escp` is the default, `bf16` and `fp32` are `--precision`,
+  `fast` is `--encoder.kind mlp`. All of them, and the study's entries
   below, are timed in interleaved rounds, each figure the median round.
 - study_tier1_core_hours: the HalfCheetah study's first tier (3 seeds x escp, sac, oracle, osi,
   dm x 300,000 steps, paper preset) costed in core-hours of training from the measured rates of
@@ -380,6 +381,7 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
         "e2e_sac_vs_sb3": ("sac", AS_SB3),
         "e2e_escp_vs_sb3": ("escp", {}),
         "e2e_escp_bf16_vs_sb3": ("escp", {"precision": "bf16"}),
+        "e2e_escp_fp32_vs_sb3": ("escp", {"precision": "fp32"}),
         "e2e_escp_fast_vs_sb3": ("escp", {"encoder.kind": "mlp"}),
     }
     # the study's entries at the paper's sizes (its `sac` is not the 256x256 one above)

@@ -215,10 +215,11 @@ class Config:
     ".[track]"`; WANDB_MODE=offline keeps it on disk, `wandb sync` sends it later)"""
     track_project: str = "escp"
     """the Weights & Biases project of `--track wandb`"""
-    precision: str = "fp32"
-    """fp32, or bf16: the context encoder's products over all steps of a window in bfloat16
-    while training (where the CPU has bf16 matrix units; elsewhere fp32, said at the start).
-    Parameters, optimizer state, the recurrence and the losses stay float32"""
+    precision: str = "bf16"
+    """bf16: the context encoder's products over all steps of a window in bfloat16 while
+    training, where the CPU has bf16 matrix units (elsewhere fp32, said at the start; measured
+    no worse over 3 seeds on both grid worlds, docs/speed.md); or fp32. Parameters, optimizer
+    state, the recurrence, acting and the losses stay float32"""
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)

@@ -45,6 +45,7 @@ class Run:
     config: Config
     results: dict[str, Any] | None  # eval.json's results, None when the run has none
     curve: list[tuple[int, float]] = field(default_factory=list)  # eval/changing/return_mean
+    provenance: dict[str, Any] | None = None  # config.json's: what started the run
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
@@ -83,7 +84,33 @@ def load_run(path: Path) -> Run:
                 if len(row) == 4 and row[2] == "eval/changing/return_mean":
                     step = min(int(row[0]), config.total_steps)
                     curve.append((step // every * every, float(row[3])))
-    return Run(path, config, results, curve)
+    return Run(path, config, results, curve, _provenance(path))
+
+
+def _provenance(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((path / "config.json").read_text(encoding="utf-8")).get("provenance")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def provenance_lines(loaded: list[Run]) -> list[str]:
+    """The code the runs were started with: each distinct (escp, commit, torch, gymnasium,
+    MuJoCo) and how many runs it started; runs from before provenance was recorded counted."""
+    counts: dict[str, int] = defaultdict(int)
+    for run in loaded:
+        info = run.provenance
+        if not info:
+            counts["not recorded (a run from before escp recorded it)"] += 1
+            continue
+        versions, source = info.get("versions") or {}, info.get("source") or {}
+        commit = source.get("commit")
+        where = f"commit {commit[:12]}" if commit else "no git checkout"
+        if source.get("uncommitted_changes"):
+            where += " with uncommitted changes"
+        packages = ", ".join(f"{n} {versions.get(n)}" for n in ("torch", "gymnasium", "mujoco"))
+        counts[f"escp {versions.get('escp')} ({where}); {packages}"] += 1
+    return [f"- {key}: {n} run{'s' if n > 1 else ''}" for key, n in sorted(counts.items())]
 
 
 def method(config: Config) -> str:
@@ -549,6 +576,7 @@ def _write(paths: list[Path], loaded: list[Run], figures_to: Figures, labels) ->
         notes += missing
     if labels:
         md += ["## Labels", "", *[f"- `{short}`: `{name}`" for name, short in labels.items()], ""]
+    md += ["## Provenance", "", *provenance_lines(loaded), ""]
     if notes:
         md += ["## Missing", "", *notes, ""]
     (out / "report.md").write_text("\n".join(md) + "\n", encoding="utf-8")
