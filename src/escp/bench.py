@@ -63,7 +63,8 @@ class Budget:
     updates: int = 300
     repeats: int = 3
     warm_steps: int = 1_000  # transitions in the replay before timed training steps
-    e2e_steps: int = 500
+    e2e_steps: int = 900  # per figure, over `e2e_rounds` interleaved rounds
+    e2e_rounds: int = 6
     threads_steps: int = 200
     eval_envs: int = 10
 
@@ -74,6 +75,7 @@ QUICK = Budget(
     repeats=1,
     warm_steps=300,
     e2e_steps=10,
+    e2e_rounds=1,
     threads_steps=5,
     eval_envs=1,
 )
@@ -236,17 +238,17 @@ def interleaved_training_rates(
     runs: dict[str, tuple[str, dict]], budget: Budget
 ) -> dict[str, float]:
     """Env-steps/s of training for each (algo, settings) and for SB3's SAC ("sb3"): every run
-    is warmed up first, then all are timed in turn, `repeats` rounds of e2e_steps / repeats
-    steps each, and each rate is its median round. A slow spell of the machine then falls on
-    every run alike instead of on whichever ran during it."""
-    steps = max(1, budget.e2e_steps // budget.repeats)
+    is warmed up first, then all are timed in turn, `e2e_rounds` rounds of e2e_steps /
+    e2e_rounds steps each, and each rate is its median round. A slow spell of the machine then
+    falls on every run alike instead of on whichever ran during it."""
+    steps = max(1, budget.e2e_steps // budget.e2e_rounds)
     trainers = {key: _escp_trainer(algo, budget, **kw) for key, (algo, kw) in runs.items()}
     model = _sb3_model(budget.warm_steps)
     model.learn(budget.warm_steps + 2)
     steppers = {key: trainer.train_step for key, trainer in trainers.items()}
     steppers["sb3"] = lambda: None  # timed below, a round at a time
     rounds: dict[str, list[float]] = {key: [] for key in steppers}
-    for _ in range(budget.repeats):
+    for _ in range(budget.e2e_rounds):
         for key, step in steppers.items():
             if key == "sb3":
                 start = time.perf_counter()
