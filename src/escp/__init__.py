@@ -3,9 +3,8 @@
 from escp import envs
 from escp.config import Config, preset
 from escp.errors import ConfigError
-from escp.export import export_policy, load_policy
-from escp.runs import load
 from escp.train import train
+from escp.trained import export_policy, load, load_policy
 
 __version__ = "0.1.0"
 __all__ = [

@@ -130,7 +130,8 @@ def eval_run(
     """
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
-    from escp.runs import load_with_step, read_config, write_eval
+    from escp.runs import read_config, write_eval
+    from escp.trained import load_with_step
 
     if period is not None:
         check_period(period)
@@ -553,7 +554,7 @@ def export(run_dir: Path, /, out: Path) -> None:
         run_dir: the run folder.
         out: the file to write (it must not exist).
     """
-    from escp.export import export_policy
+    from escp.trained import export_policy
 
     written = export_policy(run_dir, out)
     print(f"written: {written} ({written.stat().st_size / 1e3:.0f} kB)")

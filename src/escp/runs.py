@@ -285,34 +285,6 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
     return state
 
 
-def load(run_dir: str | Path, device: str = "cpu"):
-    """The trained agent of a run: `reset()`, `act(obs, deterministic=True)`, `latent`."""
-    return load_with_step(run_dir, device)[0]
-
-
-def load_with_step(run_dir: str | Path, device: str = "cpu"):
-    """The trained agent of a run and the training step of its checkpoint."""
-    from escp.train import make_learner, training_env
-
-    run_dir = Path(run_dir)
-    config = read_config(run_dir)
-    state = load_checkpoint(run_dir)
-    check_checkpoint_config(run_dir, state, config)
-    env = training_env(config)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device(device))
-    try:
-        learner.load_state_dict(state["learner"])
-    except (KeyError, RuntimeError, ValueError, TypeError) as error:
-        raise RunError(
-            f"the checkpoint in {run_dir} does not match its config.json: {error}"
-        ) from error
-    learner.eval()
-    agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high)
-    env.close()
-    return agent, int(state["step"])
-
-
 def _row_step(row: list[str]) -> int | None:
     """The step of a metrics row, or None for a row that is not one (cut by a kill, edited)."""
     if len(row) != len(METRICS_HEADER):

@@ -1,8 +1,10 @@
-"""A trained policy on its own: `export_policy(run, file)` writes the networks that act (the
-actor and the context model's encoder) with what building them needs; `load_policy(file)`
-gives back an Agent that acts exactly as `escp.load(run)`'s. No replay, no critic, no optimizer
-state: a few hundred kB where the checkpoint is megabytes. The file loads with
-`torch.load(..., weights_only=True)`.
+"""Trained agents: from a run folder (`load`), to a file of their own (`export_policy`) and
+back (`load_policy`).
+
+`export_policy(run, file)` writes the networks that act (the actor and the context model's
+encoder) with what building them needs; `load_policy(file)` gives back an Agent that acts
+exactly as `load(run)`'s. No replay, no critic, no optimizer state: a few hundred kB where the
+checkpoint is megabytes. The file loads with `torch.load(..., weights_only=True)`.
 """
 
 from __future__ import annotations
@@ -17,8 +19,35 @@ from escp.algos import ALGOS, upgrade_stored_config
 from escp.config import from_dict, to_dict
 from escp.errors import ConfigError
 from escp.nets import Actor
+from escp.train import make_learner, training_env
 
 FORMAT = "escp-policy/1"
+
+
+def load(run_dir: str | Path, device: str = "cpu"):
+    """The trained agent of a run: `reset()`, `act(obs, deterministic=True)`, `latent`."""
+    return load_with_step(run_dir, device)[0]
+
+
+def load_with_step(run_dir: str | Path, device: str = "cpu"):
+    """The trained agent of a run and the training step of its checkpoint."""
+    run_dir = Path(run_dir)
+    config = runs.read_config(run_dir)
+    state = runs.load_checkpoint(run_dir)
+    runs.check_checkpoint_config(run_dir, state, config)
+    env = training_env(config)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device(device))
+    try:
+        learner.load_state_dict(state["learner"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as error:
+        raise runs.RunError(
+            f"the checkpoint in {run_dir} does not match its config.json: {error}"
+        ) from error
+    learner.eval()
+    agent = learner.agent(obs_dim, env.action_space.low, env.action_space.high)
+    env.close()
+    return agent, int(state["step"])
 
 
 def export_policy(run_dir: str | Path, out: str | Path) -> Path:
@@ -34,7 +63,7 @@ def export_policy(run_dir: str | Path, out: str | Path) -> Path:
             f"{config.algo} adapts by policy-gradient steps in each test env and has no "
             "stand-alone policy to export; use escp.load on its run folder"
         )
-    agent, step = runs.load_with_step(run_dir)
+    agent, step = load_with_step(run_dir)
     record = {
         "format": FORMAT,
         "config": to_dict(config),
