@@ -43,7 +43,7 @@ from escp.agent import to_env_action
 from escp.config import Config, PrompConfig
 from escp.evaluate import evaluate
 from escp.safety import StopOnSignal
-from escp.train import Checkpointed, eval_scalars, resolve_device, training_env
+from escp.trainer_base import Checkpointed, eval_scalars, resolve_device, training_env
 
 Params = list[torch.Tensor]
 

@@ -9,7 +9,6 @@ import contextlib
 import os
 import sys
 import time
-from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
 
@@ -19,10 +18,9 @@ from tqdm import tqdm
 from escp import runs
 from escp.algos import ALGOS, uses_bf16
 from escp.collect import Collector
-from escp.config import Config, to_dict
-from escp.envs.nonstationary import NonstationaryEnv
-from escp.envs.suites import get_suite
+from escp.config import Config
 from escp.evaluate import evaluate, format_table
+from escp.promp import PrompLearner, PrompTrainer
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 from escp.safety import (
@@ -33,22 +31,17 @@ from escp.safety import (
     quiet_failed_writes_in_threads,
     remove_temporaries,
 )
-
-
-def resolve_device(name: str) -> torch.device:
-    """`auto` is cuda when a GPU is present, else cpu; `cuda` without one is an error."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise runs.RunError("device cuda was asked for but no CUDA GPU is available; use cpu")
-    return torch.device(name)
+from escp.trainer_base import (
+    Checkpointed,
+    eval_scalars,
+    resolve_device,
+    training_env,
+)
 
 
 def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device):
     """The learner of `config.algo`: the SAC learner, or an on-policy entry's own (promp)."""
     if ALGOS[config.algo].on_policy:
-        from escp.promp import PrompLearner
-
         return PrompLearner(config, obs_dim, act_dim, task_contexts, device)
     return Learner(config, obs_dim, act_dim, task_contexts, device)
 
@@ -56,82 +49,8 @@ def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, devi
 def make_trainer(config: Config, run_dir: Path, progress: bool = True):
     """The trainer of `config.algo`: replay-based (Trainer) or an on-policy entry's own."""
     if ALGOS[config.algo].on_policy:
-        from escp.promp import PrompTrainer
-
         return PrompTrainer(config, run_dir, progress)
     return Trainer(config, run_dir, progress)
-
-
-def training_env(config: Config) -> NonstationaryEnv:
-    """The stationary env over the run's training tasks."""
-    return get_suite(config.suite).make(
-        "train", changing=False, seed=config.seed, num_tasks=config.train_tasks or None
-    )
-
-
-class Checkpointed(ABC):
-    """What every trainer's checkpoint holds: the config (which tells a checkpoint of another run
-    apart), the counters, the RNG states, and each of its `parts()` by its state_dict."""
-
-    config: Config
-    run_dir: Path
-    device: torch.device
-    step: int
-    episodes: int
-    saved_step: int | None = None  # the step of the last checkpoint on disk, when known
-
-    @abstractmethod
-    def parts(self) -> dict[str, Any]:
-        """The objects with state_dict/load_state_dict that a checkpoint holds, by name."""
-
-    def checkpoint_state(self) -> dict[str, Any]:
-        state = {
-            "config": to_dict(self.config),
-            "step": self.step,
-            "episodes": self.episodes,
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state() if self.device.type == "cuda" else None,
-        }
-        state.update({name: part.state_dict() for name, part in self.parts().items()})
-        return state
-
-    def restore(self, state: dict[str, Any]) -> None:
-        runs.check_checkpoint_config(self.run_dir, state, self.config)
-        try:
-            for name, part in self.parts().items():
-                part.load_state_dict(state[name])
-            torch.set_rng_state(state["torch_rng"])
-            if self.device.type == "cuda" and state.get("cuda_rng") is not None:
-                torch.cuda.set_rng_state(state["cuda_rng"])
-            self.step, self.episodes = int(state["step"]), int(state["episodes"])
-            self.saved_step = self.step
-        except (KeyError, ValueError, RuntimeError, TypeError) as error:
-            raise runs.RunError(
-                f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
-            ) from error
-
-    def save(self) -> None:
-        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
-        self.saved_step = self.step
-
-    def stop_if_asked(self, stop: StopOnSignal) -> None:
-        """The safe point before each unit of work: after a signal, checkpoint here (inside an
-        episode if need be: a resume then starts a new one; nothing before the first step) and
-        stop."""
-        if stop.signum is not None:
-            if self.saved_step != self.step and self.step > 0:
-                self.save()
-            stop.check_point()
-
-    def final_evaluation(self, stop: StopOnSignal) -> dict[str, dict[str, object]]:
-        """Checkpoint the end of training, then evaluate; a signal during the evaluation stops
-        at once (the resume evaluates again), one after it lets the run finish its records."""
-        self.save()
-        stop.at_once = True
-        stop.check_point()
-        results = self.evaluate(self.config.final_eval_envs or None)
-        stop.at_once = False
-        return results
 
 
 def say_precision(config: Config, device: torch.device) -> None:
@@ -262,17 +181,6 @@ class Trainer(Checkpointed):
         finally:
             bar.close()  # its line ends before any message that follows
         return self.final_evaluation(stop)
-
-
-def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
-    """The numbers of an evaluation (nested dicts flattened to a/b/c keys; curves left out)."""
-    scalars: dict[str, float] = {}
-    for key, value in results.items():
-        if isinstance(value, dict):
-            scalars.update(eval_scalars(value, f"{prefix}/{key}"))
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            scalars[f"{prefix}/{key}"] = float(value)
-    return scalars
 
 
 def train(

@@ -19,7 +19,8 @@ from escp.algos import ALGOS, upgrade_stored_config
 from escp.config import from_dict, to_dict
 from escp.errors import ConfigError
 from escp.nets import Actor
-from escp.train import make_learner, training_env
+from escp.train import make_learner
+from escp.trainer_base import training_env
 
 FORMAT = "escp-policy/1"
 
