@@ -45,7 +45,6 @@ class Agent:
         context_model: ContextModel,
         actor: Actor,
         *,
-        history: int,
         obs_dim: int,
         action_low: np.ndarray,
         action_high: np.ndarray,
@@ -55,7 +54,7 @@ class Agent:
         """`train_contexts` [M, C]: the contexts of the tasks it was trained on, which tell
         seen from unseen tasks in evaluation."""
         self.context_model, self.actor = context_model, actor
-        self.history, self.obs_dim = history, obs_dim
+        self.history, self.obs_dim = context_model.history, obs_dim  # the window it reads
         self.act_dim = len(action_low)
         self.action_dtype = np.asarray(action_low).dtype  # the action space's
         self.low = np.asarray(action_low, dtype=np.float64)

@@ -118,8 +118,8 @@ def write_config(run_dir: Path, config: Config) -> None:
     earlier = _stored_provenance(path)
     if earlier.get("provenance") is None:
         data["provenance"] = provenance()
-    else:
-        data |= {"provenance": earlier["provenance"]}
+    else:  # a resume: the start's provenance stays, this one joins the list
+        data["provenance"] = earlier["provenance"]
         data["resumed"] = [*earlier.get("resumed", []), provenance()]
     atomic_write_text(path, json.dumps(data, indent=2) + "\n")
 

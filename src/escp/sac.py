@@ -119,7 +119,6 @@ class Learner:
         return Agent(
             self.context,
             self.actor,
-            history=self.context.history,
             obs_dim=obs_dim,
             action_low=action_low,
             action_high=action_high,

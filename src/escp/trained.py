@@ -106,7 +106,6 @@ def load_policy(path: str | Path, device: str = "cpu") -> Agent:
     agent = Agent(
         context,
         actor,
-        history=context.history,
         obs_dim=obs_dim,
         action_low=low.astype(record["action_dtype"]),
         action_high=high.astype(record["action_dtype"]),
