@@ -46,7 +46,9 @@ def test_identical_latents_score_worse_on_the_logdet_than_separated_ones():
     separated = torch.stack(
         [torch.tensor([math.cos(a), math.sin(a)]) for a in torch.arange(8) * 2 * math.pi / 8]
     )
-    low, high = rbf_logdet(identical, 80.0, 1e-3), rbf_logdet(separated, 80.0, 1e-3)
+    every = torch.ones(len(identical), dtype=torch.bool)
+    low = rbf_logdet(identical, every, 80.0, 1e-3)
+    high = rbf_logdet(separated, every, 80.0, 1e-3)
     assert torch.isfinite(low) and low < high
     assert high == pytest.approx(8 * math.log(1.001), abs=1e-3)  # R ~ identity
     assert low == pytest.approx(math.log(8.001) + 7 * math.log(1e-3), rel=1e-4)

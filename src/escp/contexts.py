@@ -24,9 +24,11 @@ import numpy as np
 import torch
 
 from escp.config import Config
-from escp.nets import GaussianFactors, WindowEncoder, transition_features
+from escp.nets import GaussianFactors, Normal, WindowEncoder, transition_features
 from escp.objectives import EncoderObjective
+from escp.objectives.base import per_task
 from escp.objectives.pearl import add_factor, gaussian_posterior, kl_to_unit_gaussian
+from escp.packing import stack_modules
 from escp.replay import Batch
 
 
@@ -84,8 +86,11 @@ class ContextModel(ABC):
         return memory_EM
 
     @abstractmethod
-    def for_batch(self, batch: Batch, replay_size: int) -> BatchContext:
-        """The contexts of a replay batch; may update running statistics (z_bar)."""
+    def for_batch(
+        self, batch: Batch, replay_size: int, normal: Normal = torch.randn_like
+    ) -> BatchContext:
+        """The contexts of a replay batch, their noise drawn by `normal`; may update running
+        statistics (z_bar)."""
 
     def zero_grad(self) -> None:
         """Clear the gradients of the context's parameters."""
@@ -100,6 +105,12 @@ class ContextModel(ABC):
     def modules(self) -> list[torch.nn.Module]:
         """The networks that act (set to eval mode by `escp.load`)."""
         return []
+
+    @classmethod
+    def pack(cls, models: list[ContextModel]) -> ContextModel | None:
+        """One context model for K seeds' (packed_learner.py): their networks stacked, their
+        statistics per seed. None where this model cannot be packed."""
+        return None
 
     def state_dict(self) -> dict:
         return {}
@@ -124,9 +135,13 @@ class NoContext(ContextModel):
     def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
         return obs_EO[:, :0]
 
-    def for_batch(self, batch, replay_size):
-        empty = batch.obs[:, :0]
+    def for_batch(self, batch, replay_size, normal=torch.randn_like):
+        empty = batch.obs[..., :0]
         return BatchContext(empty, empty, empty, empty, self.zero, {})
+
+    @classmethod
+    def pack(cls, models):
+        return models[0]  # it holds nothing of a seed's
 
 
 class TrueContext(ContextModel):
@@ -150,9 +165,13 @@ class TrueContext(ContextModel):
         context = torch.tensor(np.asarray(true_context), dtype=torch.float32, device=obs_EO.device)
         return context.reshape(len(obs_EO), -1)
 
-    def for_batch(self, batch, replay_size):
-        context = self.table[batch.task_id]
+    def for_batch(self, batch, replay_size, normal=torch.randn_like):
+        context = per_task(self.table, batch.task_id)
         return BatchContext(context, context, context, context, self.zero, {})
+
+    @classmethod
+    def pack(cls, models):
+        return cls(torch.stack([model.table for model in models]))  # a seed's training tasks
 
 
 def window_latents(
@@ -163,9 +182,9 @@ def window_latents(
     windows of H), or with `exact_next` a second, gradient-free pass over exactly the last H
     (as acting reads them)."""
     if exact_next:
-        z = encoder.last(windows_BTD[:, :-1])
+        z = encoder.last(windows_BTD[..., :-1, :])
         with torch.no_grad():
-            return z, encoder.last(windows_BTD[:, 1:])
+            return z, encoder.last(windows_BTD[..., 1:, :])
     return encoder.pair(windows_BTD)
 
 
@@ -207,16 +226,16 @@ class EncoderContext(ContextModel):
     def _latents(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return window_latents(self.encoder, windows_BTD, self.config.encoder.exact_next_latent)
 
-    def for_batch(self, batch, replay_size):
+    def for_batch(self, batch, replay_size, normal=torch.randn_like):
         z, next_z = self._latents(batch.windows_BTD)
         out = self.objective(z, batch, self.zbar, self.seen, replay_size)
         self.zbar, self.seen = out.zbar, out.seen
         noise = self.config.encoder.latent_std
-        policy = z + noise * torch.randn_like(z)
-        critic = self.zbar[batch.task_id] if self.critic_reads_task_mean else z.detach()
+        policy = z + noise * normal(z)
+        critic = per_task(self.zbar, batch.task_id) if self.critic_reads_task_mean else z.detach()
         return BatchContext(
             policy=policy if self.actor_gradient else policy.detach(),
-            next_policy=next_z + noise * torch.randn_like(next_z),
+            next_policy=next_z + noise * normal(next_z),
             critic=critic,
             next_critic=critic,  # the transition's task, or its own latent: the same for s'
             loss=out.loss,
@@ -229,6 +248,24 @@ class EncoderContext(ContextModel):
 
     def modules(self) -> list[torch.nn.Module]:
         return [self.encoder]
+
+    @classmethod
+    def pack(cls, models):
+        first = models[0]
+        if not first.objective.packable:
+            return None
+        packed = cls(
+            first.config,
+            stack_modules([model.encoder for model in models]),
+            stack_modules([model.objective for model in models]),
+            first.zbar.shape[0],
+            first.device,
+            actor_gradient=first.actor_gradient,
+            critic_reads_task_mean=first.critic_reads_task_mean,
+        )
+        packed.zbar = torch.stack([model.zbar for model in models])
+        packed.seen = torch.stack([model.seen for model in models])
+        return packed
 
     def state_dict(self) -> dict:
         return {
@@ -288,19 +325,19 @@ class PearlContext(ContextModel):
         mean, var = self.posterior(windows_ETD, filled)
         return mean + var.sqrt() * torch.randn_like(mean) if sample else mean
 
-    def for_batch(self, batch, replay_size):
+    def for_batch(self, batch, replay_size, normal=torch.randn_like):
         mu, var = self.factors(batch.context_BKD)
         mask, count = batch.context_mask_BK, batch.context_count_B
         drawn = mask.sum(1).clamp(min=1)
         mean, post_var = gaussian_posterior(mu, var, mask, count / drawn)
-        z = mean + post_var.sqrt() * torch.randn_like(mean)
+        z = mean + post_var.sqrt() * normal(mean)
         with torch.no_grad():  # at s' the sampled transition joins (and, at the cap, the oldest
             # leaves) the context: the drawn factors stand for one fewer old transition
             kept = torch.minimum(count + 1, torch.full_like(count, self.history)) - 1
             old_mean, old_var = gaussian_posterior(mu, var, mask, kept / drawn)
             transition = torch.cat([batch.obs, batch.action, batch.next_obs], dim=-1)
             next_mean, next_var = add_factor(old_mean, old_var, *self.factors(transition))
-            next_z = next_mean + next_var.sqrt() * torch.randn_like(next_mean)
+            next_z = next_mean + next_var.sqrt() * normal(next_mean)
         kl = kl_to_unit_gaussian(mean, post_var)
         return BatchContext(
             policy=z.detach(),
@@ -377,7 +414,7 @@ class RecurrentContext(ContextModel):
         zeros = batch.obs.new_zeros(len(batch.obs), self.split)
         return zeros, batch.obs.new_zeros(len(batch.obs), self.critic_encoder.state_dim)
 
-    def for_batch(self, batch, replay_size):
+    def for_batch(self, batch, replay_size, normal=torch.randn_like):
         windows, valid = batch.windows_BTD, batch.window_valid_BT
         actor_start, critic_start = self._starts(batch)
         actor_states = self.actor_encoder.run(windows, valid, actor_start)  # [B, H+1, S]
@@ -391,8 +428,8 @@ class RecurrentContext(ContextModel):
             next_critic = target.latent(target.run(windows, valid, critic_start)[:, -1])
         noise = self.config.encoder.latent_std
         return BatchContext(
-            policy=z + noise * torch.randn_like(z),
-            next_policy=next_z + noise * torch.randn_like(next_z),
+            policy=z + noise * normal(z),
+            next_policy=next_z + noise * normal(next_z),
             critic=critic,
             next_critic=next_critic,
             loss=self.zero,

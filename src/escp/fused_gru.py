@@ -23,6 +23,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from escp.packing import PackedGRU, packed_linear
+
 SOURCE = Path(__file__).with_name("gru_kernel.cpp")
 
 
@@ -90,7 +92,7 @@ class _Recurrence(torch.autograd.Function):
         return tuple(kernel().backward(grad_last, w_hh, *saved, ctx.bf16_gates))
 
 
-def uses_kernel(gru: nn.GRU, inputs: torch.Tensor) -> bool:
+def uses_kernel(gru: nn.Module, inputs: torch.Tensor) -> bool:
     """Whether these inputs train through the compiled recurrence: on a CPU, in float32, where
     autograd records, for a one-layer, one-way GRU with biases; and where it could be built."""
     return (
@@ -104,11 +106,15 @@ def uses_kernel(gru: nn.GRU, inputs: torch.Tensor) -> bool:
     )
 
 
-def final_state_time_major(gru: nn.GRU, inputs_TBP: torch.Tensor, bf16: bool) -> torch.Tensor:
+def final_state_time_major(gru: nn.Module, inputs_TBP: torch.Tensor, bf16: bool) -> torch.Tensor:
     """The state [B, H] after all T steps of time-major inputs (float32 or, under `bf16`,
-    bfloat16) from a zero state, through the compiled recurrence."""
+    bfloat16) from a zero state, through the compiled recurrence. A PackedGRU (packing.py)
+    reads [K, T, B, P] and returns [K, B, H]."""
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        gi_TBG = F.linear(inputs_TBP, gru.weight_ih_l0, gru.bias_ih_l0)
+        if isinstance(gru, PackedGRU):
+            gi_TBG = packed_linear(inputs_TBP, gru.weight_ih_l0, gru.bias_ih_l0)
+        else:
+            gi_TBG = F.linear(inputs_TBP, gru.weight_ih_l0, gru.bias_ih_l0)
     # bf16 gates are read as they are: the kernel converts while it reads, not in a pass of its own
     return _Recurrence.apply(gi_TBG, gru.weight_hh_l0, gru.bias_hh_l0)
 

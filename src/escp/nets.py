@@ -1,11 +1,13 @@
 """Networks: MLP, the history-truncated context encoder, the squashed-Gaussian actor, twin Q.
 
-Shape letters: B batch, T time steps of a window, D transition features, Z latent dim.
+Shape letters: B batch, T time steps of a window, D transition features, Z latent dim. Each also
+runs packed (packing.py: K seeds' copies stacked), reading and returning [K, ...] for [...].
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -20,6 +22,9 @@ def cpu_bf16_available() -> bool:
     """Whether this CPU multiplies bfloat16 matrices natively (AVX512-BF16 or AMX), where
     `--precision bf16` pays; elsewhere bf16 would be emulated, slower than float32."""
     return torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
+
+
+Normal = Callable[[torch.Tensor], torch.Tensor]  # x -> standard normal noise shaped like x
 
 
 def mlp(inputs: int, hidden: tuple[int, ...], outputs: int) -> nn.Sequential:
@@ -75,7 +80,7 @@ class ContextEncoder(nn.Module):
         if not fused_gru.uses_kernel(self.gru, windows_BTD):
             return self.gru(self.pre(windows_BTD))[1][0]
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            inputs_TBP = self.pre(windows_BTD.transpose(0, 1).contiguous())
+            inputs_TBP = self.pre(windows_BTD.transpose(-3, -2).contiguous())  # [(K,) T, B, P]
         return fused_gru.final_state_time_major(self.gru, inputs_TBP, self.bf16)
 
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
@@ -85,9 +90,9 @@ class ContextEncoder(nn.Module):
     def pair(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The latent after all but the last step (with gradient) and after all (without):
         one pass, its last step outside autograd, whose backward would carry only zeros."""
-        state_BH = self._final_state(windows_BTD[:, :-1])
+        state_BH = self._final_state(windows_BTD[..., :-1, :])
         with torch.no_grad():
-            _, next_1BH = self.gru(self.pre(windows_BTD[:, -1:]), state_BH.unsqueeze(0))
+            _, next_1BH = self.gru(self.pre(windows_BTD[..., -1:, :]), state_BH.unsqueeze(0))
             next_z = self._latent(next_1BH[0])
         return self._latent(state_BH), next_z
 
@@ -115,7 +120,7 @@ class WindowMLPEncoder(nn.Module):
         """The latent of a window of exactly H transitions: [B, Z]."""
         low = self.bf16 and torch.is_grad_enabled() and windows_BTD.device.type == "cpu"
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low):
-            out = self.net(windows_BTD.flatten(1))
+            out = self.net(windows_BTD.flatten(-2))
         out = out.float()
         return torch.tanh(out) if self.bounded else out
 
@@ -123,8 +128,8 @@ class WindowMLPEncoder(nn.Module):
         """The latents of the first H and the last H of H+1 transitions, the second without
         gradient: a latent needs a whole window, so these are two passes."""
         with torch.no_grad():
-            next_z = self.last(windows_BTD[:, 1:])
-        return self.last(windows_BTD[:, :-1]), next_z
+            next_z = self.last(windows_BTD[..., 1:, :])
+        return self.last(windows_BTD[..., :-1, :]), next_z
 
 
 WindowEncoder = ContextEncoder | WindowMLPEncoder  # what reads the last H transitions to a z
@@ -141,11 +146,14 @@ class Actor(nn.Module):
         mean, log_std = self.net(torch.cat([obs, z], dim=-1)).chunk(2, dim=-1)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
-    def sample(self, obs: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action in [-1, 1] and its log-probability [B]."""
+    def sample(
+        self, obs: torch.Tensor, z: torch.Tensor, normal: Normal = torch.randn_like
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action in [-1, 1] and its log-probability [B], its noise from
+        `normal` (a packed learner's draws each seed's from that seed's stream)."""
         mean, log_std = self(obs, z)
         std = log_std.exp()
-        pre_tanh = mean + std * torch.randn_like(mean)
+        pre_tanh = mean + std * normal(mean)
         gaussian = -0.5 * (((pre_tanh - mean) / std) ** 2) - log_std - 0.5 * math.log(2 * math.pi)
         # log |d tanh(u) / du| = 2 (log 2 - u - softplus(-2u)), stable for large |u|
         squash = 2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))

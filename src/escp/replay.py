@@ -36,6 +36,16 @@ class Batch(NamedTuple):
     memory_start_BM: torch.Tensor | None = None
 
 
+def stack_batches(batches: list[Batch]) -> Batch:
+    """K seeds' batches as one packed batch: each field [K, ...] (packed_learner.py)."""
+    return Batch(
+        *(
+            None if fields[0] is None else torch.stack(fields)
+            for fields in zip(*batches, strict=False)
+        )
+    )
+
+
 class ReplayBuffer:
     """A float32 ring of transitions with their task, episode and step-in-episode."""
 

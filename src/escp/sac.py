@@ -7,6 +7,10 @@ Q(s, a, c) against the target networks (c = z_bar_i for ESCP); the actor learns 
 context model gives z detached unless its algorithm lets policy gradients reach the encoder); the
 context steps on its own loss; the temperature follows the target entropy; the targets move by
 polyak averaging.
+
+Every loss here is per seed: its batch mean (over the last dimension) of [B] or, for a packed
+learner (packed_learner.py), of [K, B], one loss per seed, and the backward of their sum gives
+each seed's parameters the gradient of its own loss alone.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from escp.agent import Agent
 from escp.algos import ALGOS
 from escp.config import Config
 from escp.errors import TrainingDiverged
-from escp.nets import Actor, TwinQ
+from escp.nets import Actor, Normal, TwinQ
 from escp.replay import Batch
 
 
@@ -42,36 +46,52 @@ class UpdateStats:
         values = {name: float(v) for name, v in self.__dict__.items() if name != "context"}
         return values | {name: float(v) for name, v in self.context.items()}
 
+    def of_seed(self, index: int) -> UpdateStats:
+        """A packed update's stats ([K] each) for seed `index` alone."""
+
+        def pick(value: torch.Tensor) -> torch.Tensor:
+            return value[index] if value.dim() else value  # a zero every seed shares
+
+        values = {name: pick(v) for name, v in self.__dict__.items() if name != "context"}
+        return UpdateStats(**values, context={name: pick(v) for name, v in self.context.items()})
+
 
 def critic_loss(critic: TwinQ, batch: Batch, context, target_q: torch.Tensor):
     """Twin-Q regression to a fixed target: (loss, mean Q)."""
     q1, q2 = critic(batch.obs, context, batch.action)
-    loss = (q1 - target_q).pow(2).mean() + (q2 - target_q).pow(2).mean()
-    return loss, q1.detach().mean()
+    loss = (q1 - target_q).pow(2).mean(-1) + (q2 - target_q).pow(2).mean(-1)
+    return loss, q1.detach().mean(-1)
 
 
 def td_target(
-    actor: Actor, critic_target: TwinQ, batch: Batch, next_z, context, alpha, gamma: float
+    actor: Actor,
+    critic_target: TwinQ,
+    batch: Batch,
+    next_z,
+    context,
+    alpha,
+    gamma: float,
+    normal: Normal = torch.randn_like,
 ) -> torch.Tensor:
     """r + gamma (1 - terminated) (min Q'(s', a', c) - alpha log pi(a' | s', z')); truncation
-    bootstraps, only `terminated` cuts the return."""
+    bootstraps, only `terminated` cuts the return. `alpha` [1] (or [K, 1] packed)."""
     with torch.no_grad():
-        next_action, next_logp = actor.sample(batch.next_obs, next_z)
+        next_action, next_logp = actor.sample(batch.next_obs, next_z, normal)
         q1, q2 = critic_target(batch.next_obs, context, next_action)
         soft_value = torch.min(q1, q2) - alpha * next_logp
         return batch.reward + gamma * (1.0 - batch.terminated) * soft_value
 
 
-def actor_loss(actor: Actor, critic: TwinQ, obs, z, context, alpha):
+def actor_loss(actor: Actor, critic: TwinQ, obs, z, context, alpha, normal=torch.randn_like):
     """E[alpha log pi(a | s, z) - min Q(s, a, c)]: (loss, log-probs)."""
-    action, logp = actor.sample(obs, z)
+    action, logp = actor.sample(obs, z, normal)
     q1, q2 = critic(obs, context, action)
-    return (alpha * logp - torch.min(q1, q2)).mean(), logp.detach()
+    return (alpha * logp - torch.min(q1, q2)).mean(-1), logp.detach()
 
 
 def alpha_loss(log_alpha: torch.Tensor, logp: torch.Tensor, target_entropy: float):
-    """Temperature loss of SAC's automatic entropy tuning."""
-    return -(log_alpha * (logp + target_entropy)).mean()
+    """Temperature loss of SAC's automatic entropy tuning; `log_alpha` [] (or [K] packed)."""
+    return -(log_alpha.unsqueeze(-1) * (logp + target_entropy)).mean(-1)
 
 
 class Learner:
@@ -126,11 +146,16 @@ class Learner:
             train_contexts=self.task_contexts,
         )
 
+    def normal(self, like: torch.Tensor) -> torch.Tensor:
+        """The update's noise: standard normal draws shaped like `like`, from torch's global
+        stream (a packed learner draws each seed's from that seed's own)."""
+        return torch.randn_like(like)
+
     def update(self, batch: Batch, replay_size: int) -> UpdateStats:
         """One gradient update of every part from one batch."""
         sac = self.config.sac
-        alpha = self.log_alpha.detach().exp()
-        ctx = self.context.for_batch(batch, replay_size)
+        alpha = self.log_alpha.detach().exp().unsqueeze(-1)  # [1], or [K, 1] packed
+        ctx = self.context.for_batch(batch, replay_size, self.normal)
         self.context.zero_grad()  # the context's gradients gather over the critic's and actor's
 
         target_q = td_target(
@@ -141,47 +166,51 @@ class Learner:
             ctx.next_critic,
             alpha,
             sac.gamma,
+            self.normal,
         )
         q_loss, q_mean = critic_loss(self.critic, batch, ctx.critic, target_q)
         self.critic_opt.zero_grad(set_to_none=True)
         # A critic context with gradient (pearl) shares its graph with the context's own loss.
-        q_loss.backward(retain_graph=ctx.critic.requires_grad)
+        q_loss.sum().backward(retain_graph=ctx.critic.requires_grad)
         self.critic_opt.step()
 
         critic_context = ctx.critic.detach()  # the actor's loss never trains the critic's input
         self.critic.requires_grad_(False)  # the actor's loss only moves the actor (and encoder)
         pi_loss, logp = actor_loss(
-            self.actor, self.critic, batch.obs, ctx.policy, critic_context, alpha
+            self.actor, self.critic, batch.obs, ctx.policy, critic_context, alpha, self.normal
         )
         self.critic.requires_grad_(True)
         self.actor_opt.zero_grad(set_to_none=True)
-        (pi_loss + ctx.loss).backward()
+        (pi_loss + ctx.loss).sum().backward()
         self.actor_opt.step()
         self.context.step()
 
         if sac.autotune_alpha:
             self.alpha_opt.zero_grad(set_to_none=True)
-            alpha_loss(self.log_alpha, logp, self.target_entropy).backward()
+            alpha_loss(self.log_alpha, logp, self.target_entropy).sum().backward()
             self.alpha_opt.step()
             with torch.no_grad():
                 self.log_alpha.clamp_(max=self.max_log_alpha)
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, sac.tau)
         self.updates += 1
-        if not torch.isfinite(q_loss + pi_loss + ctx.loss):
-            raise TrainingDiverged(
-                f"a loss became non-finite at update {self.updates} (critic "
-                f"{float(q_loss.detach())}, actor {float(pi_loss.detach())}, encoder "
-                f"{float(ctx.loss.detach())}); the run stops and its last checkpoint is kept"
-            )
+        if not torch.isfinite(q_loss + pi_loss + ctx.loss).all():
+            raise TrainingDiverged(self._diverged(q_loss, pi_loss, ctx.loss))
         return UpdateStats(
             q_loss.detach(),
             pi_loss.detach(),
             ctx.loss.detach(),
-            alpha,
-            -logp.mean(),
+            alpha.squeeze(-1),
+            -logp.mean(-1),
             q_mean,
             ctx.stats,
+        )
+
+    def _diverged(self, q_loss, pi_loss, encoder_loss) -> str:
+        return (
+            f"a loss became non-finite at update {self.updates} (critic "
+            f"{float(q_loss.detach())}, actor {float(pi_loss.detach())}, encoder "
+            f"{float(encoder_loss.detach())}); the run stops and its last checkpoint is kept"
         )
 
     def state_dict(self) -> dict:
@@ -201,13 +230,20 @@ class Learner:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        self.load_networks(state)
+        self.load_generator(self.generator, state["generator"], self.config.seed)
+
+    def load_networks(self, state: dict) -> None:
+        """Everything of `state_dict()` but the sampling generator."""
         for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
             getattr(self, name).load_state_dict(state[name])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.context.load_state_dict(state)
         self.updates = int(state["updates"])
-        if state["generator"].numel() == self.generator.get_state().numel():
-            self.generator.set_state(state["generator"])
+
+    def load_generator(self, generator: torch.Generator, saved: torch.Tensor, seed: int) -> None:
+        if saved.numel() == generator.get_state().numel():
+            generator.set_state(saved)
         else:  # resumed on another device type: its generator has another state layout
-            self.generator.manual_seed(self.config.seed + self.updates)
+            generator.manual_seed(seed + self.updates)

@@ -35,6 +35,8 @@ def contrastive_loss(
 class ContrastiveObjective(EncoderObjective):
     """Owns W and the momentum key encoder; the online encoder is the context's."""
 
+    packable = False  # its loss is written for one seed's batch
+
     def __init__(self, encoder: WindowEncoder, latent_dim: int, momentum: float, ema: float):
         super().__init__()
         self.similarity = nn.Parameter(torch.rand(latent_dim, latent_dim))  # CURL's init

@@ -29,8 +29,8 @@ class AffineDynamics(nn.Module):
 
     def forward(self, obs, action, z) -> torch.Tensor:
         out = self.net(torch.cat([obs, action], dim=-1))
-        base, slope = out[:, : self.obs_dim], out[:, self.obs_dim :]
-        slope_BOZ = slope.reshape(-1, self.obs_dim, self.latent_dim)
+        base, slope = out[..., : self.obs_dim], out[..., self.obs_dim :]
+        slope_BOZ = slope.unflatten(-1, (self.obs_dim, self.latent_dim))
         return base + (slope_BOZ @ z.unsqueeze(-1)).squeeze(-1)
 
 
@@ -50,7 +50,7 @@ def dynamics_loss(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean squared error of the predicted displacement [B, obs]: (loss, loss detached)."""
     error = model(obs, action, z) - (next_obs - obs)
-    loss = error.pow(2).sum(-1).mean()
+    loss = error.pow(2).sum(-1).mean(-1)
     return loss, loss.detach()
 
 

@@ -1,11 +1,13 @@
 """The ESCP encoder loss (Luo et al. 2022, Eqs. 5-6) and the authors' released variant.
 
 Shape letters: B batch, M training tasks, Z latent dim. Both losses are pure: they read the
-moving-average latents z_bar [M, Z] and return the updated ones in their stats.
+moving-average latents z_bar [M, Z] and return the updated ones in their stats. Packed seeds'
+tensors (a leading K) give one loss per seed.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -16,7 +18,9 @@ from escp.objectives.base import (
     EncoderObjective,
     ObjectiveOutput,
     moving_average,
+    per_task,
     task_means,
+    task_sums,
 )
 from escp.objectives.dynamics import dynamics_loss
 
@@ -33,35 +37,47 @@ class EncoderStats:
 
 
 def rbf_logdet(
-    points_NZ: torch.Tensor, alpha: float, jitter: float, element_wise: bool = False
+    points_NZ: torch.Tensor,
+    included_N: torch.Tensor,
+    alpha: float,
+    jitter: float,
+    element_wise: bool = False,
 ) -> torch.Tensor:
-    """log det(R + jitter I), R_ij = exp(-alpha ||p_i - p_j||^2) (or the per-dim mean of 1-D
-    kernels). R is positive semi-definite, so with the jitter Cholesky succeeds for any finite
-    points; for non-finite ones (a diverging run) the result is NaN, which the learner reports
-    as divergence, instead of an exception from inside the factorisation."""
-    diff = points_NZ.unsqueeze(0) - points_NZ.unsqueeze(1)
+    """log det(R + jitter I) over the included points, R_ij = exp(-alpha ||p_i - p_j||^2) (or
+    the per-dim mean of 1-D kernels). An excluded point's row and column are those of the
+    identity, and their log(1 + jitter) is taken back out, so the points [(K,) N, Z] need no
+    data-dependent selection (packed seeds have seen different tasks). R is positive
+    semi-definite, so with the jitter Cholesky succeeds for any finite points; for non-finite
+    ones (a diverging run) the result is NaN, which the learner reports as divergence, instead
+    of an exception from inside the factorisation."""
+    diff = points_NZ.unsqueeze(-3) - points_NZ.unsqueeze(-2)
     if element_wise:
         kernel = torch.exp(-alpha * diff.pow(2)).mean(-1)
     else:
         kernel = torch.exp(-alpha * diff.pow(2).sum(-1))
-    eye = torch.eye(len(points_NZ), dtype=points_NZ.dtype, device=points_NZ.device)
+    size = points_NZ.shape[-2]
+    eye = torch.eye(size, dtype=points_NZ.dtype, device=points_NZ.device)
+    both = included_N.unsqueeze(-1) & included_N.unsqueeze(-2)
+    kernel = torch.where(both, kernel, eye)
     chol, info = torch.linalg.cholesky_ex(kernel + jitter * eye)
-    logdet = 2.0 * torch.log(torch.diagonal(chol)).sum()
+    logdet = 2.0 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
+    logdet = logdet - (size - included_N.sum(-1)) * math.log1p(jitter)  # exact when none is out
     return torch.where(info == 0, logdet, torch.full_like(logdet, float("nan")))
 
 
 def escp_paper_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough_data: bool):
     """Eq. 6: lambda sum_i E||z_i - sg(z_bar_i)||^2 - log det R({z_bar_i}) over seen tasks."""
-    means, counts = task_means(z_BZ, task_id, len(zbar_MZ))
+    num_tasks = zbar_MZ.shape[-2]
+    means, counts = task_means(z_BZ, task_id, num_tasks)
     zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means, counts, cfg.ema)
-    target = zbar_new.detach()[task_id]
+    target = per_task(zbar_new.detach(), task_id)
     squared = (z_BZ - target).pow(2).sum(-1)
-    per_task = torch.zeros_like(counts).index_add(0, task_id, squared) / counts.clamp(min=1)
-    variance = per_task.sum()
-    logdet = rbf_logdet(zbar_new[seen_new], cfg.rbf_alpha, cfg.jitter)
+    per_task_mean = task_sums(squared, task_id, num_tasks) / counts.clamp(min=1)
+    variance = per_task_mean.sum(-1)
+    logdet = rbf_logdet(zbar_new, seen_new, cfg.rbf_alpha, cfg.jitter)
     loss = cfg.variance_weight * variance - logdet
     stats = EncoderStats(
-        variance.detach(), logdet.detach(), zbar_new.detach(), seen_new, (counts > 0).sum()
+        variance.detach(), logdet.detach(), zbar_new.detach(), seen_new, (counts > 0).sum(-1)
     )
     return loss, stats
 
@@ -70,18 +86,18 @@ def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enou
     """The released code's loss: 50 x pooled std + w_div x (-log det) of an element-wise RBF over
     the batch means (z_bar for tasks absent from the batch), the log-det dropped while the std is
     >= 0.1, all of it off until enough data is stored and half the tasks are in the batch."""
-    num_tasks = len(zbar_MZ)
+    num_tasks = zbar_MZ.shape[-2]
     means, counts = task_means(z_BZ, task_id, num_tasks)
     present = counts > 0
     zbar_new, seen_new = moving_average(zbar_MZ, seen_M, means.detach(), counts, cfg.ema)
-    squared = (z_BZ - zbar_new[task_id]).pow(2).sum(-1)
-    std = torch.sqrt(squared.sum() / z_BZ.numel() + 1e-12)
-    rows = torch.where(present.unsqueeze(1), means, zbar_new)[seen_new]
-    logdet = rbf_logdet(rows, cfg.authors_rbf_alpha, cfg.jitter, element_wise=True)
+    squared = (z_BZ - per_task(zbar_new, task_id)).pow(2).sum(-1)
+    std = torch.sqrt(squared.sum(-1) / z_BZ.shape[-2:].numel() + 1e-12)
+    rows = torch.where(present.unsqueeze(-1), means, zbar_new)
+    logdet = rbf_logdet(rows, seen_new, cfg.authors_rbf_alpha, cfg.jitter, element_wise=True)
     diversity = torch.where(
         std < cfg.std_gate, -cfg.diversity_weight * logdet, torch.zeros_like(logdet)
     )
-    in_batch = present.sum()
+    in_batch = present.sum(-1)
     gate = float(enough_data) * (in_batch >= num_tasks // 2).to(z_BZ.dtype)
     loss = gate * (cfg.consistency_weight * std + diversity)
     stats = EncoderStats(std.detach(), logdet.detach(), zbar_new, seen_new, in_batch)

@@ -14,4 +14,4 @@ class NoObjective(EncoderObjective):
 
     def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
         zbar, seen = tracked_task_latents(z_BZ, batch.task_id, zbar_MZ, seen_M, self.ema)
-        return ObjectiveOutput(z_BZ.new_zeros(()), {}, zbar, seen)
+        return ObjectiveOutput(z_BZ.new_zeros(z_BZ.shape[:-2]), {}, zbar, seen)

@@ -9,14 +9,19 @@ from __future__ import annotations
 
 import torch
 
-from escp.objectives.base import EncoderObjective, ObjectiveOutput, tracked_task_latents
+from escp.objectives.base import (
+    EncoderObjective,
+    ObjectiveOutput,
+    per_task,
+    tracked_task_latents,
+)
 
 
 def context_regression_loss(
     predicted_BC: torch.Tensor, true_BC: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean over the batch of the squared error summed over components: (loss, loss detached)."""
-    loss = (predicted_BC - true_BC).pow(2).sum(-1).mean()
+    loss = (predicted_BC - true_BC).pow(2).sum(-1).mean(-1)
     return loss, loss.detach()
 
 
@@ -29,6 +34,6 @@ class ContextRegression(EncoderObjective):
         self.ema = ema
 
     def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
-        loss, error = context_regression_loss(z_BZ, self.targets[batch.task_id])
+        loss, error = context_regression_loss(z_BZ, per_task(self.targets, batch.task_id))
         zbar, seen = tracked_task_latents(z_BZ, batch.task_id, zbar_MZ, seen_M, self.ema)
         return ObjectiveOutput(loss, {"context_error": error}, zbar, seen)

@@ -1,0 +1,189 @@
+"""Seeds packed in one learner: each packed seed's updates are its single run's, within float
+tolerance; the state round-trips through single-run checkpoints; what cannot be packed is
+refused."""
+
+import numpy as np
+import pytest
+import torch
+
+from escp import fused_gru
+from escp.config import preset
+from escp.errors import ConfigError
+from escp.packed_learner import PackedLearner, seed_slice, stack_states
+from escp.packing import stack_modules
+from escp.replay import ReplayBuffer, stack_batches
+from escp.sac import Learner
+
+SMALL = {
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "encoder.latent_dim": 3,
+    "encoder.history": 4,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16, 16),
+    "sac.batch_size": 32,
+    "objective.min_transitions": 0,
+    "objective.dynamics_hidden": (16,),
+    "precision": "fp32",
+}
+SEEDS = (3, 7)
+UPDATES = 3
+
+
+def _config(algo, seed, **changes):
+    return preset("quick", "gridworld", algo=algo, seed=seed, **{**SMALL, **changes})
+
+
+def _contexts(seed):  # a seed's own training tasks, as a suite draws them by the seed
+    return np.random.default_rng(seed).uniform(-1, 1, (4, 2))
+
+
+def _replay(seed):
+    replay = ReplayBuffer(500, 2, 2, 4)
+    rng = np.random.default_rng(seed)
+    for i in range(400):
+        replay.add(
+            rng.normal(size=2),
+            rng.uniform(-1, 1, 2),
+            rng.normal(),
+            rng.normal(size=2),
+            i % 97 == 0,
+            task_id=(i // 50) % 4,
+            first=i % 50 == 0,
+        )
+    return replay
+
+
+def _single_runs(algo, **changes):
+    """Each seed alone, as a single run does it: its learner, then its updates."""
+    runs = []
+    for seed in SEEDS:
+        learner = Learner(
+            _config(algo, seed, **changes), 2, 2, _contexts(seed), torch.device("cpu")
+        )
+        replay = _replay(seed)
+        stats = [
+            learner.update(replay.sample(32, learner.generator), len(replay)).as_floats()
+            for _ in range(UPDATES)
+        ]
+        runs.append((learner.state_dict(), stats))
+    return runs
+
+
+def _packed_run(algo, **changes):
+    configs = [_config(algo, seed, **changes) for seed in SEEDS]
+    learner = PackedLearner(configs, 2, 2, [_contexts(s) for s in SEEDS], torch.device("cpu"))
+    replays = [_replay(seed) for seed in SEEDS]
+    stats = []
+    for _ in range(UPDATES):
+        batch = stack_batches([r.sample(32, g) for r, g in zip(replays, learner.generators)])
+        update = learner.update(batch, len(replays[0]))
+        stats.append([update.of_seed(k).as_floats() for k in range(len(SEEDS))])
+    return learner, stats
+
+
+def _assert_states_close(packed_state, single_state, path=""):
+    if isinstance(single_state, dict):
+        assert set(packed_state) == set(single_state), path
+        for key in single_state:
+            _assert_states_close(packed_state[key], single_state[key], f"{path}/{key}")
+    elif isinstance(single_state, torch.Tensor):
+        assert packed_state.shape == single_state.shape, path
+        if single_state.dtype in (torch.bool, torch.uint8, torch.int64, torch.int32):
+            assert torch.equal(packed_state, single_state), path
+        else:
+            torch.testing.assert_close(packed_state, single_state, rtol=1e-4, atol=2e-5, msg=path)
+    else:
+        assert packed_state == single_state, path
+
+
+PACKABLE = ["escp", "sac", "oracle", "osi", "dm", "escp-dyn", "escp-no-ce"]
+
+
+@pytest.mark.parametrize("algo", PACKABLE)
+def test_a_packed_seeds_updates_are_its_single_runs(algo):
+    singles = _single_runs(algo)
+    packed, packed_stats = _packed_run(algo)
+    for k, (single_state, single_stats) in enumerate(singles):
+        for step in range(UPDATES):
+            got, want = packed_stats[step][k], single_stats[step]
+            assert set(got) == set(want)
+            for name in want:
+                assert got[name] == pytest.approx(want[name], rel=1e-4, abs=1e-5), (step, name)
+        _assert_states_close(packed.seed_state(k), single_state)
+
+
+@pytest.mark.skipif(fused_gru.kernel() is None, reason="no fused GRU kernel")
+def test_the_packed_gru_trains_through_the_fused_recurrence(monkeypatch):
+    calls = []
+    real = fused_gru._Recurrence.apply
+    monkeypatch.setattr(
+        fused_gru._Recurrence, "apply", lambda *a: calls.append(a[0].shape) or real(*a)
+    )
+    _packed_run("escp")
+    assert calls and all(len(shape) == 4 and shape[0] == len(SEEDS) for shape in calls)
+
+
+def test_the_mlp_encoder_and_the_authors_loss_pack_too():
+    for changes in ({"encoder.kind": "mlp"}, {"objective.variant": "authors"}):
+        singles = _single_runs("escp", **changes)
+        packed, _ = _packed_run("escp", **changes)
+        for k, (single_state, _) in enumerate(singles):
+            _assert_states_close(packed.seed_state(k), single_state)
+
+
+def test_seed_states_round_trip_and_a_packed_run_continues_like_singles():
+    packed, _ = _packed_run("escp")
+    states = [packed.seed_state(k) for k in range(len(SEEDS))]
+    configs = [_config("escp", seed) for seed in SEEDS]
+    resumed = PackedLearner(configs, 2, 2, [_contexts(s) for s in SEEDS], torch.device("cpu"))
+    resumed.load_seed_states(states)
+    for k in range(len(SEEDS)):
+        _assert_states_close(resumed.seed_state(k), states[k])
+    # a packed seed's state is a single run's: a single learner loads it as it is
+    single = Learner(configs[1], 2, 2, _contexts(SEEDS[1]), torch.device("cpu"))
+    single.load_state_dict(states[1])
+    _assert_states_close(single.state_dict(), states[1])
+
+
+def test_each_seed_acts_with_its_own_trained_networks():
+    packed, _ = _packed_run("escp")
+    obs = np.zeros(2)
+    actions = []
+    for k in range(len(SEEDS)):
+        agent = packed.agent(k, 2, np.full(2, -1.0), np.full(2, 1.0))
+        actions.append(agent.act(obs, deterministic=True))
+        # its view moves with the packed parameters: the trained seed, not a copy of its start
+        torch.testing.assert_close(agent.actor.net[0].weight, packed.actor.net[0].weight[k])
+    assert not np.allclose(actions[0], actions[1])
+
+
+@pytest.mark.parametrize("algo", ["pearl", "sac-rnn", "escp-curl"])
+def test_a_context_model_that_cannot_be_packed_is_refused(algo):
+    configs = [_config(algo, seed) for seed in SEEDS]
+    with pytest.raises(ConfigError, match=f"--algo {algo} cannot be packed"):
+        PackedLearner(configs, 2, 2, [_contexts(s) for s in SEEDS], torch.device("cpu"))
+
+
+def test_packed_seeds_must_differ():
+    configs = [_config("sac", 1), _config("sac", 1)]
+    with pytest.raises(ConfigError, match="must differ"):
+        PackedLearner(configs, 2, 2, [_contexts(1)] * 2, torch.device("cpu"))
+
+
+def test_stacked_modules_keep_their_names_and_slice_back():
+    torch.manual_seed(0)
+    nets = [
+        torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+        for _ in "ab"
+    ]
+    packed = stack_modules(nets)
+    assert set(packed.state_dict()) == set(nets[0].state_dict())
+    x = torch.randn(2, 5, 3)
+    torch.testing.assert_close(packed(x)[1], nets[1](x[1]))
+    sliced = seed_slice(packed.state_dict(), 1)
+    for name, value in nets[1].state_dict().items():
+        assert torch.equal(sliced[name], value)
+    restacked = stack_states([net.state_dict() for net in nets])
+    for name, value in packed.state_dict().items():
+        assert torch.equal(restacked[name], value)
