@@ -2,12 +2,16 @@
 tolerance; the state round-trips through single-run checkpoints; what cannot be packed is
 refused."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
 
-from escp import fused_gru
-from escp.config import preset
+import escp
+from escp import fused_gru, runs
+from escp.cli import main
+from escp.config import preset, replace
 from escp.errors import ConfigError
 from escp.packed_learner import PackedLearner, seed_slice, stack_states
 from escp.packing import stack_modules
@@ -76,7 +80,9 @@ def _packed_run(algo, **changes):
     replays = [_replay(seed) for seed in SEEDS]
     stats = []
     for _ in range(UPDATES):
-        batch = stack_batches([r.sample(32, g) for r, g in zip(replays, learner.generators)])
+        batch = stack_batches(
+            [r.sample(32, g) for r, g in zip(replays, learner.generators, strict=False)]
+        )
         update = learner.update(batch, len(replays[0]))
         stats.append([update.of_seed(k).as_floats() for k in range(len(SEEDS))])
     return learner, stats
@@ -151,7 +157,7 @@ def test_each_seed_acts_with_its_own_trained_networks():
     obs = np.zeros(2)
     actions = []
     for k in range(len(SEEDS)):
-        agent = packed.agent(k, 2, np.full(2, -1.0), np.full(2, 1.0))
+        agent = packed.seed_agent(k, 2, np.full(2, -1.0), np.full(2, 1.0))
         actions.append(agent.act(obs, deterministic=True))
         # its view moves with the packed parameters: the trained seed, not a copy of its start
         torch.testing.assert_close(agent.actor.net[0].weight, packed.actor.net[0].weight[k])
@@ -187,3 +193,100 @@ def test_stacked_modules_keep_their_names_and_slice_back():
     restacked = stack_states([net.state_dict() for net in nets])
     for name, value in packed.state_dict().items():
         assert torch.equal(restacked[name], value)
+
+
+# --- packed runs: escp.train(..., seeds=...) and `escp train --seeds` ---
+
+RUN = {
+    **{k: v for k, v in SMALL.items() if k != "objective.dynamics_hidden"},
+    "sac.batch_size": 16,
+    "random_steps": 100,
+    "learning_starts": 100,
+    "checkpoint_every": 150,
+    "eval_envs": 2,
+    "final_eval_envs": 2,
+}
+
+
+def _run_config(total_steps=300, **changes):
+    return preset("quick", "gridworld", total_steps=total_steps, **{**RUN, **changes})
+
+
+def _learner_state(run_dir):
+    return runs.load_checkpoint(run_dir)["learner"]
+
+
+def test_a_packed_run_writes_each_seed_as_the_single_run_of_that_seed(tmp_path):
+    config = _run_config()
+    packed = escp.train(config, tmp_path / "packed", seeds=(4, 5), progress=False)
+    assert set(packed) == {4, 5}
+    for seed in (4, 5):
+        seed_dir = tmp_path / "packed" / f"seed-{seed}"
+        assert runs.read_config(seed_dir) == replace(config, seed=seed)
+        assert json.loads((seed_dir / "status.json").read_text())["state"] == "finished"
+        single = escp.train(replace(config, seed=seed), tmp_path / f"single-{seed}", progress=False)
+        saved_packed, saved_single = (
+            runs.load_checkpoint(seed_dir),
+            runs.load_checkpoint(tmp_path / f"single-{seed}"),
+        )
+        assert saved_packed["step"] == saved_single["step"] == 300
+        # the same data: collection and replay sampling are the seed's own streams
+        assert torch.equal(saved_packed["replay"]["task_id"], saved_single["replay"]["task_id"])
+        _assert_states_close(saved_packed["learner"], saved_single["learner"])
+        stationary = packed[seed]["stationary"]["return_mean"]
+        assert stationary == pytest.approx(single["stationary"]["return_mean"], rel=1e-3, abs=1e-2)
+
+
+def test_a_packed_run_resumes_exactly_and_a_seed_resumes_alone(tmp_path):
+    escp.train(_run_config(600), tmp_path / "whole", seeds=(0, 1), progress=False)
+    escp.train(_run_config(300), tmp_path / "split", seeds=(0, 1), progress=False)
+    escp.train(_run_config(600), tmp_path / "split", seeds=(0, 1), resume=True, progress=False)
+    for seed in (0, 1):
+        whole = _learner_state(tmp_path / "whole" / f"seed-{seed}")
+        split = _learner_state(tmp_path / "split" / f"seed-{seed}")
+        for key, value in whole["actor"].items():
+            torch.testing.assert_close(split["actor"][key], value, rtol=0, atol=0)
+        torch.testing.assert_close(split["zbar"], whole["zbar"], rtol=0, atol=0)
+    # a packed seed's folder is a single run's: it goes on alone
+    alone = tmp_path / "split" / "seed-1"
+    escp.train(replace(_run_config(750), seed=1), alone, resume=True, progress=False)
+    assert runs.load_checkpoint(alone)["step"] == 750
+
+
+def test_packed_seeds_at_different_steps_are_refused_together(tmp_path):
+    escp.train(_run_config(300), tmp_path / "run", seeds=(0, 1), progress=False)
+    escp.train(
+        replace(_run_config(450), seed=1), tmp_path / "run" / "seed-1", resume=True, progress=False
+    )
+    with pytest.raises(runs.RunError, match="resume each seed alone"):
+        escp.train(_run_config(600), tmp_path / "run", seeds=(0, 1), resume=True, progress=False)
+
+
+@pytest.mark.parametrize("algo", ["pearl", "promp"])
+def test_an_entry_that_cannot_be_packed_is_refused_before_anything_is_written(tmp_path, algo):
+    config = preset("quick", "gridworld", algo=algo, total_steps=300)
+    with pytest.raises(ConfigError, match=f"--algo {algo} cannot be packed"):
+        escp.train(config, tmp_path / "run", seeds=(0, 1), progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_cli_trains_packed_seeds_and_resumes_them_together(tmp_path, capsys):
+    out = tmp_path / "cli"
+    flags = ["--suite", "gridworld", "--preset", "quick", "--total-steps", "300"]
+    flags += [
+        f"--{k.replace('_', '-')}={' '.join(map(str, v)) if isinstance(v, tuple) else v}"
+        for k, v in RUN.items()
+        if k not in ("sac.actor_hidden", "sac.critic_hidden")
+    ]
+    assert main(["train", *flags, "--seeds", "2", "3", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "seed 2:" in printed and str(out / "seed-3") in printed
+    assert main(["train", "--resume", str(out), "--total-steps", "450"]) == 0
+    for seed in (2, 3):
+        assert runs.load_checkpoint(out / f"seed-{seed}")["step"] == 450
+    assert (
+        main(["train", *flags, "--seed", "1", "--seeds", "2", "3", "--out", str(tmp_path / "x")])
+        == 2
+    )
+    assert "drop --seed" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

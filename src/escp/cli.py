@@ -224,11 +224,15 @@ TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--tota
                   [--<any setting> VALUE ...]
        escp train --resume DIR [--total-steps N] [--device ...]
        escp train --config RUN/config.json --out DIR [--<any setting> VALUE ...]
+       escp train --suite SUITE --seeds 0 1 2 --out DIR [...]
 
 Train into DIR (config.json, metrics.csv, tb/, checkpoint.pt, eval.json). Every setting of
 `escp.config.Config` is a flag (nested ones as --sac.gamma, --objective.variant, ...); the preset
 gives their defaults. `escp train --suite gridworld --help-settings` lists them. `--config`
 starts a new run from another run's config.json (a re-run, a new seed), the flags on top.
+`--seeds` trains those seeds together in one process, their networks packed (one batched product
+per layer for all of them), each into DIR/seed-S (a single run's folder: evaluate, export or
+resume it alone); `--resume DIR` continues them together.
 """
 
 
@@ -251,7 +255,13 @@ def _train_base(known: argparse.Namespace):
     if known.resume is not None:
         if known.out is not None and known.out != known.resume:
             raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
-        base = read_config(known.resume)
+        seeds = packed_seeds(known.resume)
+        if seeds and known.seeds is not None and tuple(known.seeds) != seeds:
+            raise ConfigError(
+                f"--resume {known.resume} continues its seeds {list(seeds)}; drop --seeds"
+            )
+        known.seeds = seeds or known.seeds
+        base = read_config(known.resume / f"seed-{seeds[0]}" if seeds else known.resume)
         _check_same(known, base, "--resume", "")
         return base, known.resume
     needs_out = known.out is None and not known.help_settings
@@ -268,6 +278,20 @@ def _train_base(known: argparse.Namespace):
     # The preset knows the algorithm: promp, on-policy, has its own budget.
     algo = {} if known.algo is None else {"algo": known.algo}
     return cfg.preset(known.preset, known.suite, **algo), known.out
+
+
+def packed_seeds(run_dir: Path) -> tuple[int, ...]:
+    """The seeds of a packed run's folder (DIR/seed-S run folders, no run of its own), or ()."""
+    from escp.runs import is_run
+
+    if is_run(run_dir) or not run_dir.is_dir():
+        return ()
+    found = []
+    for child in run_dir.glob("seed-*"):
+        tail = child.name.removeprefix("seed-")
+        if tail.lstrip("-").isdigit() and is_run(child):
+            found.append(int(tail))
+    return tuple(sorted(found))
 
 
 def _settings(base) -> dict[str, tuple[str, object]]:
@@ -367,8 +391,10 @@ def _parse_train(argv: list[str]):
     """Two phases: the preset (or resumed run) first, then every setting as a flag over it.
     Returns (config, run_dir, resume), or None when only help was asked for."""
 
-    first = argparse.ArgumentParser(prog="escp train", add_help=False)
+    # no abbreviations: `--seed 3` (a setting) must not be read as `--seeds 3`
+    first = argparse.ArgumentParser(prog="escp train", add_help=False, allow_abbrev=False)
     first.add_argument("--suite")
+    first.add_argument("--seeds", nargs="+")
     first.add_argument("--algo")
     first.add_argument("--preset", default="paper")
     first.add_argument("--out", type=Path)
@@ -380,11 +406,16 @@ def _parse_train(argv: list[str]):
     if known.help:
         print(TRAIN_HELP)
         return None
+    if known.seeds is not None:
+        known.seeds = tuple(_convert("--seeds", "int", [seed]) for seed in known.seeds)
     base, run_dir = _train_base(known)
     if known.help_settings:
         print(settings_help(base))
         return None
-    return _apply_flags(base, rest), run_dir, known.resume is not None
+    config = _apply_flags(base, rest)
+    if known.seeds is not None and any(f.split("=")[0] == "--seed" for f in rest):
+        raise ConfigError("--seeds gives each packed run its seed; drop --seed")
+    return config, run_dir, known.resume is not None, known.seeds
 
 
 def train_command(argv: list[str]) -> None:
@@ -395,29 +426,40 @@ def train_command(argv: list[str]) -> None:
     request = _parse_train(argv)
     if request is None:
         return
-    config, run_dir, resume = request
+    config, run_dir, resume, seeds = request
     try:
-        results = train(config, run_dir, resume=resume)
+        results = train(config, run_dir, resume=resume, seeds=seeds)
     except TrainingDiverged as error:  # its message says what is kept; a resume would retrace it
         print(f"escp: error: {error}", file=sys.stderr)
         raise SystemExit(1) from None
     except WriteFailed as error:
         print(f"escp: error: {error}", file=sys.stderr)
-        print(_what_is_left(run_dir), file=sys.stderr)
+        print(_what_is_left(run_dir, seeds), file=sys.stderr)
         raise SystemExit(1) from None
     except Interrupted as stop:
-        print(f"\ninterrupted by {stop.name}; {_what_is_left(run_dir)}", file=sys.stderr)
+        print(f"\ninterrupted by {stop.name}; {_what_is_left(run_dir, seeds)}", file=sys.stderr)
         raise SystemExit(stop.exit_code) from None
     except KeyboardInterrupt:  # before training started: nothing was written yet
         print(f"\ninterrupted; continue with: escp train --resume {run_dir}", file=sys.stderr)
         raise SystemExit(130) from None
-    print_results(results, run_dir)
+    if seeds is None:
+        print_results(results, run_dir)
+        return
+    for seed, seed_results in results.items():
+        print(f"seed {seed}:")
+        print_results(seed_results, run_dir / f"seed-{seed}")
 
 
-def _what_is_left(run_dir: Path) -> str:
+def _what_is_left(run_dir: Path, seeds: tuple[int, ...] | None = None) -> str:
     """After a failed or stopped run: what the folder still holds and how to go on from it."""
     from escp.runs import has_checkpoint, is_run
 
+    if seeds is not None:  # packed: they continue together
+        saved = [has_checkpoint(run_dir / f"seed-{seed}") for seed in seeds]
+        resume = f"escp train --resume {run_dir}"
+        if all(saved):
+            return f"every seed's last checkpoint is intact; continue with: {resume}"
+        return f"not every seed has a checkpoint yet; {resume} starts them again"
     if not run_dir.is_dir():
         return f"{run_dir} is gone; nothing of the run is left"
     if not os.access(run_dir, os.W_OK):

@@ -21,7 +21,8 @@ from escp.agent import Agent
 from escp.config import Config
 from escp.errors import ConfigError
 from escp.packing import share_seed, stack_modules
-from escp.sac import Learner
+from escp.replay import ReplayBuffer, stack_batches
+from escp.sac import Learner, UpdateStats
 
 
 def seed_slice(tree, index: int):
@@ -114,6 +115,7 @@ class PackedLearner(Learner):
         self.generators = [seed.generator for seed in self._seeds]
         self.generator = self.generators[0]
         self.updates = 0
+        self._pending: dict[int, dict] = {}
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         for index, seed in enumerate(self._seeds):  # each seed acts with views of its networks
@@ -150,9 +152,22 @@ class PackedLearner(Learner):
             stream.set_state(torch.get_rng_state())
             torch.set_rng_state(outer)
 
-    def agent(self, index: int, obs_dim: int, action_low, action_high) -> Agent:  # type: ignore[override]
+    def seed_agent(self, index: int, obs_dim: int, action_low, action_high) -> Agent:
         """An Agent acting for seed `index` alone (its networks are views of the packed ones)."""
         return self._seeds[index].agent(obs_dim, action_low, action_high)
+
+    def agent(self, obs_dim: int, action_low, action_high) -> Agent:
+        raise TypeError("a packed learner acts seed by seed: seed_agent(k, ...)")
+
+    def update_from(self, replays: list[ReplayBuffer]) -> list[UpdateStats]:
+        """One update of every seed from a batch of its own replay: each seed's stats."""
+        size = self.config.sac.batch_size
+        batch = stack_batches(
+            [r.sample(size, g) for r, g in zip(replays, self.generators, strict=True)]
+        )
+        sizes = torch.tensor([len(replay) for replay in replays], device=self.device)
+        stats = self.update(batch, sizes)
+        return [stats.of_seed(index) for index in range(self.seeds)]
 
     def eval(self) -> None:
         for seed in self._seeds:
@@ -174,21 +189,26 @@ class PackedLearner(Learner):
         state["generator"] = self.generators[index].get_state()
         return state
 
+    def load_seed_state(self, index: int, state: dict) -> None:
+        """Take seed `index`'s single-run learner state; once every seed's has come (a resume
+        restores them one by one), the packed networks continue from them."""
+        self._pending[index] = state
+        if len(self._pending) == self.seeds:
+            self.load_seed_states([self._pending.pop(k) for k in range(self.seeds)])
+
     def load_seed_states(self, states: list[dict]) -> None:
         """Continue from K single-run learner states (each seed's, in order)."""
-        self.load_networks(
-            stack_states([{k: v for k, v in s.items() if k != "generator"} for s in states])
-        )
-        for generator, state, config in zip(self.generators, states, self.configs, strict=False):
+        without_generators = [{k: v for k, v in s.items() if k != "generator"} for s in states]
+        self.load_networks(stack_states(without_generators))
+        for generator, state, config in zip(self.generators, states, self.configs, strict=True):
             self.load_generator(generator, state["generator"], config.seed)
 
     def seed_rng_state(self, index: int) -> torch.Tensor:
         """Seed `index`'s noise stream: what a single run's checkpoint holds as torch's RNG."""
         return self.noise_streams[index].get_state()
 
-    def load_seed_rng_states(self, states: list[torch.Tensor]) -> None:
-        for stream, state in zip(self.noise_streams, states, strict=False):
-            stream.set_state(state)
+    def load_seed_rng_state(self, index: int, state: torch.Tensor) -> None:
+        self.noise_streams[index].set_state(state)
 
     def state_dict(self) -> dict:
         raise TypeError("a packed learner's state is per seed: seed_state(k)")

@@ -566,8 +566,9 @@ class PrompTrainer(Checkpointed):
         agent = self.learner.agent(self.obs_dim, *self.eval_agent_bounds)
         return evaluate(agent, self.config.suite, self.config.seed, num_envs)
 
-    def run(self, logger: runs.MetricsLogger, stop: StopOnSignal) -> dict[str, dict[str, object]]:
-        cfg = self.config
+    def run(self, loggers: list[runs.MetricsLogger], stop: StopOnSignal) -> list[dict]:
+        """Meta-train to total_steps; the final evaluation (a list of one, as Trainer.run's)."""
+        cfg, logger = self.config, loggers[0]
         bar = tqdm(
             total=cfg.total_steps,
             initial=min(self.step, cfg.total_steps),
@@ -600,7 +601,7 @@ class PrompTrainer(Checkpointed):
                 self.stop_if_asked(stop)  # between meta-iterations
         finally:
             bar.close()  # its line ends before any message that follows
-        return self.final_evaluation(stop)
+        return [self.final_evaluation(stop)]
 
 
 def _crossed(before: int, after: int, every: int) -> bool:

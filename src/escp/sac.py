@@ -15,6 +15,7 @@ each seed's parameters the gradient of its own loss alone.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from escp.algos import ALGOS
 from escp.config import Config
 from escp.errors import TrainingDiverged
 from escp.nets import Actor, Normal, TwinQ
-from escp.replay import Batch
+from escp.replay import Batch, ReplayBuffer
 
 
 @dataclass(frozen=True)
@@ -145,6 +146,35 @@ class Learner:
             device=self.device,
             train_contexts=self.task_contexts,
         )
+
+    # A trainer drives one learner for all its seeds (one here; packed_learner.py: several),
+    # seed by seed where a seed has its own: its agent, its noise stream, its state.
+
+    def seed_agent(self, index: int, obs_dim: int, action_low, action_high) -> Agent:
+        """The agent of seed `index` (this learner's one seed: 0)."""
+        return self.agent(obs_dim, action_low, action_high)
+
+    def seed_stream(self, index: int) -> contextlib.AbstractContextManager:
+        """A block in which torch's global stream is seed `index`'s (here it always is)."""
+        return contextlib.nullcontext()
+
+    def seed_state(self, index: int) -> dict:
+        return self.state_dict()
+
+    def load_seed_state(self, index: int, state: dict) -> None:
+        self.load_state_dict(state)
+
+    def seed_rng_state(self, index: int) -> torch.Tensor:
+        """The noise stream of seed `index`, as a checkpoint holds it (torch's global one)."""
+        return torch.get_rng_state()
+
+    def load_seed_rng_state(self, index: int, state: torch.Tensor) -> None:
+        torch.set_rng_state(state)
+
+    def update_from(self, replays: list[ReplayBuffer]) -> list[UpdateStats]:
+        """One update from a batch of each seed's replay: each seed's stats."""
+        replay = replays[0]
+        return [self.update(replay.sample(self.config.sac.batch_size, self.generator), len(replay))]
 
     def normal(self, like: torch.Tensor) -> torch.Tensor:
         """The update's noise: standard normal draws shaped like `like`, from torch's global

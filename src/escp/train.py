@@ -1,6 +1,9 @@
 """train(config, run_dir): the one place that wires envs, collection, replay, learner, evaluation.
 
 envs -> Collector -> ReplayBuffer -> Learner.update -> evaluate -> eval.json / metrics
+
+A run trains one seed, or several packed in one learner (`seeds`: packed_learner.py), each seed
+with its own env, replay, collector and run folder (SeedRun).
 """
 
 from __future__ import annotations
@@ -17,12 +20,14 @@ from tqdm import tqdm
 
 from escp import runs
 from escp.algos import ALGOS, uses_bf16
-from escp.collect import Collector
-from escp.config import Config
+from escp.collect import Collector, Episode
+from escp.config import Config, replace
+from escp.errors import ConfigError
 from escp.evaluate import evaluate, format_table
+from escp.packed_learner import PackedLearner
 from escp.promp import PrompLearner, PrompTrainer
 from escp.replay import ReplayBuffer
-from escp.sac import Learner
+from escp.sac import Learner, UpdateStats
 from escp.safety import (
     Interrupted,
     RunLock,
@@ -31,12 +36,7 @@ from escp.safety import (
     quiet_failed_writes_in_threads,
     remove_temporaries,
 )
-from escp.trainer_base import (
-    Checkpointed,
-    eval_scalars,
-    resolve_device,
-    training_env,
-)
+from escp.trainer_base import Checkpointed, eval_scalars, resolve_device, training_env
 
 
 def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device):
@@ -46,11 +46,17 @@ def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, devi
     return Learner(config, obs_dim, act_dim, task_contexts, device)
 
 
-def make_trainer(config: Config, run_dir: Path, progress: bool = True):
-    """The trainer of `config.algo`: replay-based (Trainer) or an on-policy entry's own."""
+def make_trainer(config: Config, run_dir: Path, progress: bool = True, seeds=None):
+    """The trainer of `config.algo`: replay-based (Trainer, of one seed or several packed) or
+    an on-policy entry's own (one seed)."""
     if ALGOS[config.algo].on_policy:
+        if seeds is not None:
+            raise ConfigError(
+                f"--algo {config.algo} cannot be packed: it trains on-policy, without the "
+                "replay-based learner; run its seeds as separate runs (escp sweep --workers)"
+            )
         return PrompTrainer(config, run_dir, progress)
-    return Trainer(config, run_dir, progress)
+    return Trainer(config, run_dir, progress, seeds)
 
 
 def say_precision(config: Config, device: torch.device) -> None:
@@ -70,64 +76,145 @@ def say_precision(config: Config, device: torch.device) -> None:
         )
 
 
-class Trainer(Checkpointed):
-    """The state of one run in memory; `run()` drives it to total_steps."""
+def seed_runs(config: Config, run_dir: Path, seeds: tuple[int, ...] | None):
+    """The (config, folder) of each run: `run_dir` itself, or with `seeds` run_dir/seed-S for
+    each seed S."""
+    if seeds is None:
+        return [config], [Path(run_dir)]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds needs one or more different seeds, got {list(seeds)}")
+    return [replace(config, seed=seed) for seed in seeds], [
+        Path(run_dir) / f"seed-{seed}" for seed in seeds
+    ]
 
-    def __init__(self, config: Config, run_dir: Path, progress: bool = True):
-        self.config, self.run_dir, self.progress = config, Path(run_dir), progress
-        if config.threads:
-            torch.set_num_threads(config.threads)
-        self.device = resolve_device(config.device)
-        say_precision(config, self.device)
-        self.env = training_env(config)
-        obs_dim = self.env.observation_space.shape[0]
-        act_dim = self.env.action_space.shape[0]
-        self.obs_dim = obs_dim
-        self.learner = Learner(config, obs_dim, act_dim, self.env.contexts, self.device)
-        context = self.learner.context
+
+class SeedRun(Checkpointed):
+    """One seed of a Trainer: its training env, replay, collector, evaluation agent, counters,
+    run folder and checkpoint (exactly a single run's). The learner is the trainer's, which
+    packed seeds share; this seed acts on its own noise stream (Learner.seed_stream)."""
+
+    def __init__(self, config: Config, run_dir: Path, env, learner: Learner, index: int):
+        self.config, self.run_dir, self.env = config, Path(run_dir), env
+        self.learner, self.index, self.device = learner, index, learner.device
+        obs_dim = env.observation_space.shape[0]
+        context = learner.context
         self.replay = ReplayBuffer(
             config.replay_capacity,
             obs_dim,
-            act_dim,
+            env.action_space.shape[0],
             context.batch_history,
             self.device,
             episode_samples=context.episode_samples,
             episode_history=context.history,
             memory_dim=context.memory_dim,
         )
-        low, high = self.env.action_space.low, self.env.action_space.high
-        self.collector = Collector(
-            self.env,
-            self.learner.agent(obs_dim, low, high),
-            self.replay,
-            config.seed,
-        )
-        self.eval_agent = self.learner.agent(obs_dim, low, high)
+        low, high = env.action_space.low, env.action_space.high
+        agent = learner.seed_agent(index, obs_dim, low, high)
+        self.collector = Collector(env, agent, self.replay, config.seed)
+        self.eval_agent = learner.seed_agent(index, obs_dim, low, high)
         self.step = 0
         self.episodes = 0
+        self.stats: UpdateStats | None = None  # of the last update, logged with each episode
 
     def parts(self) -> dict[str, Any]:
-        return {"learner": self.learner, "replay": self.replay, "collector": self.collector}
+        return {
+            "learner": _LearnerSeat(self.learner, self.index),
+            "replay": self.replay,
+            "collector": self.collector,
+        }
+
+    def rng_state(self) -> torch.Tensor:
+        return self.learner.seed_rng_state(self.index)
+
+    def load_rng_state(self, state: torch.Tensor) -> None:
+        self.learner.load_seed_rng_state(self.index, state)
+
+    def collect(self, random_action: bool) -> Episode | None:
+        """One env step of this seed; the episode it ended, or None."""
+        with self.learner.seed_stream(self.index):
+            episode = self.collector.step(random_action=random_action)
+        self.step += 1
+        return episode
 
     def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
-        return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
+        with self.learner.seed_stream(self.index):
+            return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
+
+
+class _LearnerSeat:
+    """A seed's learner state inside its checkpoint (the learner's `seed_state`)."""
+
+    def __init__(self, learner: Learner, index: int):
+        self.learner, self.index = learner, index
+
+    def state_dict(self) -> dict:
+        return self.learner.seed_state(self.index)
+
+    def load_state_dict(self, state: dict) -> None:
+        self.learner.load_seed_state(self.index, state)
+
+
+class Trainer:
+    """The seeds of one run in memory (one, or several packed in one learner, `seeds`), trained
+    in lockstep; `run()` drives them to total_steps. Each seed is a SeedRun: `seats`."""
+
+    def __init__(
+        self,
+        config: Config,
+        run_dir: Path,
+        progress: bool = True,
+        seeds: tuple[int, ...] | None = None,
+    ):
+        configs, run_dirs = seed_runs(config, run_dir, seeds)
+        self.progress = progress
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        device = resolve_device(config.device)
+        say_precision(config, device)
+        envs = [training_env(c) for c in configs]
+        obs_dim = envs[0].observation_space.shape[0]
+        act_dim = envs[0].action_space.shape[0]
+        if seeds is None:
+            self.learner = Learner(config, obs_dim, act_dim, envs[0].contexts, device)
+        else:
+            contexts = [env.contexts for env in envs]
+            self.learner = PackedLearner(configs, obs_dim, act_dim, contexts, device)
+        self.seats = [
+            SeedRun(c, d, env, self.learner, index)
+            for index, (c, d, env) in enumerate(zip(configs, run_dirs, envs, strict=True))
+        ]
+
+    # One seed's parts, by the names a single run's callers (tests, the bench) use.
+    config = property(lambda self: self.seats[0].config)
+    run_dir = property(lambda self: self.seats[0].run_dir)
+    env = property(lambda self: self.seats[0].env)
+    replay = property(lambda self: self.seats[0].replay)
+    collector = property(lambda self: self.seats[0].collector)
+    eval_agent = property(lambda self: self.seats[0].eval_agent)
+    step = property(lambda self: self.seats[0].step)
 
     def train_step(self):
-        """One env step and, past learning_starts, its updates: (the episode it ended or None,
-        the last update's stats or None). `run` is this plus metrics, evaluations, checkpoints;
-        `escp bench` times it alone."""
+        """One env step of every seed and, past learning_starts, their updates: (the episode
+        each ended or None, the last update's stats of each or None). `run` is this plus
+        metrics, evaluations, checkpoints; `escp bench` times it alone."""
         cfg, stats = self.config, None
-        episode = self.collector.step(random_action=self.step < cfg.random_steps)
-        self.step += 1
+        random_action = self.step < cfg.random_steps
+        episodes = [seat.collect(random_action) for seat in self.seats]
         if self.step > cfg.learning_starts:
             for _ in range(cfg.updates_per_step):
-                stats = self.learner.update(
-                    self.replay.sample(cfg.sac.batch_size, self.learner.generator),
-                    len(self.replay),
-                )
-        return episode, stats
+                stats = self.learner.update_from([seat.replay for seat in self.seats])
+        return episodes, stats
 
-    def run(self, logger: runs.MetricsLogger, stop: StopOnSignal) -> dict[str, dict[str, object]]:
+    def stop_if_asked(self, stop: StopOnSignal) -> None:
+        """The safe point before each step: after a signal, every seed checkpoints (see
+        Checkpointed.stop_if_asked) and the run stops."""
+        if stop.signum is not None:
+            for seat in self.seats:
+                seat.save_unless_saved()
+            stop.check_point()
+
+    def run(self, loggers: list[runs.MetricsLogger], stop: StopOnSignal) -> list[dict]:
+        """Train to total_steps; each seed's final evaluation, in the order of `seats`."""
         cfg = self.config
         bar = tqdm(
             total=cfg.total_steps,
@@ -143,110 +230,180 @@ class Trainer(Checkpointed):
                 if cfg.checkpoint_every
                 else None
             )
-            stats, started, start_step = None, time.time(), self.step
+            started, start_step = time.time(), self.step
             while self.step < cfg.total_steps:
                 self.stop_if_asked(stop)
-                episode, update_stats = self.train_step()
-                if update_stats is not None:
-                    stats = update_stats
-                if episode is not None:  # train/ metrics once per episode: rare enough to sync
-                    self.episodes += 1
-                    rate = (self.step - start_step) / max(time.time() - started, 1e-9)
-                    values = {
-                        "train/episode_return": episode.ret,
-                        "train/episode_length": episode.length,
-                        "time/steps_per_second": rate,
-                        "time/updates": self.learner.updates,
-                    }
+                episodes, stats = self.train_step()
+                for index, (seat, episode, logger) in enumerate(
+                    zip(self.seats, episodes, loggers, strict=True)
+                ):
                     if stats is not None:
-                        values.update({f"train/{k}": v for k, v in stats.as_floats().items()})
-                    logger.log(self.step, values)
-                    bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
+                        seat.stats = stats[index]
+                    if episode is not None:  # train/ metrics once per episode: rare enough
+                        rate = (self.step - start_step) / max(time.time() - started, 1e-9)
+                        self._log_episode(seat, episode, rate, logger)
+                        if index == 0:
+                            bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
                 if (
                     cfg.eval_every
                     and self.step % cfg.eval_every == 0
                     and self.step < cfg.total_steps
                 ):
-                    results = self.evaluate(cfg.eval_envs)
-                    logger.log(self.step, eval_scalars(results))
+                    for seat, logger in zip(self.seats, loggers, strict=True):
+                        logger.log(self.step, eval_scalars(seat.evaluate(cfg.eval_envs)))
                 if (
                     next_checkpoint is not None
                     and self.step >= next_checkpoint
-                    and self.collector.at_episode_start
-                ):
-                    self.save()  # at an episode boundary, so a resumed run continues exactly
-                    runs.write_status(self.run_dir, "running", self.step)
+                    and all(seat.collector.at_episode_start for seat in self.seats)
+                ):  # at an episode boundary of every seed, so that a resume continues exactly
+                    for seat in self.seats:
+                        seat.save()
+                        runs.write_status(seat.run_dir, "running", seat.step)
                     next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
                 bar.update(1)
         finally:
             bar.close()  # its line ends before any message that follows
         return self.final_evaluation(stop)
 
+    def _log_episode(self, seat: SeedRun, episode: Episode, rate: float, logger) -> None:
+        seat.episodes += 1
+        values = {
+            "train/episode_return": episode.ret,
+            "train/episode_length": episode.length,
+            "time/steps_per_second": rate,
+            "time/updates": self.learner.updates,
+        }
+        if seat.stats is not None:
+            values.update({f"train/{k}": v for k, v in seat.stats.as_floats().items()})
+        logger.log(seat.step, values)
+
+    def final_evaluation(self, stop: StopOnSignal) -> list[dict]:
+        """Every seed checkpoints the end of training, then each is evaluated (see
+        Checkpointed.final_evaluation)."""
+        for seat in self.seats:
+            seat.save()
+        stop.at_once = True
+        stop.check_point()
+        results = [seat.evaluate(self.config.final_eval_envs or None) for seat in self.seats]
+        stop.at_once = False
+        return results
+
 
 def train(
-    config: Config, run_dir: str | Path, resume: bool = False, progress: bool = True
-) -> dict[str, dict[str, object]]:
+    config: Config,
+    run_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    seeds: tuple[int, ...] | None = None,
+):
     """Train `config` into `run_dir` (or continue it) and return the final evaluation.
 
-    It holds the folder's lock throughout (safety.RunLock: a second writer is refused); SIGINT
+    With `seeds`, the seeds of `config` train together in one process, their networks packed
+    (packed_learner.py), each into run_dir/seed-S/ (the folder of a single run: evaluate,
+    export or resume it alone); then it returns {seed: final evaluation}.
+
+    It holds each folder's lock throughout (safety.RunLock: a second writer is refused); SIGINT
     and SIGTERM checkpoint at the next step and raise safety.Interrupted; a write that fails
     raises safety.WriteFailed, leaving the last good checkpoint as it was."""
-    run_dir = Path(run_dir)
-    runs.check_run_dir(run_dir, config, resume)  # before anything is written
+    configs, run_dirs = seed_runs(config, Path(run_dir), seeds)
+    for seed_config, seed_dir in zip(configs, run_dirs, strict=True):
+        runs.check_run_dir(seed_dir, seed_config, resume)  # before anything is written
     runs.check_tracker(config)
-    trainer = make_trainer(config, run_dir, progress)
-    with RunLock(run_dir, "escp train"), StopOnSignal() as stop, quiet_failed_writes_in_threads():
-        runs.check_run_dir(run_dir, config, resume)  # again, now that no one else writes
-        remove_temporaries(run_dir)  # of a write that a kill cut off
-        continuing = resume and runs.has_checkpoint(run_dir)  # else fresh: start from step 0
+    trainer = make_trainer(config, Path(run_dir), progress, seeds)
+    with contextlib.ExitStack() as held:
+        for seed_dir in run_dirs:
+            held.enter_context(RunLock(seed_dir, "escp train"))
+        stop = held.enter_context(StopOnSignal())
+        held.enter_context(quiet_failed_writes_in_threads())
+        for seed_config, seed_dir in zip(configs, run_dirs, strict=True):
+            runs.check_run_dir(seed_dir, seed_config, resume)  # again: no one else writes now
+            remove_temporaries(seed_dir)  # of a write that a kill cut off
+        continuing = _continuing(run_dirs, resume)
         if continuing:
-            trainer.restore(runs.load_checkpoint(run_dir))
+            states = [runs.load_checkpoint(seed_dir) for seed_dir in run_dirs]
+            _check_lockstep(run_dirs, states)
+            for seat, state in zip(trainer.seats, states, strict=True):
+                seat.restore(state)
         try:
-            return _train_locked(trainer, run_dir, resume, continuing, stop)
+            results = _train_locked(trainer, resume, continuing, stop)
         except OSError as error:  # a write of the metrics, the status or eval.json
             what = os.fsdecode(error.filename) if error.filename else run_dir
             raise WriteFailed(f"could not write {what}: {error.strerror or error}") from error
+    if seeds is None:
+        return results[0]
+    return dict(zip(seeds, results, strict=True))
 
 
-def _train_locked(trainer, run_dir: Path, resume: bool, continuing: bool, stop: StopOnSignal):
-    logger = None
+def _continuing(run_dirs: list[Path], resume: bool) -> bool:
+    """Whether the runs continue from checkpoints (else they start at step 0): all or none."""
+    saved = [resume and runs.has_checkpoint(d) for d in run_dirs]
+    if any(saved) and not all(saved):
+        missing = [str(d) for d, has in zip(run_dirs, saved, strict=True) if not has]
+        raise runs.RunError(
+            f"packed seeds continue together, but {', '.join(missing)} has no checkpoint while "
+            "the others have: resume each seed alone (escp train --resume DIR/seed-S)"
+        )
+    return all(saved)
+
+
+def _check_lockstep(run_dirs: list[Path], states: list[dict]) -> None:
+    steps = {state.get("step") for state in states}
+    if len(steps) > 1:
+        found = ", ".join(
+            f"{d} at step {state.get('step')}" for d, state in zip(run_dirs, states, strict=True)
+        )
+        raise runs.RunError(
+            f"packed seeds continue together from one step, but their checkpoints differ "
+            f"({found}): resume each seed alone (escp train --resume DIR/seed-S)"
+        )
+
+
+def _train_locked(trainer, resume: bool, continuing: bool, stop: StopOnSignal) -> list[dict]:
+    seats, loggers = trainer.seats, []
     try:
-        runs.write_config(run_dir, trainer.config)  # only once the checkpoint fits
-        logger = runs.MetricsLogger(
-            run_dir,
-            resume_step=trainer.step if resume else None,
-            tracker=runs.tracker(run_dir, trainer.config),
-        )
-        runs.write_status(run_dir, "running" if continuing else "fresh", trainer.step)
+        for seat in seats:
+            runs.write_config(seat.run_dir, seat.config)  # only once the checkpoint fits
+            loggers.append(
+                runs.MetricsLogger(
+                    seat.run_dir,
+                    resume_step=seat.step if resume else None,
+                    tracker=runs.tracker(seat.run_dir, seat.config),
+                )
+            )
+            runs.write_status(seat.run_dir, "running" if continuing else "fresh", seat.step)
         started = time.time()
-        results = trainer.run(logger, stop)
-        elapsed = time.time() - started
-        runs.write_eval(
-            run_dir,
-            trainer.step,
-            results,
-            wall_seconds=round(elapsed, 1),
-            updates=trainer.learner.updates,
-        )
-        final = eval_scalars(results)
-        logger.log(trainer.step, final)  # the final evaluation, in the CSV and TensorBoard
-        logger.hparams(trainer.config, final)
-        logger.close()
-        logger = None
-        runs.write_status(run_dir, "finished", trainer.step, wall_seconds=round(elapsed, 1))
+        results = trainer.run(loggers, stop)
+        elapsed = round(time.time() - started, 1)
+        for seat, logger, result in zip(seats, loggers, results, strict=True):
+            runs.write_eval(
+                seat.run_dir,
+                seat.step,
+                result,
+                wall_seconds=elapsed,
+                updates=trainer.learner.updates,
+            )
+            final = eval_scalars(result)
+            logger.log(seat.step, final)  # the final evaluation, in the CSV and TensorBoard
+            logger.hparams(seat.config, final)
+        for seat, logger in zip(seats, loggers, strict=True):
+            logger.close()
+            runs.write_status(seat.run_dir, "finished", seat.step, wall_seconds=elapsed)
+        loggers = []
         return results
     except KeyboardInterrupt as error:  # a signal (Interrupted), or Ray's cancel of a task
-        remove_temporaries(run_dir)  # a write that it cut off
         name = error.name if isinstance(error, Interrupted) else "SIGINT"
-        runs.write_status(run_dir, "interrupted", trainer.saved_step or 0, signal=name)
+        for seat in seats:
+            remove_temporaries(seat.run_dir)  # a write that it cut off
+            runs.write_status(seat.run_dir, "interrupted", seat.saved_step or 0, signal=name)
         raise
     except BaseException as error:
-        remove_temporaries(run_dir)
-        with contextlib.suppress(OSError):  # on a full disk even the status may not fit
-            runs.write_status(run_dir, "failed", trainer.step, error=_one_line(error))
+        for seat in seats:
+            remove_temporaries(seat.run_dir)
+            with contextlib.suppress(OSError):  # on a full disk even the status may not fit
+                runs.write_status(seat.run_dir, "failed", seat.step, error=_one_line(error))
         raise
     finally:
-        if logger is not None:
+        for logger in loggers:
             with contextlib.suppress(OSError):
                 logger.close()
 

@@ -53,7 +53,7 @@ class Checkpointed(ABC):
             "config": to_dict(self.config),
             "step": self.step,
             "episodes": self.episodes,
-            "torch_rng": torch.get_rng_state(),
+            "torch_rng": self.rng_state(),
             "cuda_rng": torch.cuda.get_rng_state() if self.device.type == "cuda" else None,
         }
         state.update({name: part.state_dict() for name, part in self.parts().items()})
@@ -64,7 +64,7 @@ class Checkpointed(ABC):
         try:
             for name, part in self.parts().items():
                 part.load_state_dict(state[name])
-            torch.set_rng_state(state["torch_rng"])
+            self.load_rng_state(state["torch_rng"])
             if self.device.type == "cuda" and state.get("cuda_rng") is not None:
                 torch.cuda.set_rng_state(state["cuda_rng"])
             self.step, self.episodes = int(state["step"]), int(state["episodes"])
@@ -74,17 +74,33 @@ class Checkpointed(ABC):
                 f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
             ) from error
 
+    def rng_state(self) -> torch.Tensor:
+        """The state of the torch stream this run draws its noise from (torch's own)."""
+        return torch.get_rng_state()
+
+    def load_rng_state(self, state: torch.Tensor) -> None:
+        torch.set_rng_state(state)
+
+    @property
+    def seats(self) -> list[Checkpointed]:
+        """The runs this trainer writes, each with its folder (one; a packed trainer's are
+        its seeds)."""
+        return [self]
+
     def save(self) -> None:
         runs.save_checkpoint(self.run_dir, self.checkpoint_state())
         self.saved_step = self.step
 
+    def save_unless_saved(self) -> None:
+        """Checkpoint the current step unless it is on disk (nothing before the first step)."""
+        if self.saved_step != self.step and self.step > 0:
+            self.save()
+
     def stop_if_asked(self, stop: StopOnSignal) -> None:
         """The safe point before each unit of work: after a signal, checkpoint here (inside an
-        episode if need be: a resume then starts a new one; nothing before the first step) and
-        stop."""
+        episode if need be: a resume then starts a new one) and stop."""
         if stop.signum is not None:
-            if self.saved_step != self.step and self.step > 0:
-                self.save()
+            self.save_unless_saved()
             stop.check_point()
 
     def final_evaluation(self, stop: StopOnSignal) -> dict[str, dict[str, object]]:

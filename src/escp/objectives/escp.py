@@ -98,7 +98,8 @@ def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enou
         std < cfg.std_gate, -cfg.diversity_weight * logdet, torch.zeros_like(logdet)
     )
     in_batch = present.sum(-1)
-    gate = float(enough_data) * (in_batch >= num_tasks // 2).to(z_BZ.dtype)
+    enough = torch.as_tensor(enough_data, dtype=z_BZ.dtype, device=z_BZ.device)  # [K] packed
+    gate = enough * (in_batch >= num_tasks // 2).to(z_BZ.dtype)
     loss = gate * (cfg.consistency_weight * std + diversity)
     stats = EncoderStats(std.detach(), logdet.detach(), zbar_new, seen_new, in_batch)
     return loss, stats
