@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from escp import runs
 from escp.cli import main
@@ -60,6 +61,37 @@ def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(tmp_pat
     assert _sweep(out, "--total-steps", "300") == 0
     assert {r["outcome"] for r in _outcomes(out).values()} == {"resumed"}
     assert runs.load_checkpoint(killed)["step"] == 300
+
+
+def test_packed_seeds_sweep_into_their_own_folders_as_unpacked_ones_do(tmp_path):
+    packed, alone = tmp_path / "packed", tmp_path / "alone"
+    assert _sweep(packed, "--pack", "2", "--workers", "1") == 0
+    assert _sweep(alone, "--workers", "1") == 0
+    assert {r["outcome"] for r in _outcomes(packed).values()} == {"trained"}
+    for name in ("gridworld-sac-0", "gridworld-sac-1"):
+        assert runs.read_config(packed / name).seed == int(name[-1])
+        got, want = (runs.load_checkpoint(d / name)["learner"]["actor"] for d in (packed, alone))
+        for key, value in want.items():
+            assert torch.allclose(got[key], value, rtol=1e-4, atol=1e-5), (name, key)
+    # a pack whose seeds cannot go on together goes on seed by seed
+    killed = packed / "gridworld-sac-1"
+    (killed / "eval.json").unlink()
+    runs.write_status(killed, "killed", 200)
+    assert _sweep(packed, "--pack", "2", "--total-steps", "300") == 0
+    outcomes = _outcomes(packed)
+    assert (
+        outcomes["gridworld-sac-0"]["outcome"]
+        == outcomes["gridworld-sac-1"]["outcome"]
+        == "resumed"
+    )
+
+
+def test_pack_refuses_an_entry_that_cannot_be_packed_before_writing(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    base = ["sweep", "--suites", "gridworld", "--algos", "sac", "pearl", "--seeds", "0", "1"]
+    assert main([*base, "--out", str(out), "--pack", "2", "--preset", "quick"]) == 2
+    assert "--algo pearl cannot be packed" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys):

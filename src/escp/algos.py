@@ -59,6 +59,7 @@ class AlgoSpec:
     description: str
     ignores: tuple[str, ...] = ()
     on_policy: bool = False
+    packable: bool = True  # its seeds can train packed in one learner (ContextModel.pack)
 
 
 def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -77,6 +78,11 @@ OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these en
 PROMP = _section(PrompConfig, "promp")  # read by promp alone
 OWN_LOSSES = ("objective.kl_weight", *PROMP)  # pearl's and promp's alone
 REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
+
+
+def packable(config: Config) -> bool:
+    """Whether seeds of `config` can train packed in one learner (packed_learner.py)."""
+    return ALGOS[config.algo].packable
 
 
 def uses_bf16(config: Config) -> bool:
@@ -267,6 +273,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *OWN_CRITIC,
                 *PROMP,
             ),
+            packable=False,
         ),
         AlgoSpec(
             "escp-no-ce",
@@ -279,6 +286,7 @@ ALGOS: dict[str, AlgoSpec] = {
             _escp_curl,
             "ESCP with a contrastive encoder loss (same task = positive pair)",
             (*ESCP_LOSS, *PEARL_ONLY, *RNN_ONLY, *PROMP),
+            packable=False,
         ),
         AlgoSpec(
             "pearl",
@@ -290,6 +298,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *OWN_CRITIC,
                 *PROMP,
             ),
+            packable=False,
         ),
         AlgoSpec(
             "promp",
@@ -297,6 +306,7 @@ ALGOS: dict[str, AlgoSpec] = {
             "ProMP: a meta-learned policy adapted by policy-gradient steps (on-policy)",
             (*NO_ENCODER, *_section(SACConfig, "sac"), *REPLAY),
             on_policy=True,
+            packable=False,
         ),
     )
 }

@@ -472,13 +472,15 @@ def _what_is_left(run_dir: Path, seeds: tuple[int, ...] | None = None) -> str:
 
 
 SWEEP_HELP = """usage: escp sweep --suites SUITE ... --algos ALGO ... --seeds N ... --out DIR
-                  [--workers 2] [--executor local|ray] [--address HOST:PORT]
+                  [--workers 2] [--pack 1] [--executor local|ray] [--address HOST:PORT]
                   [--preset paper|quick] [--<any setting> VALUE ...]
 
 Train every (suite, algo, seed) into DIR/SUITE-ALGO-SEED, `--workers` runs at a time (one torch
 thread each), or on the Ray cluster at --address. Calling it again skips finished runs and
 resumes killed ones; a run that fails is recorded in DIR/sweep.json and the others go on. The
-settings apply to every run (each algorithm must take them).
+settings apply to every run (each algorithm must take them). `--pack K` trains up to K seeds of
+each (suite, algo) together in one worker, their networks packed (escp train --seeds); each
+keeps its own folder.
 """
 
 
@@ -493,6 +495,7 @@ def sweep_command(argv: list[str]) -> None:
     parser.add_argument("--seeds", nargs="+")
     parser.add_argument("--out", type=Path)
     parser.add_argument("--workers", default="2")
+    parser.add_argument("--pack", default="1")
     parser.add_argument("--executor", default="local")
     parser.add_argument("--address")
     parser.add_argument("--preset", default="paper")
@@ -506,6 +509,7 @@ def sweep_command(argv: list[str]) -> None:
         raise ConfigError(f"escp sweep needs --{', --'.join(missing)} (see `escp sweep --help`)")
     seeds = [_convert("--seeds", "int", [seed]) for seed in known.seeds]
     workers = _convert("--workers", "int", [known.workers])
+    pack = _convert("--pack", "int", [known.pack])
 
     def make_config(suite: str, algo: str, seed: int):
         return _apply_flags(cfg.preset(known.preset, suite, algo=algo, seed=seed), rest)
@@ -525,6 +529,7 @@ def sweep_command(argv: list[str]) -> None:
             workers=workers,
             executor=known.executor,
             address=known.address,
+            pack=pack,
             report=report,
         )
     except Interrupted as stop:

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from escp.agent import Agent
+from escp.algos import packable
 from escp.config import Config
 from escp.errors import ConfigError
 from escp.packing import share_seed, stack_modules
@@ -65,6 +66,13 @@ def stack_states(trees: list):
     return first
 
 
+def _refusal(algo: str) -> str:
+    return (
+        f"--algo {algo} cannot be packed: its context model trains one seed at a time; run its "
+        "seeds as separate runs (escp sweep without --pack)"
+    )
+
+
 class PackedLearner(Learner):
     """K seeds' learners as one: `update` is Learner's, over batches [K, B, ...] (replay's
     `stack_batches`); `agent(k, ...)` acts for seed k alone, with views of its networks."""
@@ -82,6 +90,8 @@ class PackedLearner(Learner):
         seeds = [config.seed for config in configs]
         if len(set(seeds)) != len(seeds):
             raise ConfigError(f"packed seeds must differ, got {seeds}")
+        if not packable(configs[0]):
+            raise ConfigError(_refusal(configs[0].algo))
         self.config, self.device, self.configs = configs[0], device, configs
         self.task_contexts = np.asarray(task_contexts[0])
         self._seeds, self.noise_streams = [], []
@@ -97,10 +107,7 @@ class PackedLearner(Learner):
         first = self._seeds[0]
         self.context = type(first.context).pack([seed.context for seed in self._seeds])
         if self.context is None:
-            raise ConfigError(
-                f"--algo {self.config.algo} cannot be packed: its context model trains one seed "
-                "at a time; run its seeds as separate runs (escp sweep --workers)"
-            )
+            raise ConfigError(_refusal(self.config.algo))
         self.actor = stack_modules([seed.actor for seed in self._seeds])
         self.critic = stack_modules([seed.critic for seed in self._seeds])
         self.critic_target = stack_modules([seed.critic_target for seed in self._seeds])

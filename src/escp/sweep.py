@@ -4,6 +4,10 @@ processes (one torch thread each) or on a Ray cluster.
 A sweep can be called again over the same folder: finished runs are skipped, killed or failed
 ones that left a checkpoint resume from it, and the rest start fresh. One run that raises does
 not stop the others; its error is recorded in DIR/sweep.json beside every run's outcome.
+
+With `pack` K, the seeds of each (suite, algo) train K at a time in one worker, their networks
+packed (packed_learner.py); each still has its own folder, and goes on alone where its pack
+cannot continue together (its seeds' checkpoints at different steps).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from escp import runs
+from escp.algos import packable
 from escp.config import Config, from_dict, to_dict
 from escp.errors import ConfigError
 from escp.safety import Interrupted, RunInUse, StopOnSignal
@@ -82,41 +87,113 @@ def _state(run_dir: Path, config: Config) -> str:
 def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
     """Train one run to its end in this process; never raises: the outcome says what happened.
     Arguments are plain data so that any executor can ship them."""
+    return run_pack([name], [config_data], out)[0]
+
+
+def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> list[dict]:
+    """Train runs that differ only by seed together, packed in this process (one run: alone);
+    each run's outcome, never raising. A finished run is skipped; the rest train together when
+    they can (all fresh, or all resumable), else each alone."""
     from escp.train import train
 
-    run_dir = Path(out) / name
+    if (Path(out) / STOP_MARK).exists():  # the sweep was stopped before this pack's turn
+        return [
+            {"name": n, "outcome": "not started", "detail": "the sweep was stopped"} for n in names
+        ]
     started = time.time()
-    if (Path(out) / STOP_MARK).exists():  # the sweep was stopped before this run's turn
-        return {"name": name, "outcome": "not started", "detail": "the sweep was stopped"}
     try:
-        config = from_dict(config_data)
-        state = _state(run_dir, config)
-        if state == "finished":
-            return {"name": name, "outcome": "skipped", "detail": "already finished"}
-        # A run killed before its first checkpoint starts over, as `escp train --resume` does.
-        train(config, run_dir, resume=runs.is_run(run_dir), progress=False)
-        outcome = "resumed" if state == "resumable" else "trained"
-        return {"name": name, "outcome": outcome, "wall_seconds": round(time.time() - started, 1)}
-    except RunInUse as error:  # another process trains it: leave it to that one
-        return {"name": name, "outcome": "in use", "detail": str(error)}
-    except KeyboardInterrupt as stop:  # a signal, or Ray's cancel: the next sweep resumes it
-        signal_name = stop.name if isinstance(stop, Interrupted) else "SIGINT"
-        return {"name": name, "outcome": "interrupted", "signal": signal_name}
-    except Exception as error:  # isolate it: the sweep goes on
-        return {
-            "name": name,
-            "outcome": "failed",
-            "error": f"{type(error).__name__}: {error}",
-            "traceback": traceback.format_exc(limit=8),
-            "wall_seconds": round(time.time() - started, 1),
-        }
+        configs = [from_dict(data) for data in configs_data]
+        run_dirs = [Path(out) / name for name in names]
+        states = [_state(d, c) for d, c in zip(run_dirs, configs, strict=True)]
+    except Exception as error:
+        return [_failed(name, error, started) for name in names]
+    outcomes = {
+        n: {"name": n, "outcome": "skipped", "detail": "already finished"}
+        for n, state in zip(names, states, strict=True)
+        if state == "finished"
+    }
+    left = [i for i, state in enumerate(states) if state != "finished"]
+    # together: all fresh, or all with checkpoints of one step (a pack continues in lockstep)
+    starts = {
+        (states[i], _saved_step(run_dirs[i]) if states[i] == "resumable" else 0) for i in left
+    }
+    together = len(left) > 1 and len(starts) == 1
+    groups = [left] if together else [[i] for i in left]
+    for group in groups:
+        group_names = [names[i] for i in group]
+        try:
+            # A run killed before its first checkpoint starts over, as `escp train --resume` does.
+            resume = any(runs.is_run(run_dirs[i]) for i in group)
+            if len(group) == 1:
+                train(configs[group[0]], run_dirs[group[0]], resume=resume, progress=False)
+            else:
+                seeds = tuple(configs[i].seed for i in group)
+                dirs = [run_dirs[i] for i in group]
+                train(configs[group[0]], Path(out), resume, False, seeds, dirs)
+            for i in group:
+                outcome = "resumed" if states[i] == "resumable" else "trained"
+                wall = round(time.time() - started, 1)
+                outcomes[names[i]] = {"name": names[i], "outcome": outcome, "wall_seconds": wall}
+        except RunInUse as error:  # another process trains it: leave it to that one
+            outcomes.update(
+                {n: {"name": n, "outcome": "in use", "detail": str(error)} for n in group_names}
+            )
+        except KeyboardInterrupt as stop:  # a signal, or Ray's cancel: the next sweep resumes it
+            signal_name = stop.name if isinstance(stop, Interrupted) else "SIGINT"
+            outcomes.update(
+                {
+                    n: {"name": n, "outcome": "interrupted", "signal": signal_name}
+                    for n in group_names
+                }
+            )
+            break
+        except Exception as error:  # isolate it: the sweep goes on
+            outcomes.update({n: _failed(n, error, started) for n in group_names})
+    for name in names:  # after a signal, the rest of the pack waits for the next sweep
+        outcomes.setdefault(name, {"name": name, "outcome": "not started", "detail": "stopped"})
+    return [outcomes[name] for name in names]
 
 
-def _local(tasks: list[tuple[str, dict, str]], workers: int, report, stop: StopOnSignal):
+def _saved_step(run_dir: Path) -> int | None:
+    """The step of a run's last checkpoint, as its status.json says (None: unknown)."""
+    try:
+        return int(json.loads((run_dir / "status.json").read_text(encoding="utf-8"))["step"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _failed(name: str, error: BaseException, started: float) -> dict[str, Any]:
+    return {
+        "name": name,
+        "outcome": "failed",
+        "error": f"{type(error).__name__}: {error}",
+        "traceback": traceback.format_exc(limit=8),
+        "wall_seconds": round(time.time() - started, 1),
+    }
+
+
+def packs(planned: list[SweepRun], size: int) -> list[list[SweepRun]]:
+    """The planned runs in groups of up to `size` seeds of one (suite, algo), in plan order
+    (by each group's first run)."""
+    groups: dict[tuple[str, str], list[list[SweepRun]]] = {}
+    for run in planned:
+        chunks = groups.setdefault((run.config.suite, run.config.algo), [[]])
+        if len(chunks[-1]) == size:
+            chunks.append([])
+        chunks[-1].append(run)
+    ordered = [chunk for chunks in groups.values() for chunk in chunks]
+    first = {run.name: i for i, run in enumerate(planned)}
+    return sorted(ordered, key=lambda chunk: first[chunk[0].name])
+
+
+Task = tuple[list[str], list[dict], str]  # run_pack's arguments: names, configs, the sweep's folder
+
+
+def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal):
     # spawn: a fresh interpreter per worker, no torch state forked mid-use
     spawn = get_context("spawn")
     with ProcessPoolExecutor(workers, spawn, initializer=_deaf_to_ctrl_c) as pool:
-        futures = {pool.submit(run_one, *task): task[0] for task in tasks}
+        futures = {pool.submit(run_pack, *task): task[0] for task in tasks}
 
         def pass_on(signum: int) -> None:
             # In the signal handler: nothing that takes a lock the interrupted loop may hold.
@@ -134,10 +211,12 @@ def _local(tasks: list[tuple[str, dict, str]], workers: int, report, stop: StopO
         outcomes = []
         for future in as_completed(futures):
             try:
-                outcomes.append(future.result())
+                done = future.result()
             except Exception as error:  # the worker died (memory, a signal): record it
-                outcomes.append(_crashed(futures[future], error))
-            report(outcomes[-1])
+                done = [_crashed(name, error) for name in futures[future]]
+            for outcome in done:
+                outcomes.append(outcome)
+                report(outcome)
         return outcomes
 
 
@@ -147,7 +226,7 @@ def _deaf_to_ctrl_c() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _mark_stopping(tasks: list[tuple[str, dict, str]]) -> None:
+def _mark_stopping(tasks: list[Task]) -> None:
     """A run that a worker takes up from now on returns at once (run_one reads the mark)."""
     if tasks:
         with contextlib.suppress(OSError):
@@ -172,8 +251,8 @@ def _connect_ray(address: str):
     return ray
 
 
-def _ray(ray, tasks: list[tuple[str, dict, str]], report, stop: StopOnSignal):
-    remote = ray.remote(num_cpus=1)(run_one)
+def _ray(ray, tasks: list[Task], report, stop: StopOnSignal):
+    remote = ray.remote(num_cpus=1)(run_pack)
     pending = {remote.remote(*task): task[0] for task in tasks}
 
     stop.on_first = lambda signum: _mark_stopping(tasks)  # queued runs return at once
@@ -188,11 +267,13 @@ def _ray(ray, tasks: list[tuple[str, dict, str]], report, stop: StopOnSignal):
         if not done:
             continue
         try:
-            outcomes.append(ray.get(done[0]))
+            finished = ray.get(done[0])
         except Exception as error:  # the worker or its node died
-            outcomes.append(_crashed(pending[done[0]], error))
+            finished = [_crashed(name, error) for name in pending[done[0]]]
         del pending[done[0]]
-        report(outcomes[-1])
+        for outcome in finished:
+            outcomes.append(outcome)
+            report(outcome)
     return outcomes
 
 
@@ -203,23 +284,37 @@ def sweep(
     workers: int = 2,
     executor: str = "local",
     address: str | None = None,
+    pack: int = 1,
     report: Callable[[dict[str, Any]], None] = lambda outcome: None,
 ) -> list[dict[str, Any]]:
     """Run every planned run into out/NAME and write out/sweep.json: each run's outcome
     (trained, resumed, skipped, in use by another process, interrupted by a signal, or failed
-    with its error), in plan order."""
+    with its error), in plan order. `pack` K: up to K seeds of a (suite, algo) train together
+    in one worker (see the module's note)."""
     if executor not in EXECUTORS:
         raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     if executor == "ray" and not address:
         raise ConfigError("--executor ray needs --address HOST:PORT of the cluster's head")
     if workers < 1:
         raise ConfigError(f"--workers must be an integer >= 1, got {workers}")
+    if pack < 1:
+        raise ConfigError(f"--pack must be an integer >= 1, got {pack}")
+    if pack > 1:
+        refused = sorted({run.config.algo for run in planned if not packable(run.config)})
+        if refused:
+            raise ConfigError(
+                f"--pack: --algo {', '.join(refused)} cannot be packed (its context model "
+                "trains one seed at a time); sweep it without --pack"
+            )
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} exists and is not a folder")
     ray = _connect_ray(address) if executor == "ray" else None  # before anything is written
     out.mkdir(parents=True, exist_ok=True)
     (out / STOP_MARK).unlink(missing_ok=True)  # of an earlier sweep that was stopped
-    tasks = [(run.name, to_dict(run.config), str(out)) for run in planned]
+    tasks = [
+        ([run.name for run in group], [to_dict(run.config) for run in group], str(out))
+        for group in packs(planned, pack)
+    ]
 
     with StopOnSignal() as stop:  # the executors pass a signal on to their runs
         outcomes = _ray(ray, tasks, report, stop) if ray else _local(tasks, workers, report, stop)

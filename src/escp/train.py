@@ -46,17 +46,17 @@ def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, devi
     return Learner(config, obs_dim, act_dim, task_contexts, device)
 
 
-def make_trainer(config: Config, run_dir: Path, progress: bool = True, seeds=None):
+def make_trainer(config: Config, run_dir: Path, progress: bool = True, seeds=None, run_dirs=None):
     """The trainer of `config.algo`: replay-based (Trainer, of one seed or several packed) or
     an on-policy entry's own (one seed)."""
     if ALGOS[config.algo].on_policy:
         if seeds is not None:
             raise ConfigError(
                 f"--algo {config.algo} cannot be packed: it trains on-policy, without the "
-                "replay-based learner; run its seeds as separate runs (escp sweep --workers)"
+                "replay-based learner; run its seeds as separate runs (escp sweep without --pack)"
             )
         return PrompTrainer(config, run_dir, progress)
-    return Trainer(config, run_dir, progress, seeds)
+    return Trainer(config, run_dir, progress, seeds, run_dirs)
 
 
 def say_precision(config: Config, device: torch.device) -> None:
@@ -76,16 +76,23 @@ def say_precision(config: Config, device: torch.device) -> None:
         )
 
 
-def seed_runs(config: Config, run_dir: Path, seeds: tuple[int, ...] | None):
+def seed_runs(
+    config: Config,
+    run_dir: Path,
+    seeds: tuple[int, ...] | None,
+    run_dirs: list[Path] | None = None,
+) -> tuple[list[Config], list[Path]]:
     """The (config, folder) of each run: `run_dir` itself, or with `seeds` run_dir/seed-S for
-    each seed S."""
+    each seed S (or `run_dirs`, one per seed: a sweep names its own)."""
     if seeds is None:
         return [config], [Path(run_dir)]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds needs one or more different seeds, got {list(seeds)}")
-    return [replace(config, seed=seed) for seed in seeds], [
-        Path(run_dir) / f"seed-{seed}" for seed in seeds
-    ]
+    if run_dirs is None:
+        run_dirs = [Path(run_dir) / f"seed-{seed}" for seed in seeds]
+    elif len(run_dirs) != len(seeds):
+        raise ConfigError(f"{len(seeds)} packed seeds need as many run folders, got {run_dirs}")
+    return [replace(config, seed=seed) for seed in seeds], [Path(d) for d in run_dirs]
 
 
 class SeedRun(Checkpointed):
@@ -164,8 +171,9 @@ class Trainer:
         run_dir: Path,
         progress: bool = True,
         seeds: tuple[int, ...] | None = None,
+        run_dirs: list[Path] | None = None,
     ):
-        configs, run_dirs = seed_runs(config, run_dir, seeds)
+        configs, run_dirs = seed_runs(config, run_dir, seeds, run_dirs)
         self.progress = progress
         if config.threads:
             torch.set_num_threads(config.threads)
@@ -295,21 +303,23 @@ def train(
     resume: bool = False,
     progress: bool = True,
     seeds: tuple[int, ...] | None = None,
+    run_dirs: list[Path] | None = None,
 ):
     """Train `config` into `run_dir` (or continue it) and return the final evaluation.
 
     With `seeds`, the seeds of `config` train together in one process, their networks packed
     (packed_learner.py), each into run_dir/seed-S/ (the folder of a single run: evaluate,
-    export or resume it alone); then it returns {seed: final evaluation}.
+    export or resume it alone; `run_dirs` names them instead); then it returns {seed: final
+    evaluation}.
 
     It holds each folder's lock throughout (safety.RunLock: a second writer is refused); SIGINT
     and SIGTERM checkpoint at the next step and raise safety.Interrupted; a write that fails
     raises safety.WriteFailed, leaving the last good checkpoint as it was."""
-    configs, run_dirs = seed_runs(config, Path(run_dir), seeds)
+    configs, run_dirs = seed_runs(config, Path(run_dir), seeds, run_dirs)
     for seed_config, seed_dir in zip(configs, run_dirs, strict=True):
         runs.check_run_dir(seed_dir, seed_config, resume)  # before anything is written
     runs.check_tracker(config)
-    trainer = make_trainer(config, Path(run_dir), progress, seeds)
+    trainer = make_trainer(config, Path(run_dir), progress, seeds, run_dirs)
     with contextlib.ExitStack() as held:
         for seed_dir in run_dirs:
             held.enter_context(RunLock(seed_dir, "escp train"))
