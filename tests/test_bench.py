@@ -13,6 +13,7 @@ KEYS = (
     "e2e_escp_bf16_vs_sb3",
     "e2e_escp_fp32_vs_sb3",
     "e2e_escp_fast_vs_sb3",
+    "packed3_escp_vs_sb3",
     "study_tier1_core_hours",
     "eval_share",
     "replay_1m_mb",
@@ -37,7 +38,8 @@ def test_the_quick_bench_writes_every_figure_as_escp_reference_and_ratio(tmp_pat
     assert set(results["threads"]) == {"1", "2"}
     rates = results["study_tier1_rates"]  # what the study's cost is computed from
     assert set(rates) == {"escp", "sac", "oracle", "osi", "dm"}
-    hours = sum(3 * 300_000 / rate / 3600 for rate in rates.values())
+    best = [max(rate["single"], rate["packed"]) for rate in rates.values()]  # per core
+    hours = sum(3 * 300_000 / rate / 3600 for rate in best)
     assert abs(results["study_tier1_core_hours"]["escp"] - hours) < 0.01 * hours
     printed = capsys.readouterr().out
     assert all(key in printed for key in KEYS)

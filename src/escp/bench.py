@@ -209,13 +209,15 @@ def sb3_update_rate(budget: Budget) -> float:
     return statistics.median(rate(budget.updates) for _ in range(budget.repeats))
 
 
-def _escp_trainer(algo: str, budget: Budget, **changes):
-    """A Trainer of `algo` on the suite, its warm-up steps and two updates done."""
+def _escp_trainer(algo: str, budget: Budget, packs: int = 1, **changes):
+    """A Trainer of `algo` on the suite (`packs` > 1: that many seeds packed), its warm-up
+    steps and two updates done."""
     from escp.train import Trainer
 
     warm = budget.warm_steps
     config = _config(algo, random_steps=warm, learning_starts=warm, **changes)
-    trainer = Trainer(config, Path("unused"), progress=False)
+    seeds = tuple(range(packs)) if packs > 1 else None
+    trainer = Trainer(config, Path("unused"), progress=False, seeds=seeds)
     for _ in range(warm + 2):
         trainer.train_step()
     return trainer
@@ -234,15 +236,24 @@ def escp_training_rate(algo: str, budget: Budget, steps: int | None = None, **ch
     return _timed(trainer.train_step, steps or budget.e2e_steps)
 
 
-def interleaved_training_rates(
-    runs: dict[str, tuple[str, dict]], budget: Budget
-) -> dict[str, float]:
-    """Env-steps/s of training for each (algo, settings) and for SB3's SAC ("sb3"): every run
-    is warmed up first, then all are timed in turn, `e2e_rounds` rounds of e2e_steps /
-    e2e_rounds steps each, and each rate is its median round. A slow spell of the machine then
-    falls on every run alike instead of on whichever ran during it."""
+@dataclass(frozen=True)
+class TimedRun:
+    """What one figure trains: an entry, its settings, and how many seeds are packed."""
+
+    algo: str
+    changes: dict
+    packs: int = 1
+
+
+def interleaved_training_rates(runs: dict[str, TimedRun], budget: Budget) -> dict[str, float]:
+    """Env-steps/s of training for each run (summed over its packed seeds) and for SB3's SAC
+    ("sb3"): every run is warmed up first, then all are timed in turn, `e2e_rounds` rounds of
+    e2e_steps / e2e_rounds steps each, and each rate is its median round. A slow spell of the
+    machine then falls on every run alike instead of on whichever ran during it."""
     steps = max(1, budget.e2e_steps // budget.e2e_rounds)
-    trainers = {key: _escp_trainer(algo, budget, **kw) for key, (algo, kw) in runs.items()}
+    trainers = {
+        key: _escp_trainer(run.algo, budget, run.packs, **run.changes) for key, run in runs.items()
+    }
     model = _sb3_model(budget.warm_steps)
     model.learn(budget.warm_steps + 2)
     steppers = {key: trainer.train_step for key, trainer in trainers.items()}
@@ -255,7 +266,8 @@ def interleaved_training_rates(
                 model.learn(steps, reset_num_timesteps=False)
                 rounds[key].append(steps / (time.perf_counter() - start))
             else:
-                rounds[key].append(_timed(step, steps))
+                packs = runs[key].packs  # a packed step is an env step of each seed
+                rounds[key].append(packs * _timed(step, max(1, steps // packs)))
     return {key: statistics.median(values) for key, values in rounds.items()}
 
 
@@ -265,8 +277,12 @@ STUDY_TIER1 = ("escp", "sac", "oracle", "osi", "dm")
 STUDY_SEEDS, STUDY_STEPS = 3, 300_000
 
 
+PACKS = 3  # seeds per process in `packed3_escp_vs_sb3` and the study's packed rates
+
+
 def study_core_hours(rates: dict[str, float]) -> float:
-    """Core-hours of training of the study's first tier at these env-steps/s per entry."""
+    """Core-hours of training of the study's first tier at these env-steps/s per entry (per
+    core: summed over the seeds a process packs)."""
     return sum(STUDY_SEEDS * STUDY_STEPS / rates[algo] / 3600 for algo in STUDY_TIER1)
 
 
@@ -380,24 +396,36 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
         rate = escp_update_rate(algo, budget, **changes)
         record(key, figure(rate, sb3_update, rate / sb3_update, "updates/s"))
     e2e_runs = {
-        "e2e_sac_vs_sb3": ("sac", AS_SB3),
-        "e2e_escp_vs_sb3": ("escp", {}),
-        "e2e_escp_bf16_vs_sb3": ("escp", {"precision": "bf16"}),
-        "e2e_escp_fp32_vs_sb3": ("escp", {"precision": "fp32"}),
-        "e2e_escp_fast_vs_sb3": ("escp", {"encoder.kind": "mlp"}),
+        "e2e_sac_vs_sb3": TimedRun("sac", AS_SB3),
+        "e2e_escp_vs_sb3": TimedRun("escp", {}),
+        "e2e_escp_bf16_vs_sb3": TimedRun("escp", {"precision": "bf16"}),
+        "e2e_escp_fp32_vs_sb3": TimedRun("escp", {"precision": "fp32"}),
+        "e2e_escp_fast_vs_sb3": TimedRun("escp", {"encoder.kind": "mlp"}),
+        "packed3_escp_vs_sb3": TimedRun("escp", {}, PACKS),
     }
-    # the study's entries at the paper's sizes (its `sac` is not the 256x256 one above)
-    study_runs = {f"study_{algo}": (algo, {}) for algo in STUDY_TIER1}
+    # the study's entries at the paper's sizes (its `sac` is not the 256x256 one above), one
+    # seed and PACKS packed seeds a process
+    study_runs = {f"study_{algo}": TimedRun(algo, {}) for algo in STUDY_TIER1}
+    study_runs |= {f"study_{algo}_packed": TimedRun(algo, {}, PACKS) for algo in STUDY_TIER1}
     rates = interleaved_training_rates(e2e_runs | study_runs, budget)
     sb3_e2e = rates["sb3"]
     for key in e2e_runs:
         record(key, figure(rates[key], sb3_e2e, rates[key] / sb3_e2e, "env steps/s"))
     e2e = {key: rates[key] for key in e2e_runs}
-    study_rates = {algo: rates[f"study_{algo}"] for algo in STUDY_TIER1}
+    # the way the project would run the study: each entry as it trains fastest per core
+    study_rates = {
+        algo: max(rates[f"study_{algo}"], rates[f"study_{algo}_packed"]) for algo in STUDY_TIER1
+    }
     hours = study_core_hours(study_rates)
     reference = study_core_hours({algo: sb3_e2e for algo in STUDY_TIER1})
     record("study_tier1_core_hours", figure(hours, reference, hours / reference, "core-hours"))
-    results["study_tier1_rates"] = {algo: round(rate, 2) for algo, rate in study_rates.items()}
+    results["study_tier1_rates"] = {
+        algo: {
+            "single": round(rates[f"study_{algo}"], 2),
+            "packed": round(rates[f"study_{algo}_packed"], 2),
+        }
+        for algo in STUDY_TIER1
+    }
     record("eval_share", eval_share(budget, e2e["e2e_escp_vs_sb3"]))
     record("replay_1m_mb", replay_mb())
     with BusyProcess():
