@@ -28,7 +28,6 @@ M where one copy per task is adapted.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,14 +35,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
-from escp import runs
 from escp.agent import to_env_action
 from escp.config import Config, PrompConfig
 from escp.evaluate import evaluate
-from escp.safety import StopOnSignal
-from escp.trainer_base import Checkpointed, eval_scalars, resolve_device, training_env
+from escp.trainer_base import Checkpointed, TrainingLoop, resolve_device, training_env
 
 Params = list[torch.Tensor]
 
@@ -509,9 +505,14 @@ class PrompAgent:
         return scaled
 
 
-class PrompTrainer(Checkpointed):
-    """One promp run in memory, the counterpart of escp.train.Trainer: `run()` meta-trains to
-    total_steps env steps (whole meta-iterations), checkpointing between iterations."""
+class PrompTrainer(Checkpointed, TrainingLoop):
+    """One promp run in memory, the counterpart of escp.train.Trainer: `run()` (TrainingLoop's)
+    meta-trains to total_steps env steps (whole meta-iterations), checkpointing between
+    iterations."""
+
+    @property
+    def seats(self) -> list[PrompTrainer]:
+        return [self]
 
     def __init__(self, config: Config, run_dir: Path, progress: bool = True):
         self.config, self.run_dir, self.progress = config, Path(run_dir), progress
@@ -566,44 +567,7 @@ class PrompTrainer(Checkpointed):
         agent = self.learner.agent(self.obs_dim, *self.eval_agent_bounds)
         return evaluate(agent, self.config.suite, self.config.seed, num_envs)
 
-    def run(self, loggers: list[runs.MetricsLogger], stop: StopOnSignal) -> list[dict]:
-        """Meta-train to total_steps; the final evaluation (a list of one, as Trainer.run's)."""
-        cfg, logger = self.config, loggers[0]
-        bar = tqdm(
-            total=cfg.total_steps,
-            initial=min(self.step, cfg.total_steps),
-            unit="step",
-            dynamic_ncols=True,
-            disable=not self.progress,
-        )
-        try:
-            started, start_step = time.time(), self.step
-            while self.step < cfg.total_steps:
-                before = self.step
-                stats = self.iterate()
-                rate = (self.step - start_step) / max(time.time() - started, 1e-9)
-                logger.log(
-                    self.step,
-                    {
-                        "train/episode_return": stats.post_return,
-                        "time/steps_per_second": rate,
-                        "time/updates": self.learner.updates,
-                        **stats.as_floats(),
-                    },
-                )
-                bar.set_postfix(ret=f"{stats.post_return:.1f}", refresh=False)
-                if _crossed(before, self.step, cfg.eval_every) and self.step < cfg.total_steps:
-                    logger.log(self.step, eval_scalars(self.evaluate(cfg.eval_envs)))
-                if _crossed(before, self.step, cfg.checkpoint_every):
-                    self.save()
-                    runs.write_status(self.run_dir, "running", self.step)
-                bar.update(min(self.step, cfg.total_steps) - min(before, cfg.total_steps))
-                self.stop_if_asked(stop)  # between meta-iterations
-        finally:
-            bar.close()  # its line ends before any message that follows
-        return [self.final_evaluation(stop)]
-
-
-def _crossed(before: int, after: int, every: int) -> bool:
-    """Whether a multiple of `every` (0: never) lies in (before, after]."""
-    return bool(every) and after // every > before // every
+    def advance(self) -> list[dict[str, float] | None]:
+        """One meta-iteration; its train/ row."""
+        stats = self.iterate()
+        return [{"train/episode_return": stats.post_return, **stats.as_floats()}]

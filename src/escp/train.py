@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tqdm import tqdm
 
 from escp import runs
 from escp.algos import ALGOS, uses_bf16
@@ -36,7 +35,13 @@ from escp.safety import (
     quiet_failed_writes_in_threads,
     remove_temporaries,
 )
-from escp.trainer_base import Checkpointed, eval_scalars, resolve_device, training_env
+from escp.trainer_base import (
+    Checkpointed,
+    TrainingLoop,
+    eval_scalars,
+    resolve_device,
+    training_env,
+)
 
 
 def make_learner(config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device):
@@ -147,6 +152,14 @@ class SeedRun(Checkpointed):
         with self.learner.seed_stream(self.index):
             return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
 
+    def episode_row(self, episode: Episode) -> dict[str, float]:
+        """The train/ values of an episode it ended (and of the last update before it)."""
+        self.episodes += 1
+        values = {"train/episode_return": episode.ret, "train/episode_length": episode.length}
+        if self.stats is not None:
+            values.update({f"train/{k}": v for k, v in self.stats.as_floats().items()})
+        return values
+
 
 class _LearnerSeat:
     """A seed's learner state inside its checkpoint (the learner's `seed_state`)."""
@@ -161,9 +174,10 @@ class _LearnerSeat:
         self.learner.load_seed_state(self.index, state)
 
 
-class Trainer:
+class Trainer(TrainingLoop):
     """The seeds of one run in memory (one, or several packed in one learner, `seeds`), trained
-    in lockstep; `run()` drives them to total_steps. Each seed is a SeedRun: `seats`."""
+    in lockstep; `run()` (TrainingLoop's) drives them to total_steps. Each seed is a SeedRun:
+    `seats`."""
 
     def __init__(
         self,
@@ -187,10 +201,14 @@ class Trainer:
         else:
             contexts = [env.contexts for env in envs]
             self.learner = PackedLearner(configs, obs_dim, act_dim, contexts, device)
-        self.seats = [
+        self._seats = [
             SeedRun(c, d, env, self.learner, index)
             for index, (c, d, env) in enumerate(zip(configs, run_dirs, envs, strict=True))
         ]
+
+    @property
+    def seats(self) -> list[SeedRun]:
+        return self._seats
 
     # One seed's parts, by the names a single run's callers (tests, the bench) use.
     config = property(lambda self: self.seats[0].config)
@@ -213,88 +231,19 @@ class Trainer:
                 stats = self.learner.update_from([seat.replay for seat in self.seats])
         return episodes, stats
 
-    def stop_if_asked(self, stop: StopOnSignal) -> None:
-        """The safe point before each step: after a signal, every seed checkpoints (see
-        Checkpointed.stop_if_asked) and the run stops."""
-        if stop.signum is not None:
-            for seat in self.seats:
-                seat.save_unless_saved()
-            stop.check_point()
+    def advance(self) -> list[dict[str, float] | None]:
+        """One train_step; per seed, its episode's train/ row when the step ended one."""
+        episodes, stats = self.train_step()
+        rows = []
+        for index, (seat, episode) in enumerate(zip(self.seats, episodes, strict=True)):
+            if stats is not None:
+                seat.stats = stats[index]
+            rows.append(None if episode is None else seat.episode_row(episode))
+        return rows
 
-    def run(self, loggers: list[runs.MetricsLogger], stop: StopOnSignal) -> list[dict]:
-        """Train to total_steps; each seed's final evaluation, in the order of `seats`."""
-        cfg = self.config
-        bar = tqdm(
-            total=cfg.total_steps,
-            initial=self.step,
-            unit="step",
-            dynamic_ncols=True,
-            disable=not self.progress,
-            smoothing=0.05,
-        )
-        try:
-            next_checkpoint = (
-                (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-                if cfg.checkpoint_every
-                else None
-            )
-            started, start_step = time.time(), self.step
-            while self.step < cfg.total_steps:
-                self.stop_if_asked(stop)
-                episodes, stats = self.train_step()
-                for index, (seat, episode, logger) in enumerate(
-                    zip(self.seats, episodes, loggers, strict=True)
-                ):
-                    if stats is not None:
-                        seat.stats = stats[index]
-                    if episode is not None:  # train/ metrics once per episode: rare enough
-                        rate = (self.step - start_step) / max(time.time() - started, 1e-9)
-                        self._log_episode(seat, episode, rate, logger)
-                        if index == 0:
-                            bar.set_postfix(ret=f"{episode.ret:.1f}", refresh=False)
-                if (
-                    cfg.eval_every
-                    and self.step % cfg.eval_every == 0
-                    and self.step < cfg.total_steps
-                ):
-                    for seat, logger in zip(self.seats, loggers, strict=True):
-                        logger.log(self.step, eval_scalars(seat.evaluate(cfg.eval_envs)))
-                if (
-                    next_checkpoint is not None
-                    and self.step >= next_checkpoint
-                    and all(seat.collector.at_episode_start for seat in self.seats)
-                ):  # at an episode boundary of every seed, so that a resume continues exactly
-                    for seat in self.seats:
-                        seat.save()
-                        runs.write_status(seat.run_dir, "running", seat.step)
-                    next_checkpoint = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-                bar.update(1)
-        finally:
-            bar.close()  # its line ends before any message that follows
-        return self.final_evaluation(stop)
-
-    def _log_episode(self, seat: SeedRun, episode: Episode, rate: float, logger) -> None:
-        seat.episodes += 1
-        values = {
-            "train/episode_return": episode.ret,
-            "train/episode_length": episode.length,
-            "time/steps_per_second": rate,
-            "time/updates": self.learner.updates,
-        }
-        if seat.stats is not None:
-            values.update({f"train/{k}": v for k, v in seat.stats.as_floats().items()})
-        logger.log(seat.step, values)
-
-    def final_evaluation(self, stop: StopOnSignal) -> list[dict]:
-        """Every seed checkpoints the end of training, then each is evaluated (see
-        Checkpointed.final_evaluation)."""
-        for seat in self.seats:
-            seat.save()
-        stop.at_once = True
-        stop.check_point()
-        results = [seat.evaluate(self.config.final_eval_envs or None) for seat in self.seats]
-        stop.at_once = False
-        return results
+    def ready_to_checkpoint(self) -> bool:
+        """At an episode start of every seed, so that a resume continues exactly."""
+        return all(seat.collector.at_episode_start for seat in self.seats)
 
 
 def train(

@@ -1,14 +1,17 @@
 """What every trainer shares, below the trainers themselves (train.py's replay-based one and
 promp.py's on-policy one): the device, the training env, the checkpoint of a run's state, the
-safe stopping points and the scalars of an evaluation."""
+one training loop (progress, logging, evaluation and checkpoint schedules, safe stops) and the
+scalars of an evaluation."""
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm import tqdm
 
 from escp import runs
 from escp.config import Config, to_dict
@@ -48,6 +51,10 @@ class Checkpointed(ABC):
     def parts(self) -> dict[str, Any]:
         """The objects with state_dict/load_state_dict that a checkpoint holds, by name."""
 
+    @abstractmethod
+    def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
+        """The run's evaluation (escp.evaluate) with `num_envs` envs (None: every task)."""
+
     def checkpoint_state(self) -> dict[str, Any]:
         state = {
             "config": to_dict(self.config),
@@ -81,12 +88,6 @@ class Checkpointed(ABC):
     def load_rng_state(self, state: torch.Tensor) -> None:
         torch.set_rng_state(state)
 
-    @property
-    def seats(self) -> list[Checkpointed]:
-        """The runs this trainer writes, each with its folder (one; a packed trainer's are
-        its seeds)."""
-        return [self]
-
     def save(self) -> None:
         runs.save_checkpoint(self.run_dir, self.checkpoint_state())
         self.saved_step = self.step
@@ -96,22 +97,106 @@ class Checkpointed(ABC):
         if self.saved_step != self.step and self.step > 0:
             self.save()
 
+
+class TrainingLoop(ABC):
+    """The loop every trainer runs to total_steps: a unit of work at a time (`advance`: an env
+    step and its updates, or a meta-iteration), then what follows from it, the same for all:
+    the train/ rows it gives, evaluations and checkpoints when their schedules are crossed (a
+    checkpoint once `ready_to_checkpoint`), the progress bar, and a safe stop before each unit.
+    A trainer writes one run or several (`seats`: packed seeds), all at the same step."""
+
+    config: Config
+    learner: Any
+    progress: bool
+
+    @property
+    @abstractmethod
+    def seats(self) -> list[Checkpointed]:
+        """The runs it writes, each with its folder, counters and checkpoint."""
+
+    @abstractmethod
+    def advance(self) -> list[dict[str, float] | None]:
+        """One unit of work; per seat, the train/ values to log at its step (or None)."""
+
+    def ready_to_checkpoint(self) -> bool:
+        """Whether a checkpoint now would resume exactly (a replay trainer: at episode starts)."""
+        return True
+
+    def _step(self) -> int:
+        return self.seats[0].step  # every seat's: they advance together
+
     def stop_if_asked(self, stop: StopOnSignal) -> None:
-        """The safe point before each unit of work: after a signal, checkpoint here (inside an
-        episode if need be: a resume then starts a new one) and stop."""
+        """The safe point before each unit of work: after a signal, every run checkpoints here
+        (inside an episode if need be: a resume then starts a new one; nothing before the first
+        step) and stops."""
         if stop.signum is not None:
-            self.save_unless_saved()
+            for seat in self.seats:
+                seat.save_unless_saved()
             stop.check_point()
 
-    def final_evaluation(self, stop: StopOnSignal) -> dict[str, dict[str, object]]:
-        """Checkpoint the end of training, then evaluate; a signal during the evaluation stops
-        at once (the resume evaluates again), one after it lets the run finish its records."""
-        self.save()
+    def run(self, loggers: list[runs.MetricsLogger], stop: StopOnSignal) -> list[dict]:
+        """Train to total_steps; each run's final evaluation, in the order of `seats`."""
+        cfg, total = self.config, self.config.total_steps
+        bar = tqdm(
+            total=total,
+            initial=min(self._step(), total),
+            unit="step",
+            dynamic_ncols=True,
+            disable=not self.progress,
+            smoothing=0.05,
+        )
+        try:
+            next_checkpoint = _next_multiple(self._step(), cfg.checkpoint_every)
+            started, start_step = time.time(), self._step()
+            while self._step() < total:
+                self.stop_if_asked(stop)
+                before = self._step()
+                rows = self.advance()
+                rate = (self._step() - start_step) / max(time.time() - started, 1e-9)
+                timing = {"time/steps_per_second": rate, "time/updates": self.learner.updates}
+                for seat, row, logger in zip(self.seats, rows, loggers, strict=True):
+                    if row is not None:
+                        logger.log(seat.step, {**row, **timing})
+                if rows[0] is not None:
+                    bar.set_postfix(ret=f"{rows[0]['train/episode_return']:.1f}", refresh=False)
+                if _crossed(before, self._step(), cfg.eval_every) and self._step() < total:
+                    for seat, logger in zip(self.seats, loggers, strict=True):
+                        logger.log(seat.step, eval_scalars(seat.evaluate(cfg.eval_envs)))
+                if (
+                    next_checkpoint is not None
+                    and self._step() >= next_checkpoint
+                    and self.ready_to_checkpoint()
+                ):
+                    for seat in self.seats:
+                        seat.save()
+                        runs.write_status(seat.run_dir, "running", seat.step)
+                    next_checkpoint = _next_multiple(self._step(), cfg.checkpoint_every)
+                bar.update(min(self._step(), total) - min(before, total))
+        finally:
+            bar.close()  # its line ends before any message that follows
+        return self.final_evaluation(stop)
+
+    def final_evaluation(self, stop: StopOnSignal) -> list[dict]:
+        """Every run checkpoints the end of training, then each is evaluated; a signal during
+        the evaluations stops at once (the resume evaluates again), one after them lets the
+        runs finish their records."""
+        for seat in self.seats:
+            seat.save()
         stop.at_once = True
         stop.check_point()
-        results = self.evaluate(self.config.final_eval_envs or None)
+        results = [seat.evaluate(self.config.final_eval_envs or None) for seat in self.seats]
         stop.at_once = False
         return results
+
+
+def _next_multiple(step: int, every: int) -> int | None:
+    """The first multiple of `every` after `step` (None: `every` is 0, never)."""
+    return (step // every + 1) * every if every else None
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    """Whether a multiple of `every` (0: never) lies in (before, after]."""
+    return bool(every) and after // every > before // every
 
 
 def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
