@@ -35,7 +35,8 @@ def per_seed_ms(algo: str, packs: int, rounds: int, updates: int, **changes) -> 
 
     def single_round() -> float:
         batches = [
-            [r.sample(256, s.generator) for r, s in zip(replays, singles, strict=False)] for _ in range(updates)
+            [r.sample(256, s.generator) for r, s in zip(replays, singles, strict=False)]
+            for _ in range(updates)
         ]
         start = time.process_time()
         for per_seed in batches:
@@ -45,7 +46,9 @@ def per_seed_ms(algo: str, packs: int, rounds: int, updates: int, **changes) -> 
 
     def packed_round() -> float:
         batches = [
-            stack_batches([r.sample(256, g) for r, g in zip(replays, packed.generators, strict=False)])
+            stack_batches(
+                [r.sample(256, g) for r, g in zip(replays, packed.generators, strict=False)]
+            )
             for _ in range(updates)
         ]
         start = time.process_time()
@@ -71,9 +74,8 @@ def main() -> None:
     parser.add_argument("--precision", nargs="+", default=["bf16", "fp32"])
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(
-        f"{'algo':<8} {'precision':<9} {'single ms':>10} {'packed ms':>10} {'gain':>6}  (per seed, K={args.packs})"
-    )
+    header = f"{'algo':<8} {'precision':<9} {'single ms':>10} {'packed ms':>10} {'gain':>6}"
+    print(f"{header}  (per seed, K={args.packs})")
     for algo in args.algos:
         for precision in args.precision:
             single, packed = per_seed_ms(

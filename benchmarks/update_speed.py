@@ -20,9 +20,10 @@ import time
 import torch
 
 from escp.bench import random_replay
-from escp.config import preset, replace
+from escp.config import replace
 from escp.envs import get_suite
 from escp.objectives import NoObjective
+from escp.presets import preset
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 

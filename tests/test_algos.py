@@ -6,9 +6,9 @@ import torch
 
 import escp
 from escp.algos import ALGOS
-from escp.config import preset
 from escp.envs import get_suite
 from escp.evaluate import rollout
+from escp.presets import preset
 from escp.sac import Learner
 
 SMALL = {"sac.actor_hidden": (16,), "sac.critic_hidden": (16,), "sac.batch_size": 16}

@@ -14,7 +14,7 @@ from test_learner import SMALL as LEARNER_SMALL
 from escp import runs
 from escp.algos import ALGOS
 from escp.cli import main
-from escp.config import preset
+from escp.presets import preset
 from escp.sac import actor_loss, critic_loss, td_target
 from escp.train import Trainer
 

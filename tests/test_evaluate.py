@@ -9,7 +9,6 @@ import pytest
 import torch
 
 import escp
-from escp.config import preset
 from escp.envs import get_suite
 from escp.evaluate import (
     adaptation_curve,
@@ -23,6 +22,7 @@ from escp.evaluate import (
     seen_mask,
     summarize,
 )
+from escp.presets import preset
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 

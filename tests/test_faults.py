@@ -19,7 +19,8 @@ import pytest
 import escp
 from escp import runs
 from escp.cli import _settings, main
-from escp.config import dumps, preset
+from escp.config import dumps
+from escp.presets import preset
 
 TINY = {
     "encoder.pre_hidden": 8,

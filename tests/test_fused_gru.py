@@ -134,7 +134,7 @@ def test_precision_accepts_fp32_and_bf16_only():
 
 def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch, tmp_path, capsys):
     from escp import algos
-    from escp.config import preset
+    from escp.presets import preset
     from escp.train import Trainer
 
     monkeypatch.setattr(algos, "cpu_bf16_available", lambda: False)
@@ -146,7 +146,7 @@ def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch
 
 @needs_bf16
 def test_bf16_where_the_cpu_has_it_reaches_the_encoder(tmp_path, capsys):
-    from escp.config import preset
+    from escp.presets import preset
     from escp.train import Trainer
 
     config = replace(preset("quick", "gridworld"), precision="bf16")

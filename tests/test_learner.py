@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from escp.config import diff, preset
+from escp.config import diff
 from escp.objectives import ESCP_LOSSES
+from escp.presets import preset
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 

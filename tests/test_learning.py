@@ -8,7 +8,7 @@ the action difference to the optimal move on the winds the agent was trained on.
 import pytest
 
 import escp
-from escp.config import preset
+from escp.presets import preset
 
 RANDOM_POLICY_RETURN = 451  # mean of 30 episodes of uniform random actions on the test winds
 

@@ -11,10 +11,11 @@ import torch
 import escp
 from escp import fused_gru, runs
 from escp.cli import main
-from escp.config import preset, replace
+from escp.config import replace
 from escp.errors import ConfigError
 from escp.packed_learner import PackedLearner, seed_slice, stack_states
 from escp.packing import stack_modules
+from escp.presets import preset
 from escp.replay import ReplayBuffer, stack_batches
 from escp.sac import Learner
 

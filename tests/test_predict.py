@@ -7,8 +7,8 @@ import pytest
 import torch
 from gymnasium.wrappers import TimeLimit
 
-from escp.config import preset
 from escp.envs import get_suite
+from escp.presets import preset
 from escp.sac import Learner
 
 EPISODE_STEPS = (7, 12, 40)  # each env's episode length: they end at different steps

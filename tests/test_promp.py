@@ -11,8 +11,8 @@ import torch
 import escp
 from escp import runs
 from escp.cli import main
-from escp.config import preset
 from escp.envs import get_suite
+from escp.presets import preset
 from escp.promp import (
     Episodes,
     PrompTrainer,

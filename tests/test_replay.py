@@ -3,8 +3,8 @@
 import numpy as np
 import torch
 
-from escp.config import preset
 from escp.envs import make
+from escp.presets import preset
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 

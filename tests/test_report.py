@@ -5,7 +5,7 @@ import pytest
 
 import escp
 from escp.cli import main
-from escp.config import preset
+from escp.presets import preset
 from escp.report import file_slug, method
 
 TINY = {

@@ -10,8 +10,8 @@ import escp
 from escp import runs
 from escp.algos import ALGOS
 from escp.cli import main
-from escp.config import preset
 from escp.objectives import ESCP_LOSSES
+from escp.presets import preset
 from escp.sac import TrainingDiverged
 
 TINY = {

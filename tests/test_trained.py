@@ -6,8 +6,8 @@ import torch
 
 import escp
 from escp.cli import main
-from escp.config import preset
 from escp.envs import get_suite
+from escp.presets import preset
 
 TINY = {
     "total_steps": 300,

@@ -1,8 +1,9 @@
 """escp: ESCP and its baselines for environments whose dynamics change mid-episode."""
 
 from escp import envs
-from escp.config import Config, preset
+from escp.config import Config
 from escp.errors import ConfigError
+from escp.presets import preset
 from escp.train import train
 from escp.trained import export_policy, load, load_policy
 

@@ -14,7 +14,15 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from escp.config import SECTIONS, Config, EncoderConfig, ObjectiveConfig, PrompConfig, SACConfig
+from escp.config import (
+    SECTIONS,
+    Config,
+    EncoderConfig,
+    ObjectiveConfig,
+    PrompConfig,
+    SACConfig,
+    replace,
+)
 from escp.contexts import (
     ContextModel,
     EncoderContext,
@@ -23,7 +31,7 @@ from escp.contexts import (
     RecurrentContext,
     TrueContext,
 )
-from escp.envs.suites import get_suite
+from escp.envs.suites import Suite, get_suite
 from escp.errors import ConfigError
 from escp.nets import (
     ContextEncoder,
@@ -60,6 +68,8 @@ class AlgoSpec:
     ignores: tuple[str, ...] = ()
     on_policy: bool = False
     packable: bool = True  # its seeds can train packed in one learner (ContextModel.pack)
+    # (preset base, preset name, suite) -> its own budget, where it trains by other units
+    budget: Callable[[Config, str, Suite], Config] | None = None
 
 
 def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple[str, ...]:
@@ -78,6 +88,23 @@ OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these en
 PROMP = _section(PrompConfig, "promp")  # read by promp alone
 OWN_LOSSES = ("objective.kl_weight", *PROMP)  # pearl's and promp's alone
 REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
+
+
+def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
+    """promp's own budget: on-policy, it needs far more env steps than the replay-based entries,
+    and each costs far less (no update per step; docs/algorithms/promp.md)."""
+    if name == "quick":  # two meta-iterations of two tasks, one episode before and after a step
+        steps = 2 * 2 * (base.promp.inner_steps + 1) * suite.episode_steps
+        return replace(
+            base,
+            total_steps=steps,
+            eval_every=0,
+            eval_envs=4,
+            checkpoint_every=steps // 2,
+            **{"promp.meta_batch": 2, "promp.episodes_per_task": 1, "promp.adapt_episodes": 1},
+        )
+    steps = 5_000_000 if suite.is_gridworld else 20_000_000
+    return replace(base, total_steps=steps, eval_every=steps // 10, checkpoint_every=steps // 20)
 
 
 def packable(config: Config) -> bool:
@@ -307,6 +334,7 @@ ALGOS: dict[str, AlgoSpec] = {
             (*NO_ENCODER, *_section(SACConfig, "sac"), *REPLAY),
             on_policy=True,
             packable=False,
+            budget=_promp_budget,
         ),
     )
 }

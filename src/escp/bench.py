@@ -43,10 +43,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from escp.config import Config, preset, replace
+from escp.config import Config, replace
 from escp.envs import get_suite
 from escp.envs.suites import quiet_model_compile
 from escp.errors import ConfigError
+from escp.presets import preset
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
 

@@ -247,7 +247,7 @@ def _check_same(known: argparse.Namespace, base, flag: str, hint: str) -> None:
 def _train_base(known: argparse.Namespace):
     """The configuration the flags apply over: the run's own (resume), another run's
     (--config) or the preset's."""
-    from escp import config as cfg
+    from escp import presets as cfg
     from escp.runs import read_config, read_config_file
 
     if known.resume is not None and known.config is not None:
@@ -486,7 +486,7 @@ keeps its own folder.
 
 def sweep_command(argv: list[str]) -> None:
     """`escp sweep`: plan every run (checking every configuration first), then run them."""
-    from escp import config as cfg
+    from escp import presets as cfg
     from escp.sweep import plan, sweep
 
     parser = argparse.ArgumentParser(prog="escp sweep", add_help=False)

@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from escp import runs
-from escp.config import Config, flatten, preset, to_dict
+from escp.config import Config, flatten, to_dict
 from escp.errors import ConfigError
+from escp.presets import preset
 
 SETTINGS = ("stationary", "changing", "ood_changing")
 # settings that do not make another method
