@@ -21,6 +21,8 @@ from escp.config import (
     ObjectiveConfig,
     PrompConfig,
     SACConfig,
+    check_choice,
+    from_dict,
     replace,
 )
 from escp.contexts import (
@@ -361,6 +363,19 @@ def check_settings(algo: str, names: list[str]) -> None:
             raise ConfigError(
                 f"--{name.replace('_', '-')} is not a setting of --algo {algo}; {takes}"
             )
+
+
+def check_algo(name: str) -> None:
+    """ConfigError unless `name` is a registry entry (listing them)."""
+    check_choice("algo", name, ALGOS)
+
+
+def stored_config(data: dict) -> Config:
+    """The Config of a stored config.json, checkpoint or exported policy (upgraded to today's
+    names, its algorithm checked)."""
+    config = from_dict(upgrade_stored_config(data))
+    check_algo(config.algo)
+    return config
 
 
 def upgrade_stored_config(data: dict) -> dict:

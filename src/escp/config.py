@@ -274,13 +274,12 @@ def _check_types(section: object, prefix: str = "") -> None:
 
 
 def validate(config: Config) -> None:
-    """Raise ConfigError naming the first field whose value is not accepted."""
-    from escp.algos import ALGOS
+    """Raise ConfigError naming the first field whose value is not accepted. The algorithm's
+    name is the registry's to check (algos.check_algo, where a configuration comes in)."""
     from escp.envs.suites import SUITES
 
     _check_types(config)
     check_choice("suite", config.suite, SUITES)
-    check_choice("algo", config.algo, ALGOS)
     check_choice("device", config.device, ("auto", "cpu", "cuda"))
     check_choice("precision", config.precision, PRECISIONS)
     check_choice("track", config.track, TRACKERS)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from escp.algos import ALGOS
+from escp.algos import ALGOS, check_algo
 from escp.config import (
     Config,
     EncoderConfig,
@@ -22,6 +22,7 @@ PRESETS = ("paper", "quick")
 def preset(name: str, suite: str = "gridworld", **overrides: Any) -> Config:
     """The named preset for a suite: `paper` (the paper's settings) or `quick` (a smoke run)."""
     check_choice("preset", name, PRESETS)
+    check_algo(overrides.get("algo", Config.algo))
     spec = get_suite(suite)
     if spec.is_gridworld:
         # Measured (DESIGN.md): with an auto-tuned temperature the grid world does not learn in

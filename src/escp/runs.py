@@ -28,8 +28,8 @@ from typing import Any
 
 import torch
 
-from escp.algos import upgrade_stored_config
-from escp.config import Config, diff, flatten, from_dict, to_dict
+from escp.algos import stored_config
+from escp.config import Config, diff, flatten, to_dict
 from escp.errors import ConfigError
 from escp.provenance import provenance
 from escp.safety import (
@@ -71,7 +71,7 @@ def read_config_file(path: Path) -> Config:
         data = json.loads(path.read_text(encoding="utf-8"))
         if isinstance(data, dict):
             data = {key: value for key, value in data.items() if key not in PROVENANCE_KEYS}
-        return from_dict(upgrade_stored_config(data))
+        return stored_config(data)
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise RunError(f"{path} is not valid UTF-8 JSON: {error}") from error
     except ConfigError as error:
@@ -244,7 +244,7 @@ def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config
     if "config" not in state:
         return
     try:
-        stored = from_dict(upgrade_stored_config(state["config"]))
+        stored = stored_config(state["config"])
     except ConfigError as error:
         raise RunError(f"{run_dir}/checkpoint.pt has a damaged configuration: {error}") from error
     changes = unresumable_changes(stored, config)

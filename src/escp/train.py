@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from escp import runs
-from escp.algos import ALGOS, uses_bf16
+from escp.algos import ALGOS, check_algo, uses_bf16
 from escp.collect import Collector, Episode
 from escp.config import Config, replace
 from escp.errors import ConfigError
@@ -264,6 +264,7 @@ def train(
     It holds each folder's lock throughout (safety.RunLock: a second writer is refused); SIGINT
     and SIGTERM checkpoint at the next step and raise safety.Interrupted; a write that fails
     raises safety.WriteFailed, leaving the last good checkpoint as it was."""
+    check_algo(config.algo)
     configs, run_dirs = seed_runs(config, Path(run_dir), seeds, run_dirs)
     for seed_config, seed_dir in zip(configs, run_dirs, strict=True):
         runs.check_run_dir(seed_dir, seed_config, resume)  # before anything is written

@@ -15,8 +15,8 @@ import torch
 
 from escp import runs
 from escp.agent import Agent
-from escp.algos import ALGOS, upgrade_stored_config
-from escp.config import from_dict, to_dict
+from escp.algos import ALGOS, stored_config
+from escp.config import to_dict
 from escp.errors import ConfigError
 from escp.nets import Actor
 from escp.train import make_learner
@@ -96,7 +96,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> Agent:
         raise ConfigError(f"{path} is not a policy written by escp export: {error}") from error
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         raise ConfigError(f"{path} is not a policy written by escp export ({FORMAT})")
-    config = from_dict(upgrade_stored_config(record["config"]))
+    config = stored_config(record["config"])
     low, high = record["action_low"].numpy(), record["action_high"].numpy()
     obs_dim, act_dim = int(record["obs_dim"]), len(low)
     contexts = record["train_contexts"].numpy()
