@@ -1,0 +1,129 @@
+"""docs/extending.md, kept working: a new algorithm and a new suite, each defined here in the
+test as a user would define theirs, trained and evaluated by the unchanged package."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import escp
+from escp import runs
+from escp.algos import ALGOS, AlgoSpec
+from escp.contexts import EncoderContext
+from escp.envs import suites
+from escp.envs.suites import Suite
+from escp.nets import ContextEncoder, transition_features
+from escp.objectives import EncoderObjective, ObjectiveOutput
+from escp.objectives.base import moving_average, per_task, task_means
+from escp.presets import preset
+
+# --- a new algorithm: ESCP's variance term alone, without the log-det that separates tasks ---
+
+
+def variance_only_loss(z_BZ, task_id, zbar_MZ, seen_M, ema: float):
+    """E||z - sg(z_bar_task)||^2 over the batch: (loss, updated z_bar, seen)."""
+    means, counts = task_means(z_BZ, task_id, zbar_MZ.shape[-2])
+    zbar, seen = moving_average(zbar_MZ, seen_M, means, counts, ema)
+    loss = (z_BZ - per_task(zbar.detach(), task_id)).pow(2).sum(-1).mean(-1)
+    return loss, zbar.detach(), seen
+
+
+class VarianceOnly(EncoderObjective):
+    def __init__(self, ema: float):
+        super().__init__()
+        self.ema = ema
+
+    def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
+        loss, zbar, seen = variance_only_loss(z_BZ, batch.task_id, zbar_MZ, seen_M, self.ema)
+        return ObjectiveOutput(loss, {"variance_only": loss.detach()}, zbar, seen)
+
+
+def variance_only_context(config, obs_dim, act_dim, task_contexts, device):
+    enc = config.encoder
+    encoder = ContextEncoder(
+        transition_features(obs_dim, act_dim), enc.pre_hidden, enc.gru_hidden, enc.latent_dim
+    )
+    return EncoderContext(
+        config,
+        encoder,
+        VarianceOnly(config.objective.ema),
+        len(task_contexts),
+        device,
+        actor_gradient=False,
+        critic_reads_task_mean=True,
+    )
+
+
+VARIANCE_ONLY = AlgoSpec(
+    "escp-variance-only",
+    variance_only_context,
+    "ESCP's variance term alone (no log-det): an ablation",
+    ignores=ALGOS["escp"].ignores,  # it reads what ESCP reads
+)
+
+TINY = {
+    "encoder.pre_hidden": 16,
+    "encoder.gru_hidden": 16,
+    "encoder.history": 4,
+    "sac.actor_hidden": (16,),
+    "sac.critic_hidden": (16,),
+    "sac.batch_size": 16,
+    "random_steps": 200,
+    "learning_starts": 200,
+    "final_eval_envs": 2,
+}
+
+
+def test_a_new_algorithm_is_one_registry_entry(tmp_path, monkeypatch):
+    monkeypatch.setitem(ALGOS, VARIANCE_ONLY.name, VARIANCE_ONLY)
+    config = preset("quick", "gridworld", algo=VARIANCE_ONLY.name, total_steps=400, **TINY)
+    results = escp.train(config, tmp_path / "run", progress=False)
+    assert set(results) == {"stationary", "changing", "ood_changing"}
+    metrics = (tmp_path / "run" / "metrics.csv").read_text()
+    assert "train/variance_only" in metrics and "train/logdet" not in metrics
+    agent = escp.load(tmp_path / "run")  # it loads and acts like any entry
+    assert agent.act(np.zeros(2)).shape == (2,)
+    # its seeds pack: its context model is an EncoderContext, its objective elementwise per seed
+    packed = escp.train(config, tmp_path / "packed", seeds=(0, 1), progress=False)
+    assert set(packed) == {0, 1}
+
+
+def test_the_new_objective_pulls_each_tasks_latents_together():
+    torch.manual_seed(0)
+    z = torch.randn(64, 3, requires_grad=True)
+    task_id = torch.arange(64) % 4
+    zbar, seen = torch.zeros(4, 3), torch.zeros(4, dtype=torch.bool)
+    loss, _, _ = variance_only_loss(z, task_id, zbar, seen, ema=0.0)
+    loss.backward()
+    with torch.no_grad():
+        moved = z - 0.5 * z.grad * 64 / 2  # half a step toward each task's mean
+        after, _, _ = variance_only_loss(moved, task_id, zbar, seen, ema=0.0)
+    assert after < 0.5 * loss
+
+
+# --- a new suite: HalfCheetah with its joints' damping alone varying ---
+
+CHEETAH_DAMPING = Suite(
+    "halfcheetah-damping",
+    "HalfCheetah-v5",
+    ("dof_damping_1_dim",),
+    description="HalfCheetah-v5 with joint damping varying",
+)
+
+
+def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
+    monkeypatch.setitem(suites.SUITES, CHEETAH_DAMPING.name, CHEETAH_DAMPING)
+    env = escp.envs.make(CHEETAH_DAMPING.name, split="test", changing=True)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (17,) and np.asarray(info["context"]).shape == (1,)
+    config = preset("quick", CHEETAH_DAMPING.name, algo="sac", total_steps=300, **TINY)
+    escp.train(config, tmp_path / "run", progress=False)
+    summary = json.loads((tmp_path / "run" / "eval.json").read_text())
+    assert summary["results"]["changing"]["changes"] > 0
+    assert runs.read_config(tmp_path / "run").suite == CHEETAH_DAMPING.name
+
+
+def test_an_unregistered_name_is_refused_with_the_registry_listed():
+    with pytest.raises(escp.ConfigError, match="escp-variance-only"):  # not registered here
+        preset("quick", "gridworld", algo="escp-variance-only")
