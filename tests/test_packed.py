@@ -291,3 +291,22 @@ def test_cli_trains_packed_seeds_and_resumes_them_together(tmp_path, capsys):
     )
     assert "drop --seed" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_packed_seeds_out_of_phase_checkpoint_after_one_episode_overdue(tmp_path):
+    """Seeds whose episodes end at different steps may never start one together: they
+    checkpoint where they are once an episode's length overdue (a single run always waits)."""
+    from escp.envs.suites import get_suite
+    from escp.train import Trainer
+
+    length = get_suite("gridworld").episode_steps
+    packed = Trainer(_run_config(), tmp_path / "p", progress=False, seeds=(0, 1))
+    single = Trainer(_run_config(), tmp_path / "s", progress=False)
+    for trainer in (packed, single):
+        trainer.train_step()  # every seat is inside its first episode now
+        assert not trainer.ready_to_checkpoint(0)
+    assert packed.ready_to_checkpoint(length)
+    assert not single.ready_to_checkpoint(10 * length)
+    packed.seats[1].collector.obs = None  # the other one at an episode start too
+    packed.seats[0].collector.obs = None
+    assert packed.ready_to_checkpoint(0)

@@ -205,3 +205,20 @@ def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_
             assert runs.read_status(out / name)["state"] in ("interrupted", "fresh", "dead")
     assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "6000") == 0
     assert {o["outcome"] for o in _outcomes(out).values()} <= {"resumed", "trained"}
+
+
+def test_a_pack_with_a_seed_that_failed_before_goes_on_seed_by_seed(tmp_path):
+    out = tmp_path / "sweep"
+    assert _sweep(out, "--pack", "2", "--total-steps", "100") == 0
+    failed = out / "gridworld-sac-1"
+    runs.write_status(failed, "failed", 100, error="TrainingDiverged: a loss became non-finite")
+    (failed / "eval.json").unlink()
+    from escp.sweep import _start
+
+    assert _start(failed, "resumable") is None  # so the pack goes on seed by seed
+    assert _start(out / "gridworld-sac-0", "resumable") == ("resumable", True, 100)
+    assert _sweep(out, "--pack", "2", "--total-steps", "200") == 0
+    outcomes = _outcomes(out)
+    assert {o["outcome"] for o in outcomes.values()} == {"resumed"}
+    for name in ("gridworld-sac-0", "gridworld-sac-1"):
+        assert runs.load_checkpoint(out / name)["step"] == 200

@@ -256,7 +256,7 @@ def _train_base(known: argparse.Namespace):
         if known.out is not None and known.out != known.resume:
             raise ConfigError("--resume DIR continues DIR; do not pass a different --out")
         seeds = packed_seeds(known.resume)
-        if seeds and known.seeds is not None and tuple(known.seeds) != seeds:
+        if seeds and known.seeds is not None and tuple(sorted(known.seeds)) != seeds:
             raise ConfigError(
                 f"--resume {known.resume} continues its seeds {list(seeds)}; drop --seeds"
             )
@@ -459,7 +459,12 @@ def _what_is_left(run_dir: Path, seeds: tuple[int, ...] | None = None) -> str:
         resume = f"escp train --resume {run_dir}"
         if all(saved):
             return f"every seed's last checkpoint is intact; continue with: {resume}"
-        return f"not every seed has a checkpoint yet; {resume} starts them again"
+        if not any(saved):
+            return f"no seed has a checkpoint yet; {resume} starts them again"
+        return (
+            f"only some seeds have a checkpoint; resume each alone: escp train --resume "
+            f"{run_dir}/seed-S"
+        )
     if not run_dir.is_dir():
         return f"{run_dir} is gone; nothing of the run is left"
     if not os.access(run_dir, os.W_OK):
@@ -489,7 +494,8 @@ def sweep_command(argv: list[str]) -> None:
     from escp import presets as cfg
     from escp.sweep import plan, sweep
 
-    parser = argparse.ArgumentParser(prog="escp sweep", add_help=False)
+    # no abbreviations: `--seed 3` (a setting) must not be read as `--seeds 3`
+    parser = argparse.ArgumentParser(prog="escp sweep", add_help=False, allow_abbrev=False)
     parser.add_argument("--suites", nargs="+")
     parser.add_argument("--algos", nargs="+")
     parser.add_argument("--seeds", nargs="+")

@@ -154,7 +154,7 @@ class TrueContext(ContextModel):
 
     def __init__(self, task_contexts_MC: torch.Tensor):
         self.table = task_contexts_MC
-        self.policy_dim = self.critic_dim = task_contexts_MC.shape[1]
+        self.policy_dim = self.critic_dim = task_contexts_MC.shape[-1]
         self.zero = torch.zeros((), device=task_contexts_MC.device)
 
     def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):

@@ -23,6 +23,7 @@ from escp.config import Config
 from escp.errors import ConfigError
 from escp.packing import share_seed, stack_modules
 from escp.replay import ReplayBuffer, stack_batches
+from escp.rng import global_rng_states
 from escp.sac import Learner, UpdateStats
 
 
@@ -66,11 +67,29 @@ def stack_states(trees: list):
     return first
 
 
+def _global_state(device: torch.device) -> torch.Tensor:
+    return torch.get_rng_state() if device.type == "cpu" else torch.cuda.get_rng_state(device)
+
+
+def _set_global_state(device: torch.device, state: torch.Tensor) -> None:
+    if device.type == "cpu":
+        torch.set_rng_state(state)
+    else:
+        torch.cuda.set_rng_state(state, device)
+
+
 def _refusal(algo: str) -> str:
     return (
         f"--algo {algo} cannot be packed: its context model trains one seed at a time; run its "
         "seeds as separate runs (escp sweep without --pack)"
     )
+
+
+def _shared_step(steps: list[torch.Tensor]) -> torch.Tensor:
+    """Adam's step count, which packed seeds share: they must agree."""
+    if any(not torch.equal(step, steps[0]) for step in steps):
+        raise ValueError(f"packed seeds' optimizers are at different steps: {steps}")
+    return steps[0]
 
 
 class PackedLearner(Learner):
@@ -97,12 +116,10 @@ class PackedLearner(Learner):
         self._seeds, self.noise_streams = [], []
         for config, contexts in zip(configs, task_contexts, strict=False):
             self._seeds.append(Learner(config, obs_dim, act_dim, contexts, device))
-            # the stream a single run goes on drawing from after building its networks
+            # the stream a single run goes on drawing its noise from after building its
+            # networks: torch's global one of the device (the CPU's, or the GPU's)
             stream = torch.Generator(device=device)
-            if device.type == "cpu":
-                stream.set_state(torch.get_rng_state())
-            else:
-                stream.manual_seed(config.seed)
+            stream.set_state(_global_state(device))
             self.noise_streams.append(stream)
         first = self._seeds[0]
         self.context = type(first.context).pack([seed.context for seed in self._seeds])
@@ -147,17 +164,14 @@ class PackedLearner(Learner):
     @contextlib.contextmanager
     def seed_stream(self, index: int) -> Iterator[None]:
         """Run a block (seed `index`'s acting) on that seed's noise stream as torch's global
-        one, which the single run's acting draws from."""
-        if self.device.type != "cpu":
-            yield
-            return
-        stream, outer = self.noise_streams[index], torch.get_rng_state()
-        torch.set_rng_state(stream.get_state())
+        one of the device, which the single run's acting draws from."""
+        stream, outer = self.noise_streams[index], _global_state(self.device)
+        _set_global_state(self.device, stream.get_state())
         try:
             yield
         finally:
-            stream.set_state(torch.get_rng_state())
-            torch.set_rng_state(outer)
+            stream.set_state(_global_state(self.device))
+            _set_global_state(self.device, outer)
 
     def seed_agent(self, index: int, obs_dim: int, action_low, action_high) -> Agent:
         """An Agent acting for seed `index` alone (its networks are views of the packed ones)."""
@@ -210,12 +224,21 @@ class PackedLearner(Learner):
         for generator, state, config in zip(self.generators, states, self.configs, strict=True):
             self.load_generator(generator, state["generator"], config.seed)
 
-    def seed_rng_state(self, index: int) -> torch.Tensor:
-        """Seed `index`'s noise stream: what a single run's checkpoint holds as torch's RNG."""
-        return self.noise_streams[index].get_state()
+    def seed_rng_states(self, index: int) -> dict[str, torch.Tensor | None]:
+        """Seed `index`'s streams as a single run's checkpoint holds torch's: its noise stream
+        in place of the device's global one (on a GPU the CPU's is the global one)."""
+        states = global_rng_states(self.device)
+        states["torch_rng" if self.device.type == "cpu" else "cuda_rng"] = self.noise_streams[
+            index
+        ].get_state()
+        return states
 
-    def load_seed_rng_state(self, index: int, state: torch.Tensor) -> None:
-        self.noise_streams[index].set_state(state)
+    def load_seed_rng_states(self, index: int, state: dict) -> None:
+        key = "torch_rng" if self.device.type == "cpu" else "cuda_rng"
+        if state.get(key) is not None:
+            self.noise_streams[index].set_state(state[key])
+        if self.device.type != "cpu":
+            torch.set_rng_state(state["torch_rng"])
 
     def state_dict(self) -> dict:
         raise TypeError("a packed learner's state is per seed: seed_state(k)")

@@ -28,9 +28,10 @@ class PackedLinear(nn.Module):
     """K nn.Linear layers of one shape (one per packed seed), their parameters stacked; the
     state-dict names are nn.Linear's, each with a leading K."""
 
-    def __init__(self, weight: torch.Tensor, bias: torch.Tensor):
+    def __init__(self, weight: torch.Tensor, bias: torch.Tensor, trained: bool = True):
         super().__init__()
-        self.weight, self.bias = nn.Parameter(weight), nn.Parameter(bias)
+        self.weight = nn.Parameter(weight, requires_grad=trained)
+        self.bias = nn.Parameter(bias, requires_grad=trained)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return packed_linear(x, self.weight, self.bias)
@@ -44,10 +45,10 @@ class PackedGRU(nn.Module):
 
     num_layers, bidirectional, bias, batch_first = 1, False, True, True
 
-    def __init__(self, weights: dict[str, torch.Tensor]):
+    def __init__(self, weights: dict[str, torch.Tensor], trained: bool = True):
         super().__init__()
         for name in ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0"):
-            setattr(self, name, nn.Parameter(weights[name]))
+            setattr(self, name, nn.Parameter(weights[name], requires_grad=trained))
         self.hidden_size = self.weight_hh_l0.shape[-1]
         self.input_size = self.weight_ih_l0.shape[-1]
 
@@ -77,40 +78,29 @@ def stack_modules(modules: list[nn.Module]) -> nn.Module:
 
 
 def _stack_into(target: nn.Module, sources: list[nn.Module]) -> None:
-    def stacked(name: str) -> torch.Tensor:
-        return torch.stack([getattr(source, name).detach() for source in sources])
+    def stacked(modules: list[nn.Module], name: str) -> torch.Tensor:
+        return torch.stack([getattr(module, name).detach() for module in modules])
 
     for name, child in list(target.named_children()):
         children = [getattr(source, name) for source in sources]
+        trained = all(p.requires_grad for p in child.parameters())  # a frozen layer stays so
         if isinstance(child, nn.Linear):
-            setattr(
-                target,
-                name,
-                PackedLinear(
-                    *(
-                        torch.stack([getattr(c, p).detach() for c in children])
-                        for p in ("weight", "bias")
-                    )
-                ),
-            )
+            weight, bias = stacked(children, "weight"), stacked(children, "bias")
+            setattr(target, name, PackedLinear(weight, bias, trained))
         elif isinstance(child, nn.GRU):
             if child.num_layers != 1 or child.bidirectional or not child.bias:
                 raise ValueError("only a one-layer, one-way GRU with biases can be packed")
             names = ("weight_ih_l0", "weight_hh_l0", "bias_ih_l0", "bias_hh_l0")
-            setattr(
-                target,
-                name,
-                PackedGRU(
-                    {p: torch.stack([getattr(c, p).detach() for c in children]) for p in names}
-                ),
-            )
+            weights = {p: stacked(children, p) for p in names}
+            setattr(target, name, PackedGRU(weights, trained))
         else:
             _stack_into(child, children)
-    for name, _ in list(target.named_parameters(recurse=False)):
-        setattr(target, name, nn.Parameter(stacked(name)))
+    for name, parameter in list(target.named_parameters(recurse=False)):
+        trained = parameter.requires_grad
+        setattr(target, name, nn.Parameter(stacked(sources, name), requires_grad=trained))
     for name, buffer in list(target.named_buffers(recurse=False)):
         if buffer is not None:
-            setattr(target, name, stacked(name))
+            setattr(target, name, stacked(sources, name))
 
 
 def share_seed(single: nn.Module, packed: nn.Module, seed_index: int) -> None:

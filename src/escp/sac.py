@@ -29,6 +29,7 @@ from escp.config import Config
 from escp.errors import TrainingDiverged
 from escp.nets import Actor, Normal, TwinQ
 from escp.replay import Batch, ReplayBuffer
+from escp.rng import global_rng_states, load_global_rng_states
 
 
 @dataclass(frozen=True)
@@ -164,12 +165,12 @@ class Learner:
     def load_seed_state(self, index: int, state: dict) -> None:
         self.load_state_dict(state)
 
-    def seed_rng_state(self, index: int) -> torch.Tensor:
-        """The noise stream of seed `index`, as a checkpoint holds it (torch's global one)."""
-        return torch.get_rng_state()
+    def seed_rng_states(self, index: int) -> dict[str, torch.Tensor | None]:
+        """The noise streams of seed `index`, as a checkpoint holds them (torch's global)."""
+        return global_rng_states(self.device)
 
-    def load_seed_rng_state(self, index: int, state: torch.Tensor) -> None:
-        torch.set_rng_state(state)
+    def load_seed_rng_states(self, index: int, state: dict) -> None:
+        load_global_rng_states(self.device, state)
 
     def update_from(self, replays: list[ReplayBuffer]) -> list[UpdateStats]:
         """One update from a batch of each seed's replay: each seed's stats."""

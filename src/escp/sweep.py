@@ -25,6 +25,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from escp import runs
 from escp.algos import packable
 from escp.config import Config, from_dict, to_dict
@@ -113,17 +115,16 @@ def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> 
         if state == "finished"
     }
     left = [i for i, state in enumerate(states) if state != "finished"]
-    # together: all fresh, or all with checkpoints of one step (a pack continues in lockstep)
-    starts = {
-        (states[i], _saved_step(run_dirs[i]) if states[i] == "resumable" else 0) for i in left
-    }
-    together = len(left) > 1 and len(starts) == 1
+    # together: all fresh, or all with checkpoints of one step (a pack continues in lockstep),
+    # and none that failed before (a divergence or a failed write: those go on seed by seed)
+    starts = {_start(run_dirs[i], states[i]) for i in left}
+    together = len(left) > 1 and len(starts) == 1 and None not in starts
     groups = [left] if together else [[i] for i in left]
     for group in groups:
         group_names = [names[i] for i in group]
         try:
             # A run killed before its first checkpoint starts over, as `escp train --resume` does.
-            resume = any(runs.is_run(run_dirs[i]) for i in group)
+            resume = any(runs.is_run(run_dirs[i]) for i in group)  # together: all or none
             if len(group) == 1:
                 train(configs[group[0]], run_dirs[group[0]], resume=resume, progress=False)
             else:
@@ -154,11 +155,22 @@ def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> 
     return [outcomes[name] for name in names]
 
 
-def _saved_step(run_dir: Path) -> int | None:
-    """The step of a run's last checkpoint, as its status.json says (None: unknown)."""
+def _start(run_dir: Path, state: str) -> tuple[str, bool, int] | None:
+    """Where a run would start: (its state, whether its folder is a run, its checkpoint's step);
+    None where it failed before or its checkpoint cannot be read."""
     try:
-        return int(json.loads((run_dir / "status.json").read_text(encoding="utf-8"))["step"])
-    except (OSError, ValueError, KeyError, TypeError):
+        status = json.loads((run_dir / "status.json").read_text(encoding="utf-8"))
+        if status.get("state") == "failed":
+            return None
+    except (OSError, ValueError, AttributeError):
+        pass  # no status yet
+    if state != "resumable":
+        return state, runs.is_run(run_dir), 0
+    path = run_dir / "checkpoint.pt"
+    try:  # mmap: its step alone, not its replay
+        saved = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+        return state, True, int(saved["step"])
+    except Exception:  # damaged: its own run reports it
         return None
 
 
@@ -173,11 +185,12 @@ def _failed(name: str, error: BaseException, started: float) -> dict[str, Any]:
 
 
 def packs(planned: list[SweepRun], size: int) -> list[list[SweepRun]]:
-    """The planned runs in groups of up to `size` seeds of one (suite, algo), in plan order
-    (by each group's first run)."""
-    groups: dict[tuple[str, str], list[list[SweepRun]]] = {}
-    for run in planned:
-        chunks = groups.setdefault((run.config.suite, run.config.algo), [[]])
+    """The planned runs in groups of up to `size` runs that differ only by their seed, in plan
+    order (by each group's first run)."""
+    groups: dict[str, list[list[SweepRun]]] = {}
+    for run in planned:  # runs alike but for their seed
+        alike = json.dumps({**to_dict(run.config), "seed": None}, sort_keys=True)
+        chunks = groups.setdefault(alike, [[]])
         if len(chunks[-1]) == size:
             chunks.append([])
         chunks[-1].append(run)

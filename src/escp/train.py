@@ -21,6 +21,7 @@ from escp import runs
 from escp.algos import ALGOS, check_algo, uses_bf16
 from escp.collect import Collector, Episode
 from escp.config import Config, replace
+from escp.envs.suites import get_suite
 from escp.errors import ConfigError
 from escp.evaluate import evaluate, format_table
 from escp.packed_learner import PackedLearner
@@ -135,11 +136,11 @@ class SeedRun(Checkpointed):
             "collector": self.collector,
         }
 
-    def rng_state(self) -> torch.Tensor:
-        return self.learner.seed_rng_state(self.index)
+    def rng_states(self) -> dict[str, torch.Tensor | None]:
+        return self.learner.seed_rng_states(self.index)
 
-    def load_rng_state(self, state: torch.Tensor) -> None:
-        self.learner.load_seed_rng_state(self.index, state)
+    def load_rng_states(self, state: dict[str, Any]) -> None:
+        self.learner.load_seed_rng_states(self.index, state)
 
     def collect(self, random_action: bool) -> Episode | None:
         """One env step of this seed; the episode it ended, or None."""
@@ -241,9 +242,14 @@ class Trainer(TrainingLoop):
             rows.append(None if episode is None else seat.episode_row(episode))
         return rows
 
-    def ready_to_checkpoint(self) -> bool:
-        """At an episode start of every seed, so that a resume continues exactly."""
-        return all(seat.collector.at_episode_start for seat in self.seats)
+    def ready_to_checkpoint(self, overdue: int) -> bool:
+        """At an episode start of every seed, so that a resume continues exactly. Packed seeds
+        whose episodes end at different steps (early terminations) may never start one
+        together: after one episode's length overdue, they checkpoint where they are (a
+        resume then starts a new episode for those inside one, as after a signal)."""
+        if all(seat.collector.at_episode_start for seat in self.seats):
+            return True
+        return len(self.seats) > 1 and overdue >= get_suite(self.config.suite).episode_steps
 
 
 def train(

@@ -17,6 +17,7 @@ from escp import runs
 from escp.config import Config, to_dict
 from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.suites import get_suite
+from escp.rng import global_rng_states, load_global_rng_states
 from escp.safety import StopOnSignal
 
 
@@ -60,8 +61,7 @@ class Checkpointed(ABC):
             "config": to_dict(self.config),
             "step": self.step,
             "episodes": self.episodes,
-            "torch_rng": self.rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state() if self.device.type == "cuda" else None,
+            **self.rng_states(),
         }
         state.update({name: part.state_dict() for name, part in self.parts().items()})
         return state
@@ -71,9 +71,7 @@ class Checkpointed(ABC):
         try:
             for name, part in self.parts().items():
                 part.load_state_dict(state[name])
-            self.load_rng_state(state["torch_rng"])
-            if self.device.type == "cuda" and state.get("cuda_rng") is not None:
-                torch.cuda.set_rng_state(state["cuda_rng"])
+            self.load_rng_states(state)
             self.step, self.episodes = int(state["step"]), int(state["episodes"])
             self.saved_step = self.step
         except (KeyError, ValueError, RuntimeError, TypeError) as error:
@@ -81,12 +79,13 @@ class Checkpointed(ABC):
                 f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
             ) from error
 
-    def rng_state(self) -> torch.Tensor:
-        """The state of the torch stream this run draws its noise from (torch's own)."""
-        return torch.get_rng_state()
+    def rng_states(self) -> dict[str, torch.Tensor | None]:
+        """The torch streams this run draws its noise from, as a checkpoint holds them:
+        `torch_rng` (the CPU's) and `cuda_rng` (a GPU run's; else None). Torch's own here."""
+        return global_rng_states(self.device)
 
-    def load_rng_state(self, state: torch.Tensor) -> None:
-        torch.set_rng_state(state)
+    def load_rng_states(self, state: dict[str, Any]) -> None:
+        load_global_rng_states(self.device, state)
 
     def save(self) -> None:
         runs.save_checkpoint(self.run_dir, self.checkpoint_state())
@@ -118,8 +117,9 @@ class TrainingLoop(ABC):
     def advance(self) -> list[dict[str, float] | None]:
         """One unit of work; per seat, the train/ values to log at its step (or None)."""
 
-    def ready_to_checkpoint(self) -> bool:
-        """Whether a checkpoint now would resume exactly (a replay trainer: at episode starts)."""
+    def ready_to_checkpoint(self, overdue: int) -> bool:
+        """Whether to checkpoint now, `overdue` steps after it was due: where a checkpoint
+        resumes exactly (a replay trainer: at episode starts)."""
         return True
 
     def _step(self) -> int:
@@ -165,7 +165,7 @@ class TrainingLoop(ABC):
                 if (
                     next_checkpoint is not None
                     and self._step() >= next_checkpoint
-                    and self.ready_to_checkpoint()
+                    and self.ready_to_checkpoint(self._step() - next_checkpoint)
                 ):
                     for seat in self.seats:
                         seat.save()

@@ -50,6 +50,8 @@ def rbf_logdet(
     semi-definite, so with the jitter Cholesky succeeds for any finite points; for non-finite
     ones (a diverging run) the result is NaN, which the learner reports as divergence, instead
     of an exception from inside the factorisation."""
+    if points_NZ.dim() == 2:  # one seed: its included points alone, as it always computed
+        points_NZ, included_N = points_NZ[included_N], included_N[included_N]
     diff = points_NZ.unsqueeze(-3) - points_NZ.unsqueeze(-2)
     if element_wise:
         kernel = torch.exp(-alpha * diff.pow(2)).mean(-1)
