@@ -1,11 +1,13 @@
 """What packing seeds wins on the update: K seeds' updates as one PackedLearner.update against
-K single learners' updates, in interleaved rounds in one process (medians of the rounds, CPU
-time of this process, so that a busy machine slows both sides alike).
+K single learners' updates, in interleaved rounds in one process (medians of the rounds).
 
     python benchmarks/packed_speed.py [--algos escp sac] [--packs 3] [--rounds 8]
+    python benchmarks/packed_speed.py --device cuda --packs 1 2 4 8 16   # the GPU table
 
 Each row: the milliseconds of one update per seed, single and packed, and their ratio (above 1:
-packing wins). The paper preset on halfcheetah-gravity, on replays of random transitions.
+packing wins). The paper preset on halfcheetah-gravity, on replays of random transitions. On
+the CPU the time is this process's CPU time, so that a busy machine slows both sides alike; on
+a GPU it is wall time, synchronised after each round.
 """
 
 from __future__ import annotations
@@ -20,41 +22,57 @@ from escp.bench import SUITE, _config, random_replay
 from escp.config import replace
 from escp.envs import get_suite
 from escp.packed_learner import PackedLearner
-from escp.replay import stack_batches
+from escp.replay import Batch, stack_batches
 from escp.sac import Learner
 
 
-def per_seed_ms(algo: str, packs: int, rounds: int, updates: int, **changes) -> tuple[float, float]:
+def _clock(device: torch.device):
+    if device.type == "cuda":
+
+        def wall() -> float:
+            torch.cuda.synchronize(device)
+            return time.perf_counter()
+
+        return wall
+    return time.process_time
+
+
+def per_seed_ms(
+    algo: str, packs: int, rounds: int, updates: int, device: torch.device, **changes
+) -> tuple[float, float]:
+    """(single, packed) milliseconds per seed per update."""
     env = get_suite(SUITE).make("train")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     configs = [replace(_config(algo, **changes), seed=seed) for seed in range(packs)]
-    cpu = torch.device("cpu")
-    singles = [Learner(c, obs_dim, act_dim, env.contexts, cpu) for c in configs]
-    packed = PackedLearner(configs, obs_dim, act_dim, [env.contexts] * packs, cpu)
+    singles = [Learner(c, obs_dim, act_dim, env.contexts, device) for c in configs]
     replays = [random_replay(c, obs_dim, act_dim, 2_000) for c in configs]
+    samplers = [torch.Generator().manual_seed(seed) for seed in range(packs)]  # on the CPU
+    clock = _clock(device)
+
+    def sample(index: int) -> Batch:  # drawn on the CPU, moved before the clock starts
+        batch = replays[index].sample(256, samplers[index])
+        return Batch(*(None if t is None else t.to(device) for t in batch))
 
     def single_round() -> float:
-        batches = [
-            [r.sample(256, s.generator) for r, s in zip(replays, singles, strict=False)]
-            for _ in range(updates)
-        ]
-        start = time.process_time()
+        batches = [[sample(k) for k in range(packs)] for _ in range(updates)]
+        start = clock()
         for per_seed in batches:
-            for learner, batch in zip(singles, per_seed, strict=False):
+            for learner, batch in zip(singles, per_seed, strict=True):
                 learner.update(batch, 2_000)
-        return (time.process_time() - start) / (updates * packs) * 1e3
+        return (clock() - start) / (updates * packs) * 1e3
+
+    if packs == 1:  # a pack of one: the single learner is the reference and the row
+        single_round()
+        times = [single_round() for _ in range(rounds)]
+        return statistics.median(times), statistics.median(times)
+    packed = PackedLearner(configs, obs_dim, act_dim, [env.contexts] * packs, device)
 
     def packed_round() -> float:
-        batches = [
-            stack_batches(
-                [r.sample(256, g) for r, g in zip(replays, packed.generators, strict=False)]
-            )
-            for _ in range(updates)
-        ]
-        start = time.process_time()
+        batches = [stack_batches([sample(k) for k in range(packs)]) for _ in range(updates)]
+        start = clock()
         for batch in batches:
             packed.update(batch, 2_000)
-        return (time.process_time() - start) / (updates * packs) * 1e3
+        return (clock() - start) / (updates * packs) * 1e3
 
     single_round(), packed_round()  # warm-up: the kernel's first call, allocator pools
     times: dict[str, list[float]] = {"single": [], "packed": []}
@@ -68,22 +86,30 @@ def per_seed_ms(algo: str, packs: int, rounds: int, updates: int, **changes) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algos", nargs="+", default=["escp", "sac"])
-    parser.add_argument("--packs", type=int, default=3)
+    parser.add_argument("--packs", nargs="+", type=int, default=[3])
     parser.add_argument("--rounds", type=int, default=8)
     parser.add_argument("--updates", type=int, default=10)
     parser.add_argument("--precision", nargs="+", default=["bf16", "fp32"])
+    parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    header = f"{'algo':<8} {'precision':<9} {'single ms':>10} {'packed ms':>10} {'gain':>6}"
-    print(f"{header}  (per seed, K={args.packs})")
+    device = torch.device(args.device)
+    header = (
+        f"{'algo':<8} {'precision':<9} {'K':>3} {'single ms':>10} {'packed ms':>10} {'gain':>6}"
+    )
+    print(f"{header}  (per seed, on {device})")
     for algo in args.algos:
         for precision in args.precision:
-            single, packed = per_seed_ms(
-                algo, args.packs, args.rounds, args.updates, precision=precision
-            )
-            print(
-                f"{algo:<8} {precision:<9} {single:>10.2f} {packed:>10.2f} {single / packed:>6.2f}"
-            )
+            for packs in args.packs:
+                single, packed = per_seed_ms(
+                    algo, packs, args.rounds, args.updates, device, precision=precision
+                )
+                gain = single / packed
+                print(
+                    f"{algo:<8} {precision:<9} {packs:>3} {single:>10.2f} {packed:>10.2f} "
+                    f"{gain:>6.2f}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
