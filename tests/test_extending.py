@@ -109,6 +109,7 @@ CHEETAH_DAMPING = Suite(
     "HalfCheetah-v5",
     ("dof_damping_1_dim",),
     description="HalfCheetah-v5 with joint damping varying",
+    paper_settings=suites.MUJOCO_SETTINGS,  # the `paper` preset: the authors' MuJoCo budget
 )
 
 
@@ -117,6 +118,7 @@ def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
     env = escp.envs.make(CHEETAH_DAMPING.name, split="test", changing=True)
     obs, info = env.reset(seed=0)
     assert obs.shape == (17,) and np.asarray(info["context"]).shape == (1,)
+    assert preset("paper", CHEETAH_DAMPING.name).total_steps == 2_400_000
     config = preset("quick", CHEETAH_DAMPING.name, algo="sac", total_steps=300, **TINY)
     escp.train(config, tmp_path / "run", progress=False)
     summary = json.loads((tmp_path / "run" / "eval.json").read_text())
