@@ -303,31 +303,19 @@ def _settings(base) -> dict[str, tuple[str, object]]:
 
 
 def _convert(flag: str, kind: str, values: list[str]) -> object:
-    """One flag's value(s) as the setting's declared type, or ConfigError naming what is
-    accepted (ranges are the config's own checks)."""
-    if kind == "tuple[int, ...]":
-        try:
-            return tuple(int(v) for v in values)
-        except ValueError:
-            raise ConfigError(f"{flag} takes integers (e.g. {flag} 128 64), got {values}") from None
-    if len(values) != 1:
+    """One flag's value(s) as the setting's declared type (config.SETTING_TYPES), or
+    ConfigError naming what is accepted (ranges are the config's own checks)."""
+    from escp.config import SETTING_TYPES
+
+    setting = SETTING_TYPES[kind]
+    if not setting.many and len(values) != 1:
         raise ConfigError(f"{flag} takes one value, got {len(values)}: {values}")
-    value = values[0]
-    if kind == "bool":
-        if value.lower() not in ("true", "false"):
-            raise ConfigError(f"{flag} takes True or False, got {value!r}")
-        return value.lower() == "true"
-    if kind == "int":
-        try:
-            return int(value)
-        except ValueError:
-            raise ConfigError(f"{flag} takes an integer, got {value!r}") from None
-    if kind == "float":
-        try:
-            return float(value)
-        except ValueError:
-            raise ConfigError(f"{flag} takes a number, got {value!r}") from None
-    return value
+    try:
+        return setting.parse(values if setting.many else values[0])
+    except ValueError:
+        shown = values if setting.many else repr(values[0])
+        takes = setting.takes.format(flag=flag)
+        raise ConfigError(f"{flag} takes {takes}, got {shown}") from None
 
 
 def _apply_flags(base, rest: list[str]):

@@ -12,6 +12,7 @@ import json
 import math
 import re
 import textwrap
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -233,19 +234,48 @@ def _check(condition: bool, name: str, accepted: str, value: object) -> None:
         raise ConfigError(f"{name} must be {accepted}, got {value!r}")
 
 
-_TYPE_CHECKS = {
-    "int": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
-    "float": (
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _parse_bool(word: str) -> bool:
+    if word.lower() not in ("true", "false"):
+        raise ValueError(word)
+    return word.lower() == "true"
+
+
+@dataclass(frozen=True)
+class SettingType:
+    """One declared type of a setting, the one place that knows it: what a value must be
+    (validation and loading), how a flag's words become one (the CLI), and how JSON holds it."""
+
+    accepts: Callable[[object], bool]
+    accepted: str  # for validation's messages: "an integer"
+    takes: str  # for a flag's messages: "--x takes an integer"
+    parse: Callable[[Any], object]  # a flag's word (its words, `many`) -> the value, or ValueError
+    many: bool = False  # the flag takes several words
+    from_json: Callable[[object], object] = lambda value: value  # JSON's list -> a tuple
+
+
+SETTING_TYPES: dict[str, SettingType] = {
+    "int": SettingType(_is_int, "an integer", "an integer", int),
+    "float": SettingType(
         lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
         "a finite number",
+        "a number",
+        float,
     ),
-    "bool": (lambda v: isinstance(v, bool), "true or false"),
-    "str": (lambda v: isinstance(v, str), "a string"),
-    "tuple[int, ...]": (
-        lambda v: (
-            isinstance(v, tuple) and all(isinstance(w, int) and not isinstance(w, bool) for w in v)
-        ),
+    "bool": SettingType(
+        lambda v: isinstance(v, bool), "true or false", "True or False", _parse_bool
+    ),
+    "str": SettingType(lambda v: isinstance(v, str), "a string", "a name", str),
+    "tuple[int, ...]": SettingType(
+        lambda v: isinstance(v, tuple) and all(_is_int(w) for w in v),
         "a list of integers",
+        "integers (e.g. {flag} 128 64)",
+        lambda words: tuple(int(word) for word in words),
+        many=True,
+        from_json=lambda value: tuple(value) if isinstance(value, list) else value,
     ),
 }
 
@@ -254,7 +284,7 @@ def setting_types(section: object = Config, prefix: str = "") -> dict[str, str]:
     """Every setting's dotted name -> its declared type ("int", "float", "tuple[int, ...]")."""
     types: dict[str, str] = {}
     for f in fields(section):
-        if f.type in _TYPE_CHECKS:
+        if f.type in SETTING_TYPES:
             types[prefix + f.name] = f.type
         else:  # a section: its dataclass is the field's default factory
             types.update(setting_types(f.default_factory, f"{prefix}{f.name}."))
@@ -268,9 +298,9 @@ def _check_types(section: object, prefix: str = "") -> None:
         if is_dataclass(value):
             _check_types(value, f"{prefix}{f.name}.")
             continue
-        check, accepted = _TYPE_CHECKS[f.type]
-        if not check(value):
-            raise ConfigError(f"{prefix}{f.name} must be {accepted}, got {value!r}")
+        kind = SETTING_TYPES[f.type]
+        if not kind.accepts(value):
+            raise ConfigError(f"{prefix}{f.name} must be {kind.accepted}, got {value!r}")
 
 
 def validate(config: Config) -> None:
@@ -432,10 +462,10 @@ def from_dict(data: dict[str, Any]) -> Config:
                     )
                 section = dict(section)
                 _check_names(cls[f.name], section, f.name + ".")
-                for width_field in fields(cls[f.name]):  # JSON has lists, the config tuples
-                    value = section.get(width_field.name)
-                    if width_field.type == "tuple[int, ...]" and isinstance(value, list):
-                        section[width_field.name] = tuple(value)
+                for setting in fields(cls[f.name]):  # JSON has lists, the config tuples
+                    if setting.name in section:
+                        kind = SETTING_TYPES[setting.type]
+                        section[setting.name] = kind.from_json(section[setting.name])
                 sections[f.name] = cls[f.name](**section)
         top = {k: v for k, v in data.items() if k not in sections}
         _check_names(Config, top, "")
