@@ -229,6 +229,7 @@ def _train_flag_cases() -> list[tuple[str, str]]:
 
 
 TRAIN_FLAG_CASES = _train_flag_cases()
+SWEEP_ONE_RUN = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "--out", "OUT"]
 OTHER_FLAG_CASES = [
     ["eval", "RUN", "--envs", "abc"],
     ["eval", "RUN", "--envs", "0"],
@@ -255,32 +256,8 @@ OTHER_FLAG_CASES = [
     ["train", "--suite", "gridworld", "--seeds", "x", "--out", "OUT"],
     ["train", "--suite", "gridworld", "--seed", "1", "--seeds", "0", "1", "--out", "OUT"],
     ["train", "--suite", "gridworld", "--algo", "pearl", "--seeds", "0", "1", "--out", "OUT"],
-    [
-        "sweep",
-        "--suites",
-        "gridworld",
-        "--algos",
-        "sac",
-        "--seeds",
-        "0",
-        "--out",
-        "OUT",
-        "--pack",
-        "0",
-    ],
-    [
-        "sweep",
-        "--suites",
-        "gridworld",
-        "--algos",
-        "sac",
-        "--seeds",
-        "0",
-        "--out",
-        "OUT",
-        "--pack",
-        "x",
-    ],
+    [*SWEEP_ONE_RUN, "--pack", "0"],
+    [*SWEEP_ONE_RUN, "--pack", "x"],
     ["export", "RUN"],
     ["export", "OUT", "--out", "OUT"],
     ["envs", "extra"],

@@ -224,19 +224,21 @@ class PackedLearner(Learner):
         for generator, state, config in zip(self.generators, states, self.configs, strict=True):
             self.load_generator(generator, state["generator"], config.seed)
 
+    @property
+    def _stream_key(self) -> str:
+        """Where a checkpoint holds the device's global stream, which a seed's replaces."""
+        return "torch_rng" if self.device.type == "cpu" else "cuda_rng"
+
     def seed_rng_states(self, index: int) -> dict[str, torch.Tensor | None]:
         """Seed `index`'s streams as a single run's checkpoint holds torch's: its noise stream
-        in place of the device's global one (on a GPU the CPU's is the global one)."""
-        states = global_rng_states(self.device)
-        states["torch_rng" if self.device.type == "cpu" else "cuda_rng"] = self.noise_streams[
-            index
-        ].get_state()
-        return states
+        in place of the device's global one (on a GPU the CPU's stays the global one)."""
+        return global_rng_states(self.device) | {
+            self._stream_key: self.noise_streams[index].get_state()
+        }
 
     def load_seed_rng_states(self, index: int, state: dict) -> None:
-        key = "torch_rng" if self.device.type == "cpu" else "cuda_rng"
-        if state.get(key) is not None:
-            self.noise_streams[index].set_state(state[key])
+        if state.get(self._stream_key) is not None:
+            self.noise_streams[index].set_state(state[self._stream_key])
         if self.device.type != "cpu":
             torch.set_rng_state(state["torch_rng"])
 

@@ -86,15 +86,10 @@ def _state(run_dir: Path, config: Config) -> str:
     return "fresh"
 
 
-def run_one(name: str, config_data: dict[str, Any], out: str) -> dict[str, Any]:
-    """Train one run to its end in this process; never raises: the outcome says what happened.
-    Arguments are plain data so that any executor can ship them."""
-    return run_pack([name], [config_data], out)[0]
-
-
 def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> list[dict]:
     """Train runs that differ only by seed together, packed in this process (one run: alone);
-    each run's outcome, never raising. A finished run is skipped; the rest train together when
+    each run's outcome, never raising. Arguments are plain data so that any executor can ship
+    them. A finished run is skipped; the rest train together when
     they can (all fresh, or all resumable), else each alone."""
     from escp.train import train
 
@@ -240,7 +235,7 @@ def _deaf_to_ctrl_c() -> None:
 
 
 def _mark_stopping(tasks: list[Task]) -> None:
-    """A run that a worker takes up from now on returns at once (run_one reads the mark)."""
+    """A run that a worker takes up from now on returns at once (run_pack reads the mark)."""
     if tasks:
         with contextlib.suppress(OSError):
             (Path(tasks[0][2]) / STOP_MARK).touch()
