@@ -25,7 +25,7 @@ from escp.cli import main
 from escp.collect import Collector
 from escp.config import to_dict
 from escp.safety import LOCK_NAME, RunLock, lock_is_held
-from escp.sweep import run_one
+from escp.sweep import run_pack
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +153,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
             err = capsys.readouterr().err.strip()
             assert err.count("\n") == 0
             assert f"is in use by process {os.getpid()}" in err and "(a test, since" in err
-        outcome = run_one(run.name, to_dict(runs.read_config(run)), str(tmp_path))
+        (outcome,) = run_pack([run.name], [to_dict(runs.read_config(run))], str(tmp_path))
     snapshot = {k: v for k, v in _snapshot(run).items() if k != LOCK_NAME}
     assert snapshot == {k: v for k, v in before.items() if k != LOCK_NAME}
     assert outcome["outcome"] in ("skipped", "in use")  # finished: a sweep leaves it alone
@@ -163,7 +163,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
 def test_a_sweep_never_starts_a_run_that_another_process_holds(tmp_path):
     run = _fresh_folder(tmp_path / "gridworld-escp-0")
     with RunLock(run, "another sweep"):
-        outcome = run_one(run.name, to_dict(runs.read_config(run)), str(tmp_path))
+        (outcome,) = run_pack([run.name], [to_dict(runs.read_config(run))], str(tmp_path))
     assert outcome["outcome"] == "in use" and "another sweep" in outcome["detail"]
     assert not runs.has_checkpoint(run)
 
@@ -288,7 +288,8 @@ def test_a_run_folder_removed_under_the_run_ends_in_one_line(tmp_path, monkeypat
     _fill_disk_at_step(monkeypatch, 450, lambda: shutil.rmtree(run))
     assert main(["train", "--resume", str(run)]) == 1
     lines = capsys.readouterr().err.splitlines()
-    err = [line for line in lines if line.strip() and "step/s" not in line]  # no progress bar
+    # no progress bar, nor the note of a CPU without bf16 units at the start
+    err = [line for line in lines if line.strip() and "step/s" not in line and "bf16" not in line]
     assert len(err) == 2 and err[0].startswith(f"escp: error: could not write {run}/"), err
     assert err[1] == f"{run} is gone; nothing of the run is left"
 

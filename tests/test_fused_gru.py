@@ -133,15 +133,25 @@ def test_precision_accepts_fp32_and_bf16_only():
 
 
 def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch, tmp_path, capsys):
+    import importlib
+
     from escp import algos
     from escp.presets import preset
-    from escp.train import Trainer
+
+    train_module = importlib.import_module("escp.train")  # the module, not escp.train()
 
     monkeypatch.setattr(algos, "cpu_bf16_available", lambda: False)
-    config = replace(preset("quick", "gridworld"), precision="bf16")
-    trainer = Trainer(config, tmp_path / "run", progress=False)
+    built, real = [], train_module.make_trainer
+
+    def make_trainer(*args):
+        built.append(real(*args))
+        return built[-1]
+
+    monkeypatch.setattr(train_module, "make_trainer", make_trainer)
+    config = replace(preset("quick", "gridworld", total_steps=300), precision="bf16")
+    train_module.train(config, tmp_path / "run", progress=False)
     assert "no bf16 matrix units" in capsys.readouterr().err
-    assert trainer.learner.context.encoder.bf16 is False
+    assert built[0].learner.context.encoder.bf16 is False
 
 
 @needs_bf16

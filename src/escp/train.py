@@ -192,8 +192,7 @@ class Trainer(TrainingLoop):
         self.progress = progress
         if config.threads:
             torch.set_num_threads(config.threads)
-        device = resolve_device(config.device)
-        say_precision(config, device)
+        self.device = device = resolve_device(config.device)
         envs = [training_env(c) for c in configs]
         obs_dim = envs[0].observation_space.shape[0]
         act_dim = envs[0].action_space.shape[0]
@@ -290,6 +289,7 @@ def train(
             _check_lockstep(run_dirs, states)
             for seat, state in zip(trainer.seats, states, strict=True):
                 seat.restore(state)
+        say_precision(config, trainer.device)  # once all checks passed: a refusal is one line
         try:
             results = _train_locked(trainer, resume, continuing, stop)
         except OSError as error:  # a write of the metrics, the status or eval.json

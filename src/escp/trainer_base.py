@@ -107,6 +107,7 @@ class TrainingLoop(ABC):
     config: Config
     learner: Any
     progress: bool
+    device: torch.device
 
     @property
     @abstractmethod
