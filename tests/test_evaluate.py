@@ -17,6 +17,7 @@ from escp.evaluate import (
     format_table,
     latent_points,
     latent_trace,
+    recovery_against,
     recovery_steps,
     rollout,
     seen_mask,
@@ -250,12 +251,55 @@ def test_a_policy_that_recovers_in_k_steps_reports_k_for_reward_and_latent():
     assert "identification_steps" not in change_metrics(result, steady, period=8)
 
 
+def test_recovery_against_a_fixed_level_tells_a_poor_policy_from_a_recovered_one():
+    T, change = 12, 4
+    changed = np.zeros((1, T), dtype=bool)
+    changed[0, change] = True
+    tasks = np.where(np.arange(T) < change, 0, 1)[None]
+    rewards = np.where(tasks == 0, 1.0, 2.0)
+    rewards[0, change : change + 3] = 0.0
+    result = {
+        "rewards": rewards,
+        "changed": changed,
+        "task_ids": tasks,
+        "latents": np.zeros((1, T, 0)),
+    }
+    own = {"reward": {0: 1.0, 1: 2.0}, "latent": {}}
+    metrics = change_metrics(result, own, period=8)
+    assert metrics["reward_by_new_task"] == {"1": [0.0, 0.0, 0.0, 2.0, 2.0, 2.0, 2.0, 2.0]}
+    assert metrics["changes_by_new_task"] == {"1": 1}
+    # one change per task: the same steps as against its own level
+    assert recovery_against(metrics, {"1": 2.0}) == metrics["reward_recovery_steps"] == 3
+    assert recovery_against(metrics, {"1": 2.1}) == 3  # within 10% of a slightly better level
+    # a policy at 2 where the oracle earns 10 has not recovered, though it is at its own level
+    assert recovery_against(metrics, {"1": 10.0}) is None
+    assert recovery_against(metrics, {"7": 2.0}) is None  # no level for the new task
+    assert recovery_against({}, {"1": 2.0}) is None  # an eval.json from before these figures
+
+
+def test_recovery_against_weighs_each_new_task_by_its_changes():
+    changing = {
+        "reward_by_new_task": {"0": [0.0, 1.0, 1.0], "1": [5.0, 5.0, 0.0]},
+        "changes_by_new_task": {"0": 3, "1": 1},
+    }
+    # relative errors: task 0 [1, 0, 0] x3, task 1 [0, 0, 1] x1 -> [0.75, 0, 0.25]: never
+    assert recovery_against(changing, {"0": 1.0, "1": 5.0}) is None
+    changing["changes_by_new_task"] = {"0": 9, "1": 1}  # [0.9, 0, 0.1]: still at the threshold
+    assert recovery_against(changing, {"0": 1.0, "1": 5.0}) is None
+    changing["reward_by_new_task"]["1"] = [5.0, 5.0, 4.8]  # [0.9, 0, 0.004]: from step 1
+    assert recovery_against(changing, {"0": 1.0, "1": 5.0}) == 1
+
+
 def test_evaluation_reports_recovery_and_identification_for_test_changes(trained_run):
     results = evaluate(escp.load(trained_run), "gridworld", seed=0, num_envs=4, period=50)
     changing = results["changing"]
     assert len(changing["reward_curve"]) == 50 and len(changing["identification_curve"]) == 50
     assert "reward_recovery_steps" in changing and "identification_steps" in changing
     assert "reward_recovery_steps" not in results["ood_changing"]  # no steady level for OOD
+    levels = results["stationary"]["task_rewards"]
+    assert sorted(levels, key=int) == [str(t) for t in range(len(levels))]  # every test task
+    assert set(changing["reward_by_new_task"]) <= set(levels)
+    assert 0 < sum(changing["changes_by_new_task"].values()) <= changing["changes"]  # known levels
     assert "latent within 10% of its range" in format_table(results)
 
 

@@ -6,7 +6,7 @@ import pytest
 import escp
 from escp.cli import main
 from escp.presets import preset
-from escp.report import file_slug, method
+from escp.report import Run, change_table, file_slug, method
 
 TINY = {
     "total_steps": 300,
@@ -45,9 +45,8 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     assert "escp-2: no eval.json" in md
     assert "## Provenance" in md and "torch 2.13.0" in md and "4 runs" in md
     assert "one seed, no standard error" in md  # sac
-    assert (
-        "| method | seeds | reward recovery (per seed) | latent identification (per seed) |" in md
-    )
+    assert "| reward recovery, own level (per seed) | latent identification (per seed) |" in md
+    assert "oracle's level" not in md  # no oracle among these runs
     for name in ("learning", "adaptation", "recovery", "reward"):
         name = f"{name}-gridworld"
         assert f"({name}.png)" in md
@@ -61,6 +60,35 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     page = (out / "report.html").read_text()
     assert page.count("data:image/png;base64,") == len(list(out.glob("*.png")))
     assert "<table>" in page and "report.md" not in page
+
+
+def test_recovery_is_also_measured_against_the_oracles_level_per_task(tmp_path):
+    def run(algo, seed, task_rewards, after_change):
+        changing = {
+            "reward_curve": after_change,
+            "reward_recovery_steps": 0,  # each is back at its own stationary level at once
+            "reward_by_new_task": {"0": after_change},
+            "changes_by_new_task": {"0": 2},
+        }
+        results = {"stationary": {"task_rewards": task_rewards}, "changing": changing}
+        return Run(tmp_path, preset("paper", "gridworld", algo=algo, seed=seed), results)
+
+    groups = {
+        "oracle": [
+            run("oracle", s, {"0": level}, [level] * 3) for s, level in ((0, 9.5), (1, 10.5))
+        ],
+        "escp": [run("escp", 0, {"0": 10.0}, [0.0, 9.5, 10.0])],
+        "sac": [run("sac", 0, {"0": 2.0}, [2.0, 2.0, 2.0])],  # poor everywhere: never back
+    }
+    rows = change_table(groups)
+    assert "vs the oracle's level (per seed)" in rows[0] and rows[1].count("---") == 5
+    assert rows[2:] == [
+        "| `oracle` | 2 | 0, 0 | 0, 0 | - |",  # the mean level, 10, is within 10% of 9.5 and 10.5
+        "| `escp` | 1 | 0 | 1 | - |",
+        "| `sac` | 1 | 0 | never | - |",
+    ]
+    del groups["oracle"]
+    assert "oracle" not in change_table(groups)[0]
 
 
 def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():

@@ -70,6 +70,9 @@ class AlgoSpec:
     ignores: tuple[str, ...] = ()
     on_policy: bool = False
     packable: bool = True  # its seeds can train packed in one learner (ContextModel.pack)
+    # it sees the true context: its stationary reward per task is the level every method's
+    # reward recovery is also measured against (report.reference_levels)
+    upper_bound: bool = False
     # (preset base, preset name, suite) -> its own budget, where it trains by other units
     budget: Callable[[Config, str, Suite], Config] | None = None
 
@@ -264,6 +267,7 @@ ALGOS: dict[str, AlgoSpec] = {
             _true,
             "SAC given the true context in place of z and z_bar: the upper bound",
             (*NO_ENCODER, *OWN_CRITIC, *PROMP),
+            upper_bound=True,
         ),
         AlgoSpec(
             "osi",

@@ -178,6 +178,14 @@ def change_metrics(
     relative = np.abs(result["rewards"] - level) / np.maximum(np.abs(level), 1e-6)
     curve = adaptation_curve(np.where(known, relative, np.nan), changed, period, starts)
     out["reward_recovery_steps"] = recovery_steps(curve) if starts.any() else None
+    # per new task, its mean reward after a change: recovery against any other level per task
+    # (recovery_against: the oracle's, where a method's own level flatters a poor method)
+    out["reward_by_new_task"], out["changes_by_new_task"] = {}, {}
+    for task in np.unique(tasks[starts]):
+        to_task = starts & (tasks == task)
+        task_curve = adaptation_curve(result["rewards"], changed, period, to_task)
+        out["reward_by_new_task"][str(task)] = [_number(v) for v in task_curve]
+        out["changes_by_new_task"][str(task)] = int(to_task.sum())
     if result["latents"].shape[-1] > 0 and steady["latent"]:
         means = np.array(list(steady["latent"].values()))
         spread = float(np.linalg.norm(np.ptp(means, axis=0))) or 1.0
@@ -187,6 +195,33 @@ def change_metrics(
         out["identification_curve"] = [_number(v) for v in curve]
         out["identification_steps"] = recovery_steps(curve) if starts.any() else None
     return out
+
+
+def recovery_against(changing: dict[str, object], levels: dict[str, float]) -> int | None:
+    """Steps after a change until the reward is back near a reference level of the new task:
+    the first offset from which the mean over changes (by `changes_by_new_task`) of
+    |m_k(t) - L_k| / |L_k| stays below 0.1, m_k the mean reward at offset t after the changes to
+    task k (`reward_by_new_task` of a changing result), L_k = levels[k] (e.g. the oracle's
+    stationary `task_rewards`). Tasks without a level are left out; None when it never does or
+    nothing is known."""
+    curves = changing.get("reward_by_new_task") or {}
+    counts = changing.get("changes_by_new_task") or {}
+    total, weight = None, None
+    for task, curve in curves.items():
+        if task not in levels:
+            continue
+        level = float(levels[task])
+        rewards = np.array([np.nan if v is None else v for v in curve], dtype=float)
+        relative = np.abs(rewards - level) / max(abs(level), 1e-6)
+        known = np.isfinite(relative)
+        if total is None:
+            total, weight = np.zeros(len(curve)), np.zeros(len(curve))
+        total[known] += counts[task] * relative[known]
+        weight[known] += counts[task]
+    if total is None:
+        return None
+    with np.errstate(invalid="ignore"):
+        return recovery_steps(total / weight)
 
 
 def _by_task(tasks_ET: np.ndarray, table: dict[int, object], shape: tuple[int, ...]) -> np.ndarray:
@@ -348,6 +383,9 @@ def evaluate(
         results[setting] = summarize(result, warmup, agent.train_contexts, period)
         if not changing:
             steady = steady_state(result, warmup)
+            results[setting]["task_rewards"] = {
+                str(task): _number(level) for task, level in steady["reward"].items()
+            }
         elif split == "test" and steady is not None:  # steady levels exist for test tasks
             results[setting].update(change_metrics(result, steady, period))
     return results

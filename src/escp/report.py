@@ -32,6 +32,7 @@ import numpy as np
 from escp import runs
 from escp.config import Config, flatten, to_dict
 from escp.errors import ConfigError
+from escp.evaluate import recovery_against
 from escp.presets import preset
 
 SETTINGS = ("stationary", "changing", "ood_changing")
@@ -219,19 +220,47 @@ def _per_seed(values: list[int | None]) -> str:
     return ", ".join("never" if v is None else str(v) for v in values) or "-"
 
 
+def reference_levels(groups: dict[str, list[Run]]) -> dict[str, float]:
+    """The oracle's stationary reward per test task (an upper-bound entry's: AlgoSpec), the mean
+    over the runs of the first such method: the level a method's reward should come back to
+    after a change, the same for every method. Empty where no such run stored them."""
+    from escp.algos import ALGOS
+
+    for group in groups.values():
+        if not ALGOS[group[0].config.algo].upper_bound:
+            continue
+        per_task: dict[str, list[float]] = defaultdict(list)
+        for run in group:
+            stationary = (run.results or {}).get("stationary") or {}
+            for task, level in (stationary.get("task_rewards") or {}).items():
+                if level is not None:
+                    per_task[task].append(level)
+        if per_task:
+            return {task: float(np.mean(levels)) for task, levels in per_task.items()}
+    return {}
+
+
 def change_table(groups: dict[str, list[Run]]) -> list[str]:
-    """Steps after a change until the reward is back near the new task's, and until the latent
-    is near the new task's (test tasks, changing setting), per seed."""
+    """Steps after a change until the reward is back near the new task's own stationary level,
+    and (where an oracle ran) near the oracle's; until the latent is near the new task's (test
+    tasks, changing setting), per seed."""
+    levels = reference_levels(groups)
+    versus = " vs the oracle's level (per seed) |" if levels else ""
     lines = [
-        "| method | seeds | reward recovery (per seed) | latent identification (per seed) |",
-        "| --- | --- | --- | --- |",
+        "| method | seeds | reward recovery, own level (per seed) |"
+        f"{versus} latent identification (per seed) |",
+        "| --- " * (4 + bool(levels)) + "|",
     ]
     for name, group in groups.items():
-        changing = [r.results.get("changing") or {} for r in group]
+        changing = [(r.results or {}).get("changing") or {} for r in group]
         rewards = [c.get("reward_recovery_steps") for c in changing if "reward_curve" in c]
         ids = [c.get("identification_steps") for c in changing if "identification_curve" in c]
+        fixed = [recovery_against(c, levels) for c in changing if "reward_by_new_task" in c]
         if rewards or ids:
-            lines.append(f"| `{name}` | {len(group)} | {_per_seed(rewards)} | {_per_seed(ids)} |")
+            cell = f" {_per_seed(fixed)} |" if levels else ""
+            lines.append(
+                f"| `{name}` | {len(group)} | {_per_seed(rewards)} |{cell} {_per_seed(ids)} |"
+            )
     return lines if len(lines) > 2 else []
 
 
@@ -601,7 +630,9 @@ def _suite_section(
     if changes:
         md += [
             "",
-            "After a change: steps until the reward stays within 10% of the new task's, and "
+            "After a change: steps until the reward stays within 10% of the new task's "
+            "stationary level (the method's own; and the oracle's, the same for every method, "
+            "where an oracle ran: a method poor on every task is not 'recovered' at once), and "
             "until the latent stays within 10% of its range of the new task's:",
             "",
         ]
