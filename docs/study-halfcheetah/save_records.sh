@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Copy each finished, evaluated and exported run of a study folder into runs/ beside this script
+# Copy each finished, evaluated (evaluate_tier1.sh) and exported run of a study folder into runs/ beside this script
 # (what the report reads and what survives a lost machine): config, status, metrics, the final
 # evaluation and the policy; never the checkpoint (its replay is 100+ MB). Copying runs/NAME back
 # into the study's tier1/ makes the sweep skip it as finished.
@@ -12,7 +12,7 @@ for run in "$study"/*/; do
     name=$(basename "$run")
     grep -q '"finished"' "$run/status.json" 2>/dev/null || continue
     grep -q '"ood_paper_changing"' "$run/eval.json" 2>/dev/null || continue
-    [ -f "$run/policy.pt" ] || continue
+    [ -f "$run/policy.pt" ] && grep -q "\"task_rewards\"" "$run/eval.json" || continue
     mkdir -p "$into/$name"
     cp "$run"/{config.json,status.json,metrics.csv,eval.json,policy.pt} "$into/$name/"
     echo "saved $name"
