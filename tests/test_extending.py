@@ -59,7 +59,7 @@ VARIANCE_ONLY = AlgoSpec(
     "escp-variance-only",
     variance_only_context,
     "ESCP's variance term alone (no log-det): an ablation",
-    ignores=ALGOS["escp"].ignores,  # it reads what ESCP reads
+    reads=ALGOS["escp"].reads,  # it reads what ESCP reads
 )
 
 TINY = {

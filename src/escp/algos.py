@@ -3,7 +3,7 @@
 An entry says what the policy and the critic are given as context and what trains it (a context
 model, escp.contexts, built from an encoder and an encoder objective, escp.objectives); the SAC
 update is shared. Baselines add entries here; they never copy the training loop. Each entry also
-names the settings it does not read, so that passing one is an error rather than a silent no-op.
+names the settings it reads, so that passing any other is an error rather than a silent no-op.
 """
 
 from __future__ import annotations
@@ -22,8 +22,10 @@ from escp.config import (
     PrompConfig,
     SACConfig,
     check_choice,
+    flatten,
     from_dict,
     replace,
+    to_dict,
 )
 from escp.contexts import (
     ContextModel,
@@ -57,9 +59,47 @@ from escp.objectives import (
 ContextFactory = Callable[[Config, int, int, np.ndarray, torch.device], ContextModel]
 
 
+def settings(section: type, prefix: str, only: str | None = None) -> tuple[str, ...]:
+    """The dotted names of a config section's settings (or of those named in `only`, a string of
+    names separated by spaces)."""
+    names = [f.name for f in fields(section)]
+    if only is not None:
+        unknown = sorted(set(only.split()) - set(names))
+        if unknown:
+            raise ValueError(f"{prefix} has no settings {unknown}")  # a registry typo
+        names = [n for n in names if n in only.split()]
+    return tuple(f"{prefix}.{n}" for n in names)
+
+
+# What an entry reads, in groups. Every entry reads RUN; a new setting is read by the entries
+# that list it and refused by the others, so adding one edits only the entries that use it.
+REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
+RUN = tuple(f.name for f in fields(Config) if f.name not in SECTIONS and f.name not in REPLAY)
+SAC_CORE = tuple(
+    name
+    for name in settings(SACConfig, "sac")
+    if name not in ("sac.stop_policy_gradient", "sac.critic_context")
+)
+OFF_POLICY = (*RUN, *REPLAY, *SAC_CORE)  # what every replay-based SAC entry reads
+WINDOW_ENCODER = settings(
+    EncoderConfig,
+    "encoder",
+    "pre_hidden gru_hidden latent_dim history latent_std lr kind exact_next_latent",
+)
+ESCP_LOSS = settings(
+    ObjectiveConfig,
+    "objective",
+    "variant variance_weight rbf_alpha jitter ema consistency_weight authors_rbf_alpha "
+    "diversity_weight std_gate min_transitions",
+)
+DYNAMICS = settings(ObjectiveConfig, "objective", "dynamics_weight dynamics_model")
+DYNAMICS_MODEL = ("objective.dynamics_hidden",)  # read by dm and escp-dyn
+
+
 @dataclass(frozen=True)
 class AlgoSpec:
-    """One algorithm: its context model, a line for listings, the settings it does not read.
+    """One algorithm: its context model, a line for listings, the settings it reads (a flag
+    for any other is refused: never a silent no-op).
 
     An on-policy entry (promp) has no context model: it brings its own learner and trainer
     (escp.train.make_trainer) and shares the envs, the evaluation and the run folders."""
@@ -67,7 +107,7 @@ class AlgoSpec:
     name: str
     context: ContextFactory | None
     description: str
-    ignores: tuple[str, ...] = ()
+    reads: tuple[str, ...] = OFF_POLICY
     on_policy: bool = False
     packable: bool = True  # its seeds can train packed in one learner (ContextModel.pack)
     # it sees the true context: its stationary reward per task is the level every method's
@@ -76,23 +116,15 @@ class AlgoSpec:
     # (preset base, preset name, suite) -> its own budget, where it trains by other units
     budget: Callable[[Config, str, Suite], Config] | None = None
 
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.reads) - set(flatten(to_dict(Config()))))
+        if unknown:
+            raise ValueError(f"{self.name} reads settings that do not exist: {unknown}")
 
-def _section(section: type, prefix: str, *, keep: tuple[str, ...] = ()) -> tuple[str, ...]:
-    return tuple(f"{prefix}.{f.name}" for f in fields(section) if f.name not in keep)
-
-
-NO_ENCODER = _section(EncoderConfig, "encoder") + _section(ObjectiveConfig, "objective")
-DYNAMICS_TERM = ("objective.dynamics_weight", "objective.dynamics_model")
-DYNAMICS_MODEL = ("objective.dynamics_hidden",)  # read by dm and escp-dyn
-ESCP_LOSS = _section(ObjectiveConfig, "objective", keep=("ema", "contrastive_momentum"))
-CURL_ONLY = ("objective.contrastive_momentum",)
-PEARL_ONLY = ("encoder.set_hidden", "encoder.set_history", "encoder.set_samples")
-RNN_ONLY = ("encoder.full_history",)
-PEARL_READS = ("latent_dim", "lr", "set_hidden", "set_history", "set_samples")
-OWN_CRITIC = ("sac.stop_policy_gradient", "sac.critic_context")  # what these entries fix
-PROMP = _section(PrompConfig, "promp")  # read by promp alone
-OWN_LOSSES = ("objective.kl_weight", *PROMP)  # pearl's and promp's alone
-REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
+    @property
+    def ignores(self) -> tuple[str, ...]:
+        """Every setting it does not read (dotted names)."""
+        return tuple(k for k in flatten(to_dict(Config())) if k not in self.reads)
 
 
 def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
@@ -248,25 +280,33 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp",
             _escp,
             "ESCP (the paper's): variance + log-det encoder loss; policy sees z, critic z_bar",
-            (*DYNAMICS_TERM, *DYNAMICS_MODEL, *CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, *OWN_LOSSES),
+            (
+                *OFF_POLICY,
+                "sac.stop_policy_gradient",
+                "sac.critic_context",
+                *WINDOW_ENCODER,
+                *ESCP_LOSS,
+            ),
         ),
         AlgoSpec(
             "escp-dyn",
             _escp_dyn,
             "ESCP's loss plus dm's dynamics model through z (ours, beyond the paper)",
-            (*CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, *OWN_LOSSES),
+            (
+                *OFF_POLICY,
+                "sac.stop_policy_gradient",
+                "sac.critic_context",
+                *WINDOW_ENCODER,
+                *ESCP_LOSS,
+                *DYNAMICS,
+                *DYNAMICS_MODEL,
+            ),
         ),
-        AlgoSpec(
-            "sac",
-            _none,
-            "SAC on the state alone: the lower bound",
-            (*NO_ENCODER, *OWN_CRITIC, *PROMP),
-        ),
+        AlgoSpec("sac", _none, "SAC on the state alone: the lower bound"),
         AlgoSpec(
             "oracle",
             _true,
             "SAC given the true context in place of z and z_bar: the upper bound",
-            (*NO_ENCODER, *OWN_CRITIC, *PROMP),
             upper_bound=True,
         ),
         AlgoSpec(
@@ -274,37 +314,28 @@ ALGOS: dict[str, AlgoSpec] = {
             _osi,
             "OSI: the encoder regresses the true context; policy and critic see the prediction",
             (
-                "encoder.latent_dim",
-                "sac.critic_context",
-                *PEARL_ONLY,
-                *RNN_ONLY,
-                *_section(ObjectiveConfig, "objective"),
-                *PROMP,
-            ),
+                *OFF_POLICY,
+                "sac.stop_policy_gradient",
+                *(n for n in WINDOW_ENCODER if n != "encoder.latent_dim"),
+            ),  # the context's size
         ),
         AlgoSpec(
             "dm",
             _dm,
             "DM: the encoder and a model f(s, a, z) predict s' - s; policy and critic see z",
-            (
-                "sac.critic_context",
-                *PEARL_ONLY,
-                *RNN_ONLY,
-                *_section(ObjectiveConfig, "objective", keep=("dynamics_hidden",)),
-                *PROMP,
-            ),
+            (*OFF_POLICY, "sac.stop_policy_gradient", *WINDOW_ENCODER, *DYNAMICS_MODEL),
         ),
         AlgoSpec(
             "sac-rnn",
             _sac_rnn,
             "SAC-RNN: actor and critic each read the episode through their own GRU",
             (
-                "encoder.exact_next_latent",
-                "encoder.kind",
-                *PEARL_ONLY,
-                *_section(ObjectiveConfig, "objective"),
-                *OWN_CRITIC,
-                *PROMP,
+                *OFF_POLICY,
+                *settings(
+                    EncoderConfig,
+                    "encoder",
+                    "pre_hidden gru_hidden latent_dim history latent_std lr full_history",
+                ),
             ),
             packable=False,
         ),
@@ -312,13 +343,19 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp-no-ce",
             _escp_no_ce,
             "ESCP without its encoder loss: the policy gradient trains the encoder",
-            (*ESCP_LOSS, *CURL_ONLY, *PEARL_ONLY, *RNN_ONLY, "sac.stop_policy_gradient", *PROMP),
+            (*OFF_POLICY, "sac.critic_context", *WINDOW_ENCODER, "objective.ema"),
         ),
         AlgoSpec(
             "escp-curl",
             _escp_curl,
             "ESCP with a contrastive encoder loss (same task = positive pair)",
-            (*ESCP_LOSS, *PEARL_ONLY, *RNN_ONLY, *PROMP),
+            (
+                *OFF_POLICY,
+                "sac.stop_policy_gradient",
+                "sac.critic_context",
+                *WINDOW_ENCODER,
+                *settings(ObjectiveConfig, "objective", "ema contrastive_momentum"),
+            ),
             packable=False,
         ),
         AlgoSpec(
@@ -326,10 +363,13 @@ ALGOS: dict[str, AlgoSpec] = {
             _pearl,
             "PEARL: a posterior over the episode's transitions, trained through the critic + KL",
             (
-                *_section(EncoderConfig, "encoder", keep=PEARL_READS),
-                *_section(ObjectiveConfig, "objective", keep=("kl_weight",)),
-                *OWN_CRITIC,
-                *PROMP,
+                *OFF_POLICY,
+                *settings(
+                    EncoderConfig,
+                    "encoder",
+                    "latent_dim lr set_hidden set_history set_samples",
+                ),
+                "objective.kl_weight",
             ),
             packable=False,
         ),
@@ -337,7 +377,7 @@ ALGOS: dict[str, AlgoSpec] = {
             "promp",
             None,
             "ProMP: a meta-learned policy adapted by policy-gradient steps (on-policy)",
-            (*NO_ENCODER, *_section(SACConfig, "sac"), *REPLAY),
+            (*RUN, *settings(PrompConfig, "promp")),
             on_policy=True,
             packable=False,
             budget=_promp_budget,
