@@ -95,7 +95,7 @@ def _as_stored_before_escp_dyn(config_data: dict, algo: str, weight: float) -> d
 
 def test_an_authors_variant_run_from_before_keeps_the_kernel_width_it_trained_with():
     from escp.algos import upgrade_stored_config
-    from escp.config import from_dict, to_dict
+    from escp.config_io import from_dict, to_dict
 
     new = preset("paper", "gridworld", **{"objective.variant": "authors"})
     old = _as_stored_before_escp_dyn(to_dict(new), "escp", 0.0)

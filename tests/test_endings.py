@@ -23,7 +23,7 @@ import escp
 from escp import runs
 from escp.cli import main
 from escp.collect import Collector
-from escp.config import to_dict
+from escp.config_io import to_dict
 from escp.safety import LOCK_NAME, RunLock, lock_is_held
 from escp.sweep import run_pack
 
@@ -45,7 +45,7 @@ train_module = importlib.import_module("escp.train")
 from escp import runs
 from escp.cli import main
 from escp.collect import Collector
-from escp.config import to_dict
+from escp.config_io import to_dict
 {patch}
 sys.exit(main(["train", "--resume", sys.argv[1]]))
 """

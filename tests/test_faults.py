@@ -19,7 +19,7 @@ import pytest
 import escp
 from escp import runs
 from escp.cli import _settings, main
-from escp.config import dumps
+from escp.config_io import dumps
 from escp.presets import preset
 
 TINY = {
@@ -96,7 +96,7 @@ import torch
 train_module = importlib.import_module("escp.train")  # the module, not escp.train the function
 from escp import runs
 from escp.collect import Collector
-from escp.config import from_dict
+from escp.config_io import from_dict
 {patch}
 config = from_dict(json.loads(open(sys.argv[1]).read()))
 train_module.train(config, sys.argv[2], progress=False)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from escp.config import diff
+from escp.config_io import diff
 from escp.objectives import ESCP_LOSSES
 from escp.presets import preset
 from escp.replay import ReplayBuffer

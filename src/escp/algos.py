@@ -22,11 +22,9 @@ from escp.config import (
     PrompConfig,
     SACConfig,
     check_choice,
-    flatten,
-    from_dict,
     replace,
-    to_dict,
 )
+from escp.config_io import flatten, from_dict, to_dict
 from escp.contexts import (
     ContextModel,
     EncoderContext,

@@ -296,7 +296,7 @@ def packed_seeds(run_dir: Path) -> tuple[int, ...]:
 
 def _settings(base) -> dict[str, tuple[str, object]]:
     """Every setting as flag name -> (dotted config name, current value)."""
-    from escp.config import flatten, to_dict
+    from escp.config_io import flatten, to_dict
 
     flat = flatten(to_dict(base))
     return {"--" + name.replace("_", "-"): (name, value) for name, value in flat.items()}

@@ -1,6 +1,9 @@
-"""Every setting of a run, as frozen dataclasses, and the named presets.
+"""Every setting of a run, as frozen dataclasses: each field with its default, its docstring
+and the check of its values (`setting`); the one table of their types (SETTING_TYPES) that
+validation, loading and the CLI share; `replace` for changed copies.
 
-The resolved `Config` is saved as the run's `config.json` and is the only input of a run.
+The resolved `Config` is saved as the run's `config.json` (config_io.py) and is the only input of
+a run; the named presets are presets.py's.
 """
 
 from __future__ import annotations
@@ -8,7 +11,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
-import json
 import math
 import re
 import textwrap
@@ -27,22 +29,67 @@ TRACKERS = ("none", "wandb")
 
 
 @dataclass(frozen=True)
+class Check:
+    """What a setting's value must be beyond its type, beside the field it checks:
+    `name: int = setting(16, AT_LEAST_1)`. `choices` (a callable: the suites are only known
+    once they are registered) makes it a choice among names."""
+
+    accepts: Callable[[Any], bool]
+    accepted: str  # "an integer >= 1", for "history must be an integer >= 1, got 0"
+    choices: Callable[[], Any] | None = None
+
+    def __call__(self, name: str, value: object) -> None:
+        """Raise ConfigError unless `value` is accepted for the setting `name`."""
+        if self.choices is not None:
+            check_choice(name, value, self.choices())
+        elif not self.accepts(value):
+            raise ConfigError(f"{name} must be {self.accepted}, got {value!r}")
+
+
+def one_of(choices: Any) -> Check:
+    """A choice among `choices` (or what the callable `choices` returns)."""
+    return Check(lambda v: True, "", choices if callable(choices) else lambda: choices)
+
+
+def setting(default: Any, check: Check | None = None) -> Any:
+    """A field of a section with its default and the check of its values."""
+    return field(default=default, metadata={"check": check} if check else {})
+
+
+def _suites() -> Any:
+    from escp.envs.suites import SUITES  # the registry of suites, which imports this module
+
+    return SUITES
+
+
+AT_LEAST_0 = Check(lambda v: v >= 0, "an integer >= 0")
+AT_LEAST_1 = Check(lambda v: v >= 1, "an integer >= 1")
+POSITIVE = Check(lambda v: v > 0, "> 0")
+NON_NEGATIVE = Check(lambda v: v >= 0, ">= 0")
+WIDTHS = Check(lambda widths: len(widths) >= 1 and min(widths) >= 1, "widths >= 1")
+WANDB_PROJECT = Check(
+    lambda name: re.fullmatch(r"[A-Za-z0-9._-]{1,128}", name) is not None,
+    "a W&B project name (letters, digits, '.', '_', '-'; at most 128)",
+)
+
+
+@dataclass(frozen=True)
 class EncoderConfig:
     """The context encoder: MLP pre-layer -> GRU -> linear -> tanh, over the last H transitions."""
 
-    pre_hidden: int = 128
+    pre_hidden: int = setting(128, AT_LEAST_1)
     """width of the MLP layer before the GRU"""
-    gru_hidden: int = 64
+    gru_hidden: int = setting(64, AT_LEAST_1)
     """GRU state size"""
-    latent_dim: int = 2
+    latent_dim: int = setting(2, AT_LEAST_1)
     """dimension of the latent context z"""
-    history: int = 16
+    history: int = setting(16, AT_LEAST_1)
     """H: transitions (s, a, s') the encoder reads, from a zero state (Eq. 7)"""
-    latent_std: float = 0.01
+    latent_std: float = setting(0.01, NON_NEGATIVE)
     """std of the Gaussian around z while training and collecting; 0 when evaluating"""
-    lr: float = 3e-4
+    lr: float = setting(3e-4, POSITIVE)
     """Adam learning rate of the encoder"""
-    kind: str = "gru"
+    kind: str = setting("gru", one_of(ENCODER_KINDS))
     """gru (the paper's) or mlp: the fast encoder, an MLP (pre_hidden, gru_hidden widths) over
     the flattened window of the last H transitions"""
     exact_next_latent: bool = False
@@ -52,11 +99,11 @@ class EncoderConfig:
     full_history: bool = True
     """sac-rnn: carry the GRU state over the whole episode (stored in the replay; updates
     back-propagate through the last H transitions); False: read only the last H"""
-    set_hidden: tuple[int, ...] = (128, 128)
+    set_hidden: tuple[int, ...] = setting((128, 128), WIDTHS)
     """pearl: hidden widths of the MLP that maps one transition to its Gaussian factor"""
-    set_history: int = 0
+    set_history: int = setting(0, AT_LEAST_0)
     """pearl: the most recent transitions of the episode it reads (0: every one so far)"""
-    set_samples: int = 16
+    set_samples: int = setting(16, AT_LEAST_1)
     """pearl: transitions drawn from that history for each context in a training batch (an update
     evaluates batch x this many factors)"""
 
@@ -65,33 +112,33 @@ class EncoderConfig:
 class SACConfig:
     """Contextual SAC: actor pi(a | s, z), twin Q(s, a, z_bar_i), temperature."""
 
-    actor_hidden: tuple[int, ...] = (128, 64)
+    actor_hidden: tuple[int, ...] = setting((128, 64), WIDTHS)
     """hidden widths of the actor MLP"""
-    critic_hidden: tuple[int, ...] = (128, 64)
+    critic_hidden: tuple[int, ...] = setting((128, 64), WIDTHS)
     """hidden widths of each Q MLP"""
-    actor_lr: float = 3e-4
+    actor_lr: float = setting(3e-4, POSITIVE)
     """Adam learning rate of the actor"""
-    critic_lr: float = 1e-3
+    critic_lr: float = setting(1e-3, POSITIVE)
     """Adam learning rate of the critics"""
-    gamma: float = 0.99
+    gamma: float = setting(0.99, Check(lambda v: 0 <= v < 1, "in [0, 1)"))
     """discount"""
-    tau: float = 0.005
+    tau: float = setting(0.005, Check(lambda v: 0 < v <= 1, "in (0, 1]"))
     """polyak step of the target critics"""
-    batch_size: int = 256
+    batch_size: int = setting(256, Check(lambda v: v >= 2, "an integer >= 2"))
     """windows per update"""
-    init_alpha: float = 0.2
+    init_alpha: float = setting(0.2, POSITIVE)
     """initial temperature (the fixed one when autotune is off)"""
     autotune_alpha: bool = True
     """learn the temperature towards the target entropy"""
-    alpha_lr: float = 1e-2
+    alpha_lr: float = setting(1e-2, POSITIVE)
     """Adam learning rate of log alpha"""
-    max_alpha: float = 1.0
+    max_alpha: float = setting(1.0, POSITIVE)
     """upper clamp of the learned temperature"""
-    target_entropy_scale: float = 1.5
+    target_entropy_scale: float = setting(1.5, POSITIVE)
     """target entropy = -scale * action dimension"""
     stop_policy_gradient: bool = True
     """detach z in the actor so no policy gradient reaches the encoder"""
-    critic_context: str = "task_mean"
+    critic_context: str = setting("task_mean", one_of(CRITIC_CONTEXTS))
     """escp and its ablations: the critic is given task_mean (z_bar of the transition's training
     task, Eq. 5) or latent (the sample's own z, detached, as osi and dm)"""
 
@@ -101,40 +148,42 @@ class ObjectiveConfig:
     """The encoder objectives: ESCP's loss (Eq. 6) and its `authors` variant, and the settings of
     the baselines' objectives (dm's model, escp-curl's momentum encoder)."""
 
-    variant: str = "paper"
+    variant: str = setting("paper", one_of(OBJECTIVE_VARIANTS))
     """paper: lambda * variance - logdet RBF(z_bar); authors: the released code's loss"""
-    variance_weight: float = 1.0
+    variance_weight: float = setting(1.0, POSITIVE)
     """lambda: weight of the within-task term (docs/escp.md: 1 beat 50 on the grid world)"""
-    rbf_alpha: float = 80.0
+    rbf_alpha: float = setting(80.0, POSITIVE)
     """paper variant: alpha of the relational matrix exp(-alpha ||z_bar_i - z_bar_j||^2)"""
-    jitter: float = 1e-3
+    jitter: float = setting(1e-3, POSITIVE)
     """added to the relational matrix's diagonal"""
-    ema: float = 0.995
+    ema: float = setting(0.995, Check(lambda v: 0 <= v < 1, "in [0, 1)"))
     """eta of the moving-average latents (Eq. 5)"""
-    consistency_weight: float = 50.0
+    consistency_weight: float = setting(50.0, POSITIVE)
     """authors variant: weight of the pooled std"""
-    authors_rbf_alpha: float = 3000.0
+    authors_rbf_alpha: float = setting(3000.0, POSITIVE)
     """authors variant: alpha of its element-wise kernel mean_d exp(-alpha (y_id - y_jd)^2)
     (the authors' gravity runs used 3000; their code's default is 80)"""
-    diversity_weight: float = 0.004
+    diversity_weight: float = setting(0.004, POSITIVE)
     """authors variant: weight of the log-det term (the authors' gravity runs used 0.004; their
     code's default is 0.025)"""
-    std_gate: float = 0.1
+    std_gate: float = setting(0.1, POSITIVE)
     """authors variant: the log-det term is dropped while the pooled std is at least this"""
-    min_transitions: int = 100_000
+    min_transitions: int = setting(100_000, NON_NEGATIVE)
     """authors variant: no encoder loss until the replay holds this many transitions"""
-    dynamics_weight: float = 10.0
+    dynamics_weight: float = setting(
+        10.0, Check(lambda v: v > 0, "> 0 (--algo escp is ESCP without the dynamics term)")
+    )
     """escp-dyn: weight W of its dynamics term W * E||f(s, a, z) - (s' - s)||^2, a model trained
     through z that orders the latent by the dynamics (objectives/dynamics.py). On the grid world
     10 took the settled error on seen winds from 0.117 (ESCP's loss alone) to 0.009
     (docs/algorithms/escp-dyn.md)"""
-    dynamics_model: str = "mlp"
+    dynamics_model: str = setting("mlp", one_of(DYNAMICS_MODELS))
     """escp-dyn's dynamics model: mlp (f over [s, a, z], as dm) or affine (h(s, a) + M(s, a) z)"""
-    dynamics_hidden: tuple[int, ...] = (128, 64)
+    dynamics_hidden: tuple[int, ...] = setting((128, 64), WIDTHS)
     """hidden widths of the dynamics model f (escp-dyn's and the dm baseline's)"""
-    contrastive_momentum: float = 0.05
+    contrastive_momentum: float = setting(0.05, Check(lambda v: 0 < v <= 1, "in (0, 1]"))
     """escp-curl: step of the momentum key encoder toward the online one (CURL's 0.05)"""
-    kl_weight: float = 0.1
+    kl_weight: float = setting(0.1, NON_NEGATIVE)
     """pearl: weight of KL(posterior || N(0, I)) in the encoder's loss"""
 
 
@@ -143,31 +192,31 @@ class PrompConfig:
     """promp (Rothfuss et al. 2019): a meta-learned Gaussian policy adapted by policy-gradient
     steps. On-policy: it reads none of the SAC, encoder or replay settings."""
 
-    hidden: tuple[int, ...] = (64, 64)
+    hidden: tuple[int, ...] = setting((64, 64), WIDTHS)
     """hidden widths of the policy MLP (ProMP's)"""
-    init_log_std: float = 0.0
+    init_log_std: float = setting(0.0, Check(lambda v: -5 <= v <= 2, "in [-5, 2]"))
     """initial log std of the Gaussian policy (a learned parameter, adapted with the rest)"""
-    meta_batch: int = 8
+    meta_batch: int = setting(8, AT_LEAST_1)
     """training tasks sampled per meta-iteration"""
-    episodes_per_task: int = 2
+    episodes_per_task: int = setting(2, AT_LEAST_1)
     """episodes gathered per task before each inner step and after the last one"""
-    inner_steps: int = 1
+    inner_steps: int = setting(1, AT_LEAST_1)
     """policy-gradient adaptation steps (each on fresh episodes of the policy it adapts)"""
-    inner_lr: float = 0.1
+    inner_lr: float = setting(0.1, POSITIVE)
     """alpha: step size of the inner policy-gradient step"""
-    outer_lr: float = 1e-3
+    outer_lr: float = setting(1e-3, POSITIVE)
     """Adam learning rate of the meta-update"""
-    outer_steps: int = 5
+    outer_steps: int = setting(5, AT_LEAST_1)
     """clipped meta-objective gradient steps per meta-iteration, on the same episodes"""
-    clip: float = 0.3
+    clip: float = setting(0.3, Check(lambda v: 0 < v < 1, "in (0, 1)"))
     """epsilon of the clipped likelihood ratio of the meta-objective"""
-    target_inner_kl: float = 0.01
+    target_inner_kl: float = setting(0.01, POSITIVE)
     """the KL penalty of each inner step's policy is halved below target/1.5, doubled above 1.5x"""
-    init_kl_penalty: float = 5e-4
+    init_kl_penalty: float = setting(5e-4, POSITIVE)
     """initial eta of the KL penalty"""
-    discount: float = 0.99
+    discount: float = setting(0.99, Check(lambda v: 0 <= v <= 1, "in [0, 1]"))
     """discount of the returns behind the advantages"""
-    adapt_episodes: int = 2
+    adapt_episodes: int = setting(2, AT_LEAST_1)
     """episodes the evaluation gathers in each test env per inner step before the evaluated one"""
 
 
@@ -175,47 +224,47 @@ class PrompConfig:
 class Config:
     """One training run. `train(config, run_dir)` needs nothing else."""
 
-    suite: str = "gridworld"
+    suite: str = setting("gridworld", one_of(_suites))
     """task suite (see `escp envs`)"""
     algo: str = "escp"
     """algorithm (registry name)"""
-    seed: int = 0
+    seed: int = setting(0, AT_LEAST_0)
     """seeds the tasks, the networks, the replay sampling and every env"""
-    train_tasks: int = 0
+    train_tasks: int = setting(0, AT_LEAST_0)
     """number of training tasks (0: the suite's; 25 on gridworld is every wind, so every test
     wind is seen in training)"""
-    total_steps: int = 25_000
+    total_steps: int = setting(25_000, AT_LEAST_1)
     """environment steps of training"""
-    random_steps: int = 1_000
+    random_steps: int = setting(1_000, AT_LEAST_0)
     """steps of uniform random actions at the start"""
-    learning_starts: int = 1_000
+    learning_starts: int = setting(1_000, AT_LEAST_0)
     """steps before the first update"""
-    updates_per_step: int = 1
+    updates_per_step: int = setting(1, AT_LEAST_1)
     """gradient updates per environment step"""
-    replay_capacity: int = 1_000_000
+    replay_capacity: int = setting(1_000_000, AT_LEAST_1)
     """replay size in transitions"""
-    eval_every: int = 5_000
+    eval_every: int = setting(5_000, AT_LEAST_0)
     """steps between evaluations during training (0: only at the end)"""
-    eval_envs: int = 16
+    eval_envs: int = setting(16, AT_LEAST_1)
     """environments per setting in the evaluations during training (the final one uses all test
     tasks)"""
-    final_eval_envs: int = 0
+    final_eval_envs: int = setting(0, AT_LEAST_0)
     """environments per setting in the final evaluation (0: every task of the split)"""
-    checkpoint_every: int = 5_000
+    checkpoint_every: int = setting(5_000, AT_LEAST_0)
     """steps between checkpoints (each written at the next episode end)"""
-    device: str = "auto"
+    device: str = setting("auto", one_of(("auto", "cpu", "cuda")))
     """auto (cuda when present), cpu or cuda"""
-    threads: int = 1
+    threads: int = setting(1, AT_LEAST_0)
     """torch CPU threads (0: torch's default, one per core). On 2 cores, 2 threads train ESCP
     1.1x faster alone but 6x slower beside any other busy process (`escp bench`,
     docs/speed.md), so 1 is the default; for a single run alone on a bigger machine, try up to
     the cores"""
-    track: str = "none"
+    track: str = setting("none", one_of(TRACKERS))
     """none, or wandb: every scalar of metrics.csv to Weights & Biases as well (`pip install -e
     ".[track]"`; WANDB_MODE=offline keeps it on disk, `wandb sync` sends it later)"""
-    track_project: str = "escp"
+    track_project: str = setting("escp", WANDB_PROJECT)
     """the Weights & Biases project of `--track wandb`"""
-    precision: str = "bf16"
+    precision: str = setting("bf16", one_of(PRECISIONS))
     """bf16: the context encoder's products over all steps of a window in bfloat16 while
     training, where the CPU has bf16 matrix units (elsewhere fp32, said at the start; measured
     no worse over 3 seeds on both grid worlds, docs/speed.md); or fp32. Parameters, optimizer
@@ -227,11 +276,6 @@ class Config:
 
     def __post_init__(self):
         validate(self)
-
-
-def _check(condition: bool, name: str, accepted: str, value: object) -> None:
-    if not condition:
-        raise ConfigError(f"{name} must be {accepted}, got {value!r}")
 
 
 def _is_int(value: object) -> bool:
@@ -304,106 +348,20 @@ def _check_types(section: object, prefix: str = "") -> None:
 
 
 def validate(config: Config) -> None:
-    """Raise ConfigError naming the first field whose value is not accepted. The algorithm's
-    name is the registry's to check (algos.check_algo, where a configuration comes in)."""
-    from escp.envs.suites import SUITES
-
+    """Raise ConfigError naming the first field whose value is not accepted: its type, then the
+    check beside each field (`setting`), in the order of the fields. The algorithm's name is
+    the registry's to check (algos.check_algo, where a configuration comes in)."""
     _check_types(config)
-    check_choice("suite", config.suite, SUITES)
-    check_choice("device", config.device, ("auto", "cpu", "cuda"))
-    check_choice("precision", config.precision, PRECISIONS)
-    check_choice("track", config.track, TRACKERS)
-    _check(
-        re.fullmatch(r"[A-Za-z0-9._-]{1,128}", config.track_project) is not None,
-        "track_project",
-        "a W&B project name (letters, digits, '.', '_', '-'; at most 128)",
-        config.track_project,
-    )
-    check_choice("objective.variant", config.objective.variant, OBJECTIVE_VARIANTS)
-    check_choice("objective.dynamics_model", config.objective.dynamics_model, DYNAMICS_MODELS)
-    check_choice("sac.critic_context", config.sac.critic_context, CRITIC_CONTEXTS)
-    check_choice("encoder.kind", config.encoder.kind, ENCODER_KINDS)
-    for name in ("total_steps", "updates_per_step", "replay_capacity", "eval_envs"):
-        _check(getattr(config, name) >= 1, name, "an integer >= 1", getattr(config, name))
-    for name in (
-        "random_steps",
-        "learning_starts",
-        "eval_every",
-        "checkpoint_every",
-        "threads",
-        "final_eval_envs",
-        "train_tasks",
-        "seed",
-    ):
-        _check(getattr(config, name) >= 0, name, "an integer >= 0", getattr(config, name))
-    enc, sac, obj = config.encoder, config.sac, config.objective
-    for name in ("pre_hidden", "gru_hidden", "latent_dim", "history"):
-        _check(getattr(enc, name) >= 1, f"encoder.{name}", "an integer >= 1", getattr(enc, name))
-    _check(enc.latent_std >= 0, "encoder.latent_std", ">= 0", enc.latent_std)
-    for name in ("lr",):
-        _check(getattr(enc, name) > 0, f"encoder.{name}", "> 0", getattr(enc, name))
-    for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "max_alpha"):
-        _check(getattr(sac, name) > 0, f"sac.{name}", "> 0", getattr(sac, name))
-    _check(sac.batch_size >= 2, "sac.batch_size", "an integer >= 2", sac.batch_size)
-    _check(
-        sac.target_entropy_scale > 0,
-        "sac.target_entropy_scale",
-        "> 0",
-        sac.target_entropy_scale,
-    )
-    _check(0 <= sac.gamma < 1, "sac.gamma", "in [0, 1)", sac.gamma)
-    _check(0 < sac.tau <= 1, "sac.tau", "in (0, 1]", sac.tau)
-    for name in ("actor_hidden", "critic_hidden"):
-        widths = getattr(sac, name)
-        _check(len(widths) >= 1 and min(widths) >= 1, f"sac.{name}", "widths >= 1", widths)
-    _check(0 <= obj.ema < 1, "objective.ema", "in [0, 1)", obj.ema)
-    _check(obj.kl_weight >= 0, "objective.kl_weight", ">= 0", obj.kl_weight)
-    _check(enc.set_history >= 0, "encoder.set_history", "an integer >= 0", enc.set_history)
-    _check(enc.set_samples >= 1, "encoder.set_samples", "an integer >= 1", enc.set_samples)
-    _check(
-        len(enc.set_hidden) >= 1 and min(enc.set_hidden) >= 1,
-        "encoder.set_hidden",
-        "widths >= 1",
-        enc.set_hidden,
-    )
-    _check(
-        0 < obj.contrastive_momentum <= 1,
-        "objective.contrastive_momentum",
-        "in (0, 1]",
-        obj.contrastive_momentum,
-    )
-    positive = (
-        "variance_weight",
-        "rbf_alpha",
-        "authors_rbf_alpha",
-        "jitter",
-        "consistency_weight",
-        "diversity_weight",
-        "std_gate",
-    )
-    for name in positive:
-        _check(getattr(obj, name) > 0, f"objective.{name}", "> 0", getattr(obj, name))
-    _check(obj.min_transitions >= 0, "objective.min_transitions", ">= 0", obj.min_transitions)
-    _check(
-        obj.dynamics_weight > 0,
-        "objective.dynamics_weight",
-        "> 0 (--algo escp is ESCP without the dynamics term)",
-        obj.dynamics_weight,
-    )
-    for section, name in (("objective", "dynamics_hidden"), ("promp", "hidden")):
-        widths = getattr(getattr(config, section), name)
-        _check(len(widths) >= 1 and min(widths) >= 1, f"{section}.{name}", "widths >= 1", widths)
-    _validate_promp(config.promp)
+    _check_values(config)
 
 
-def _validate_promp(pro: PrompConfig) -> None:
-    for name in ("meta_batch", "episodes_per_task", "inner_steps", "outer_steps", "adapt_episodes"):
-        _check(getattr(pro, name) >= 1, f"promp.{name}", "an integer >= 1", getattr(pro, name))
-    for name in ("inner_lr", "outer_lr", "target_inner_kl", "init_kl_penalty"):
-        _check(getattr(pro, name) > 0, f"promp.{name}", "> 0", getattr(pro, name))
-    _check(0 < pro.clip < 1, "promp.clip", "in (0, 1)", pro.clip)
-    _check(0 <= pro.discount <= 1, "promp.discount", "in [0, 1]", pro.discount)
-    _check(-5 <= pro.init_log_std <= 2, "promp.init_log_std", "in [-5, 2]", pro.init_log_std)
+def _check_values(section: object, prefix: str = "") -> None:
+    for f in fields(section):
+        value = getattr(section, f.name)
+        if is_dataclass(value):
+            _check_values(value, f"{prefix}{f.name}.")
+        elif "check" in f.metadata:
+            f.metadata["check"](prefix + f.name, value)
 
 
 SECTIONS = {
@@ -426,73 +384,18 @@ def replace(config: Config, **changes: Any) -> Config:
         current = getattr(config, section, None)
         if not is_dataclass(current):
             raise ConfigError(f"unknown config section {section!r}")
-        _check_names(type(current), values, section + ".")
+        check_names(type(current), values, section + ".")
         top[section] = dataclasses.replace(current, **values)
-    _check_names(Config, top, "")
+    check_names(Config, top, "")
     return dataclasses.replace(config, **top)
 
 
-def _check_names(cls: type, values: dict[str, Any], prefix: str) -> None:
+def check_names(cls: type, values: dict[str, Any], prefix: str) -> None:
     names = {f.name for f in fields(cls)}
     for key in values:
         if key not in names:
             valid = ", ".join(prefix + n for n in sorted(names))
             raise ConfigError(f"unknown setting {prefix + key!r}; valid settings: {valid}")
-
-
-def to_dict(config: Config) -> dict[str, Any]:
-    """The configuration as plain JSON-able data."""
-    return dataclasses.asdict(config)
-
-
-def from_dict(data: dict[str, Any]) -> Config:
-    """Rebuild a Config from `to_dict` output; unknown or ill-typed keys raise ConfigError."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"a configuration must be a JSON object, got {type(data).__name__}")
-    try:
-        sections = {}
-        for f in fields(Config):
-            if f.name in SECTIONS:
-                cls = SECTIONS
-                section = data.get(f.name, {})
-                if not isinstance(section, dict):
-                    raise ConfigError(
-                        f"configuration section {f.name!r} must be a JSON object, got "
-                        f"{type(section).__name__}"
-                    )
-                section = dict(section)
-                _check_names(cls[f.name], section, f.name + ".")
-                for setting in fields(cls[f.name]):  # JSON has lists, the config tuples
-                    if setting.name in section:
-                        kind = SETTING_TYPES[setting.type]
-                        section[setting.name] = kind.from_json(section[setting.name])
-                sections[f.name] = cls[f.name](**section)
-        top = {k: v for k, v in data.items() if k not in sections}
-        _check_names(Config, top, "")
-        return Config(**top, **sections)
-    except TypeError as error:
-        raise ConfigError(f"invalid configuration: {error}") from error
-
-
-def diff(a: Config, b: Config) -> list[str]:
-    """Lines 'name: a -> b' for every setting that differs."""
-    flat_a, flat_b = flatten(to_dict(a)), flatten(to_dict(b))
-    return [f"{k}: {flat_a[k]!r} -> {flat_b[k]!r}" for k in flat_a if flat_a[k] != flat_b[k]]
-
-
-def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in data.items():
-        if isinstance(value, dict):
-            out.update(flatten(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out
-
-
-def dumps(config: Config) -> str:
-    """config.json text."""
-    return json.dumps(to_dict(config), indent=2) + "\n"
 
 
 def setting_docs(section: type = Config, prefix: str = "") -> dict[str, str]:

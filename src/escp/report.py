@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from escp import runs
-from escp.config import Config, flatten, to_dict
+from escp.config import Config
+from escp.config_io import flatten, to_dict
 from escp.errors import ConfigError
 from escp.evaluate import recovery_against
 from escp.presets import preset

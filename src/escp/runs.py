@@ -29,7 +29,8 @@ from typing import Any
 import torch
 
 from escp.algos import stored_config
-from escp.config import Config, diff, flatten, to_dict
+from escp.config import Config
+from escp.config_io import diff, flatten, to_dict
 from escp.errors import ConfigError
 from escp.provenance import provenance
 from escp.safety import (

@@ -29,7 +29,8 @@ import torch
 
 from escp import runs
 from escp.algos import packable
-from escp.config import Config, from_dict, to_dict
+from escp.config import Config
+from escp.config_io import from_dict, to_dict
 from escp.errors import ConfigError
 from escp.safety import Interrupted, RunInUse, StopOnSignal
 

@@ -16,7 +16,7 @@ import torch
 from escp import runs
 from escp.agent import Agent
 from escp.algos import ALGOS, stored_config
-from escp.config import to_dict
+from escp.config_io import to_dict
 from escp.errors import ConfigError
 from escp.nets import Actor
 from escp.train import make_learner

@@ -14,7 +14,8 @@ import torch
 from tqdm import tqdm
 
 from escp import runs
-from escp.config import Config, to_dict
+from escp.config import Config
+from escp.config_io import to_dict
 from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.suites import get_suite
 from escp.rng import global_rng_states, load_global_rng_states
