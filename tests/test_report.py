@@ -6,7 +6,7 @@ import pytest
 import escp
 from escp.cli import main
 from escp.presets import preset
-from escp.report import Run, change_table, file_slug, method
+from escp.report import Run, change_table, file_slug, method, provenance_lines
 
 TINY = {
     "total_steps": 300,
@@ -89,6 +89,27 @@ def test_recovery_is_also_measured_against_the_oracles_level_per_task(tmp_path):
     ]
     del groups["oracle"]
     assert "oracle" not in change_table(groups)[0]
+
+
+def test_provenance_names_the_evaluating_code_where_it_is_not_the_training_code(tmp_path):
+    def code(commit):
+        versions = {"escp": "0.1.0", "torch": "2.13.0", "gymnasium": "1.4.0", "mujoco": "4.1.0"}
+        return {"versions": versions, "source": {"commit": commit}}
+
+    config = preset("paper", "gridworld", algo="sac")
+    same = [Run(tmp_path, config, {}, provenance=code("a" * 40), eval_provenance=code("a" * 40))]
+    assert provenance_lines(same) == [
+        "- trained: escp 0.1.0 (commit aaaaaaaaaaaa); torch 2.13.0, gymnasium 1.4.0, mujoco 4.1.0: "
+        "1 run"
+    ]
+    later = [
+        Run(tmp_path, config, {}, provenance=code("a" * 40), eval_provenance=code("b" * 40)),
+        Run(tmp_path, config, None, provenance=code("a" * 40)),  # not evaluated yet
+    ]
+    lines = provenance_lines(later)
+    assert len(lines) == 2 and "trained" in lines[0] and lines[0].endswith("2 runs")
+    assert lines[1].startswith("- evaluated (eval.json): escp 0.1.0 (commit bbbbbbbbbbbb)")
+    assert lines[1].endswith(": 1 run")
 
 
 def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():

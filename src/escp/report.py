@@ -49,6 +49,7 @@ class Run:
     results: dict[str, Any] | None  # eval.json's results, None when the run has none
     curve: list[tuple[int, float]] = field(default_factory=list)  # eval/changing/return_mean
     provenance: dict[str, Any] | None = None  # config.json's: what started the run
+    eval_provenance: dict[str, Any] | None = None  # eval.json's: what evaluated it last
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
@@ -69,13 +70,14 @@ def find_runs(paths: list[Path]) -> list[Path]:
 
 def load_run(path: Path) -> Run:
     config = runs.read_config(path)
-    results = None
+    results, evaluated = None, None
     eval_path = path / "eval.json"
     if eval_path.is_file():
         try:
-            results = json.loads(eval_path.read_text(encoding="utf-8"))["results"]
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError):
-            results = None
+            record = json.loads(eval_path.read_text(encoding="utf-8"))
+            results, evaluated = record["results"], record.get("provenance")
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+            results, evaluated = None, None
     curve = []
     metrics = path / "metrics.csv"
     # promp evaluates at the end of the iteration that crosses a multiple of eval_every: its
@@ -87,7 +89,7 @@ def load_run(path: Path) -> Run:
                 if len(row) == 4 and row[2] == "eval/changing/return_mean":
                     step = min(int(row[0]), config.total_steps)
                     curve.append((step // every * every, float(row[3])))
-    return Run(path, config, results, curve, _provenance(path))
+    return Run(path, config, results, curve, _provenance(path), evaluated)
 
 
 def _provenance(path: Path) -> dict[str, Any] | None:
@@ -98,11 +100,24 @@ def _provenance(path: Path) -> dict[str, Any] | None:
 
 
 def provenance_lines(loaded: list[Run]) -> list[str]:
-    """The code the runs were started with: each distinct (escp, commit, torch, gymnasium,
-    MuJoCo) and how many runs it started; runs from before provenance was recorded counted."""
+    """The code the runs were started with, and (where it differs) the code that evaluated
+    them: each distinct (escp, commit, torch, gymnasium, MuJoCo) and how many runs it started
+    or evaluated; runs from before provenance was recorded counted."""
+    lines = _code_lines([run.provenance for run in loaded], "trained")
+    done = [run for run in loaded if run.results is not None]
+    evaluated = [run.eval_provenance for run in done]
+    if _sources(evaluated) != _sources([run.provenance for run in done]):
+        lines += _code_lines(evaluated, "evaluated (eval.json)")
+    return lines
+
+
+def _sources(infos: list[dict[str, Any] | None]) -> list[object]:
+    return [((info or {}).get("source") or {}).get("commit") for info in infos]
+
+
+def _code_lines(infos: list[dict[str, Any] | None], what: str) -> list[str]:
     counts: dict[str, int] = defaultdict(int)
-    for run in loaded:
-        info = run.provenance
+    for info in infos:
         if not info:
             counts["not recorded (a run from before escp recorded it)"] += 1
             continue
@@ -113,7 +128,7 @@ def provenance_lines(loaded: list[Run]) -> list[str]:
             where += " with uncommitted changes"
         packages = ", ".join(f"{n} {versions.get(n)}" for n in ("torch", "gymnasium", "mujoco"))
         counts[f"escp {versions.get('escp')} ({where}); {packages}"] += 1
-    return [f"- {key}: {n} run{'s' if n > 1 else ''}" for key, n in sorted(counts.items())]
+    return [f"- {what}: {key}: {n} run{'s' if n > 1 else ''}" for key, n in sorted(counts.items())]
 
 
 def method(config: Config) -> str:
