@@ -21,6 +21,7 @@ import numpy as np
 
 from escp.agent import Agent
 from escp.envs.suites import get_suite
+from escp.rollout import lockstep
 
 SETTINGS = {
     "stationary": ("test", False),
@@ -49,28 +50,26 @@ def rollout(
     ]
     obs = np.stack([first_obs for first_obs, _ in starts])
     known_context = np.stack([info["context"] for _, info in starts])
-    agent.reset()
-    active = np.ones(num_envs, dtype=bool)
-    rewards, changes, diffs, latents, contexts, task_ids = [], [], [], [], [], []
     known_task = np.array([info["task_id"] for _, info in starts])
-    while active.any():
-        actions = agent.act(obs, deterministic=True, context=known_context)
+    agent.reset()
+    rewards, changes, diffs, latents, contexts, task_ids = [], [], [], [], [], []
+
+    def choose(obs_E):
+        actions = agent.act(obs_E, deterministic=True, context=known_context)
         latents.append(agent.latent.copy())
-        step_reward = np.full(num_envs, np.nan)
+        return actions
+
+    for step in lockstep(envs, obs, choose):
         step_change = np.zeros(num_envs, dtype=bool)
         step_diff = np.full(num_envs, np.nan)
-        for i in np.flatnonzero(active):
-            next_obs, reward, terminated, truncated, info = envs[i].step(actions[i])
-            step_reward[i] = reward
+        for i in np.flatnonzero(step.active):
+            info = step.infos[i]
             step_change[i] = info["changed"]
             if "optimal_action" in info:
                 step_diff[i] = np.abs(info["move"] - info["optimal_action"]).sum() / 3.0
-            obs[i] = next_obs
             known_context[i] = info["context"]
             known_task[i] = info["task_id"]
-            if terminated or truncated:
-                active[i] = False
-        rewards.append(step_reward)
+        rewards.append(step.rewards)
         changes.append(step_change)
         diffs.append(step_diff)
         contexts.append(known_context.copy())  # the task that governed this step

@@ -39,6 +39,7 @@ import torch
 from escp.agent import to_env_action
 from escp.config import Config, PrompConfig
 from escp.evaluate import evaluate
+from escp.rollout import lockstep
 from escp.trainer_base import Checkpointed, TrainingLoop, resolve_device, training_env
 
 Params = list[torch.Tensor]
@@ -200,29 +201,27 @@ def gather(
             for m, row in enumerate(envs_MR)
         ]
     ).astype(np.float32)
-    active = np.ones((tasks, per_task_envs), dtype=bool)
     all_obs, all_actions, all_rewards, all_mask = [], [], [], []
-    while active.any():
-        obs_t = torch.as_tensor(obs, device=device)
+
+    def choose(obs_EO: np.ndarray) -> np.ndarray:
+        obs_t = torch.as_tensor(obs_EO.reshape(tasks, per_task_envs, -1), device=device)
         with torch.no_grad():
             mean = policy_mean(params_M, obs_t)
             std = torch.exp(params_M[-1]).unsqueeze(-2)
             noise = torch.randn(mean.shape, generator=generator, device="cpu").to(device)
-            action = (mean + std * noise).cpu().numpy()
-        rewards = np.zeros((tasks, per_task_envs))
-        all_obs.append(obs.copy())
-        all_actions.append(action)
-        all_mask.append(active.copy())
-        for m, r in zip(*np.nonzero(active), strict=True):
-            env = envs_MR[m][r]
-            next_obs, reward, terminated, truncated, _ = env.step(
-                scale_actions(action[m, r].astype(np.float64), low, high)
-            )
-            rewards[m, r] = reward
-            obs[m, r] = next_obs
-            if terminated or truncated:
-                active[m, r] = False
-        all_rewards.append(rewards)
+            return (mean + std * noise).cpu().numpy().reshape(tasks * per_task_envs, -1)
+
+    envs = [env for row in envs_MR for env in row]  # row by row: m * per_task_envs + r
+    obs_EO = obs.reshape(tasks * per_task_envs, -1)
+
+    def to_env(action: np.ndarray) -> np.ndarray:
+        return scale_actions(action.astype(np.float64), low, high)
+
+    for step in lockstep(envs, obs_EO, choose, to_env):
+        all_obs.append(step.obs.reshape(obs.shape))
+        all_actions.append(step.actions.reshape(tasks, per_task_envs, -1))
+        all_mask.append(step.active.reshape(tasks, per_task_envs))
+        all_rewards.append(np.where(step.active, step.rewards, 0.0).reshape(tasks, per_task_envs))
     obs_MRTO = np.stack(all_obs, axis=2)
     actions_MRTA = np.stack(all_actions, axis=2)
     mask_MRT = np.stack(all_mask, axis=2).astype(np.float64)
