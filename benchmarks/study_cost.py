@@ -1,6 +1,7 @@
 """What the HalfCheetah study's first tier costs on this machine: each entry's training rate
-(env steps/s, one env step and one update each, the paper preset, one torch thread) and the
-core-hours of 3 seeds x 300,000 steps (docs/study-halfcheetah.md).
+(env steps/s, one env step and one update each, the paper preset, one torch thread) beside
+Stable-Baselines3's SAC timed in the same rounds, and the core-hours of 3 seeds x 300,000 steps
+(docs/study-halfcheetah.md).
 
     python benchmarks/study_cost.py [--precision fp32|bf16] [--rounds 4] [--steps 600]
 
@@ -29,8 +30,9 @@ def main() -> None:
     budget = Budget(warm_steps=1000, e2e_steps=args.steps, e2e_rounds=args.rounds)
     entries = {algo: TimedRun(algo, {"precision": args.precision}) for algo in STUDY_TIER1}
     rates = interleaved_training_rates(entries, budget)
-    rates.pop("sb3")  # timed alongside by the helper; not part of the study
+    reference = rates.pop("sb3")  # SB3's SAC, timed in the same rounds: the reference
     print(json.dumps({k: round(v, 1) for k, v in rates.items()}, indent=1))
+    print(f"SB3 SAC (reference, same rounds): {reference:.1f} env steps/s")
     print(f"tier 1: {study_core_hours(rates):.1f} core-hours")
 
 
