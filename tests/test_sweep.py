@@ -12,9 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
+import escp
 from escp import runs
 from escp.cli import main
 
@@ -46,6 +48,22 @@ def test_a_sweep_runs_everything_then_skips_what_is_finished(tmp_path):
     assert _sweep(out) == 0
     assert {r["outcome"] for r in _outcomes(out).values()} == {"skipped"}
     assert (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns == stamp
+
+
+def test_a_finished_runs_record_without_its_checkpoint_is_skipped_and_still_evaluates(tmp_path):
+    # what docs/study-halfcheetah/save_records.sh keeps of a run and a new machine copies back
+    out = tmp_path / "sweep"
+    assert _sweep(out) == 0
+    record = out / "gridworld-sac-0"
+    assert main(["export", str(record), "--out", str(record / "policy.pt")]) == 0
+    (record / "checkpoint.pt").unlink()
+    shutil.rmtree(record / "tb")
+    before = (record / "eval.json").read_bytes()
+    assert _sweep(out) == 0
+    assert _outcomes(out)["gridworld-sac-0"]["outcome"] == "skipped"
+    assert (record / "eval.json").read_bytes() == before and not runs.has_checkpoint(record)
+    agent = escp.load_policy(record / "policy.pt")  # what the report's re-evaluation acts with
+    assert agent.act(np.zeros((1, agent.obs_dim), dtype=np.float32)).shape == (1, 2)
 
 
 def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(tmp_path):
