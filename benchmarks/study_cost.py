@@ -18,6 +18,7 @@ import json
 import torch
 
 from escp.bench import STUDY_TIER1, Budget, TimedRun, interleaved_training_rates, study_core_hours
+from escp.nets import cpu_bf16_available
 
 
 def main() -> None:
@@ -27,6 +28,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600, help="timed steps per entry, all rounds")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.precision == "bf16" and not cpu_bf16_available():
+        print("this CPU has no bf16 matrix units: the entries train in fp32")
     budget = Budget(warm_steps=1000, e2e_steps=args.steps, e2e_rounds=args.rounds)
     entries = {algo: TimedRun(algo, {"precision": args.precision}) for algo in STUDY_TIER1}
     rates = interleaved_training_rates(entries, budget)

@@ -62,31 +62,31 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     assert "<table>" in page and "report.md" not in page
 
 
-def test_recovery_is_also_measured_against_the_oracles_level_per_task(tmp_path):
-    def run(algo, seed, task_rewards, after_change):
+def test_recovery_is_also_measured_against_the_oracles_level_of_the_same_seed(tmp_path):
+    def run(algo, seed, level, after_change, task="0"):
         changing = {
             "reward_curve": after_change,
-            "reward_recovery_steps": 0,  # each is back at its own stationary level at once
-            "reward_by_new_task": {"0": after_change},
-            "changes_by_new_task": {"0": 2},
+            "reward_by_new_task": {task: after_change},
+            "changes_by_new_task": {task: 2},
         }
-        results = {"stationary": {"task_rewards": task_rewards}, "changing": changing}
+        results = {"stationary": {"task_rewards": {task: level}}, "changing": changing}
         return Run(tmp_path, preset("paper", "gridworld", algo=algo, seed=seed), results)
 
     groups = {
-        "oracle": [
-            run("oracle", s, {"0": level}, [level] * 3) for s, level in ((0, 9.5), (1, 10.5))
-        ],
-        "escp": [run("escp", 0, {"0": 10.0}, [0.0, 9.5, 10.0])],
-        "sac": [run("sac", 0, {"0": 2.0}, [2.0, 2.0, 2.0])],  # poor everywhere: never back
+        # seeds draw their own test tasks: task "0" earns 10 in seed 0 and 4 in seed 1
+        "oracle": [run("oracle", 0, 10.0, [10.0] * 3), run("oracle", 1, 4.0, [4.0] * 3)],
+        "escp": [run("escp", 0, 10.0, [0.0, 9.5, 10.0]), run("escp", 1, 4.0, [0.0, 4.0, 4.0])],
+        # poor everywhere: at its own level at once, never at the oracle's
+        "sac": [run("sac", 0, 2.0, [2.0, 2.0, 2.0]), run("sac", 2, 2.0, [2.0, 2.0, 2.0])],
+        "old": [Run(tmp_path, preset("paper", "gridworld", algo="dm"), {"changing": {}})],
     }
     rows = change_table(groups)
     assert "vs the oracle's level (per seed)" in rows[0] and rows[1].count("---") == 5
     assert rows[2:] == [
-        "| `oracle` | 2 | 0, 0 | 0, 0 | - |",  # the mean level, 10, is within 10% of 9.5 and 10.5
-        "| `escp` | 1 | 0 | 1 | - |",
-        "| `sac` | 1 | 0 | never | - |",
-    ]
+        "| `oracle` | 2 | 0, 0 | 0, 0 | -, - |",  # no latents
+        "| `escp` | 2 | 1, 1 | 1, 1 | -, - |",
+        "| `sac` | 2 | 0, 0 | never, - | -, - |",  # no oracle ran with seed 2
+    ]  # "old": an eval.json from before these figures has no row
     del groups["oracle"]
     assert "oracle" not in change_table(groups)[0]
 
@@ -110,6 +110,12 @@ def test_provenance_names_the_evaluating_code_where_it_is_not_the_training_code(
     assert len(lines) == 2 and "trained" in lines[0] and lines[0].endswith("2 runs")
     assert lines[1].startswith("- evaluated (eval.json): escp 0.1.0 (commit bbbbbbbbbbbb)")
     assert lines[1].endswith(": 1 run")
+    # resumed at b and evaluated there, at the end of its training: no separate line
+    resumed = {**code("a" * 40), "resumed": [code("b" * 40)]}
+    assert len(provenance_lines([Run(tmp_path, config, {}, [], resumed, code("b" * 40))])) == 1
+    # the same commit with other packages is other code
+    other = {**code("a" * 40), "versions": {**code("a" * 40)["versions"], "torch": "2.14.1"}}
+    assert len(provenance_lines([Run(tmp_path, config, {}, [], code("a" * 40), other)])) == 2
 
 
 def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():

@@ -47,6 +47,7 @@ from escp.config import Config, replace
 from escp.envs import get_suite
 from escp.envs.suites import quiet_model_compile
 from escp.errors import ConfigError
+from escp.nets import cpu_bf16_available
 from escp.presets import preset
 from escp.replay import ReplayBuffer
 from escp.sac import Learner
@@ -383,6 +384,8 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
     """Every figure, each reported as soon as it is measured."""
     torch.set_num_threads(threads)
     results: dict[str, object] = {}
+    if not cpu_bf16_available():
+        report("this CPU has no bf16 matrix units: every bf16 figure below trains in fp32")
 
     def record(key: str, value: dict[str, object]) -> None:
         results[key] = value
@@ -439,6 +442,7 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
         "cpus": multiprocessing.cpu_count(),
         "torch": torch.__version__,
         "threads": threads,
+        "bf16_units": cpu_bf16_available(),  # else every bf16 figure trained in fp32
     }
     return results
 

@@ -93,41 +93,54 @@ def load_run(path: Path) -> Run:
 
 
 def _provenance(path: Path) -> dict[str, Any] | None:
+    """config.json's provenance (what started the run), with its `resumed` list beside it."""
     try:
-        return json.loads((path / "config.json").read_text(encoding="utf-8")).get("provenance")
+        data = json.loads((path / "config.json").read_text(encoding="utf-8"))
+        started = data.get("provenance")
+        if isinstance(started, dict) and data.get("resumed"):
+            return {**started, "resumed": data["resumed"]}
+        return started
     except (OSError, ValueError, AttributeError):
         return None
 
 
 def provenance_lines(loaded: list[Run]) -> list[str]:
-    """The code the runs were started with, and (where it differs) the code that evaluated
-    them: each distinct (escp, commit, torch, gymnasium, MuJoCo) and how many runs it started
-    or evaluated; runs from before provenance was recorded counted."""
+    """The code the runs were started with, and (where it differs from the code that last
+    trained each run) the code that evaluated them: each distinct (escp, commit, torch,
+    gymnasium, MuJoCo) and how many runs it started or evaluated; runs from before provenance
+    was recorded counted."""
     lines = _code_lines([run.provenance for run in loaded], "trained")
     done = [run for run in loaded if run.results is not None]
-    evaluated = [run.eval_provenance for run in done]
-    if _sources(evaluated) != _sources([run.provenance for run in done]):
-        lines += _code_lines(evaluated, "evaluated (eval.json)")
+    evaluated = [_code(run.eval_provenance) for run in done]
+    if evaluated != [_code(_last_training(run.provenance)) for run in done]:
+        lines += _code_lines([run.eval_provenance for run in done], "evaluated (eval.json)")
     return lines
 
 
-def _sources(infos: list[dict[str, Any] | None]) -> list[object]:
-    return [((info or {}).get("source") or {}).get("commit") for info in infos]
+def _last_training(info: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The provenance of the last process that trained a run: its last resume's, else its
+    start's."""
+    resumed = (info or {}).get("resumed") or []
+    return resumed[-1] if resumed and isinstance(resumed[-1], dict) else info
+
+
+def _code(info: dict[str, Any] | None) -> str:
+    """What identifies the code: escp's version and source, and the packages it ran on."""
+    if not info:
+        return "not recorded (a run from before escp recorded it)"
+    versions, source = info.get("versions") or {}, info.get("source") or {}
+    commit = source.get("commit")
+    where = f"commit {commit[:12]}" if commit else "no git checkout"
+    if source.get("uncommitted_changes"):
+        where += " with uncommitted changes"
+    packages = ", ".join(f"{n} {versions.get(n)}" for n in ("torch", "gymnasium", "mujoco"))
+    return f"escp {versions.get('escp')} ({where}); {packages}"
 
 
 def _code_lines(infos: list[dict[str, Any] | None], what: str) -> list[str]:
     counts: dict[str, int] = defaultdict(int)
     for info in infos:
-        if not info:
-            counts["not recorded (a run from before escp recorded it)"] += 1
-            continue
-        versions, source = info.get("versions") or {}, info.get("source") or {}
-        commit = source.get("commit")
-        where = f"commit {commit[:12]}" if commit else "no git checkout"
-        if source.get("uncommitted_changes"):
-            where += " with uncommitted changes"
-        packages = ", ".join(f"{n} {versions.get(n)}" for n in ("torch", "gymnasium", "mujoco"))
-        counts[f"escp {versions.get('escp')} ({where}); {packages}"] += 1
+        counts[_code(info)] += 1
     return [f"- {what}: {key}: {n} run{'s' if n > 1 else ''}" for key, n in sorted(counts.items())]
 
 
@@ -232,50 +245,75 @@ def adaptation_table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
-def _per_seed(values: list[int | None]) -> str:
+def _per_seed(values: list[object]) -> str:
+    """Per seed: the steps, "never", or "-" where the seed's run cannot say."""
     return ", ".join("never" if v is None else str(v) for v in values) or "-"
 
 
-def reference_levels(groups: dict[str, list[Run]]) -> dict[str, float]:
-    """The oracle's stationary reward per test task (an upper-bound entry's: AlgoSpec), the mean
-    over the runs of the first such method: the level a method's reward should come back to
-    after a change, the same for every method. Empty where no such run stored them."""
+def reference_levels(groups: dict[str, list[Run]]) -> dict[int, dict[str, float]]:
+    """Per seed, the oracle's stationary reward on each test task (an upper-bound entry's:
+    AlgoSpec; the first such method's runs): the level a method's reward should come back to
+    after a change, the same for every method. By seed, because the test tasks are drawn from
+    the run's seed: task k of seed 0 is not task k of seed 1. Empty where no such run stored
+    them."""
     from escp.algos import ALGOS
 
     for group in groups.values():
         if not ALGOS[group[0].config.algo].upper_bound:
             continue
-        per_task: dict[str, list[float]] = defaultdict(list)
-        for run in group:
-            stationary = (run.results or {}).get("stationary") or {}
-            for task, level in (stationary.get("task_rewards") or {}).items():
-                if level is not None:
-                    per_task[task].append(level)
-        if per_task:
-            return {task: float(np.mean(levels)) for task, levels in per_task.items()}
+        levels = {
+            run.config.seed: {
+                task: level
+                for task, level in ((run.results or {}).get("stationary") or {})
+                .get("task_rewards", {})
+                .items()
+                if level is not None
+            }
+            for run in group
+        }
+        if any(levels.values()):
+            return levels
     return {}
 
 
+def _recovery_cells(run: Run, reference: dict[int, dict[str, float]]) -> tuple[object, object]:
+    """A run's reward recovery (report's statistic, evaluate.recovery_against) against its own
+    stationary level and against the oracle's of its seed; "-" where it cannot be measured."""
+    results = run.results or {}
+    changing = results.get("changing") or {}
+    if "reward_by_new_task" not in changing:
+        return "-", "-"
+    own = (results.get("stationary") or {}).get("task_rewards") or {}
+    oracle = reference.get(run.config.seed)
+    return (
+        recovery_against(changing, own),
+        recovery_against(changing, oracle) if oracle else "-",
+    )
+
+
 def change_table(groups: dict[str, list[Run]]) -> list[str]:
-    """Steps after a change until the reward is back near the new task's own stationary level,
-    and (where an oracle ran) near the oracle's; until the latent is near the new task's (test
-    tasks, changing setting), per seed."""
-    levels = reference_levels(groups)
-    versus = " vs the oracle's level (per seed) |" if levels else ""
+    """Steps after a change until the mean reward after the changes to a task is back near
+    that task's stationary level: the method's own, and (where an oracle ran) the oracle's of
+    the same seed; until the latent is near the new task's (test tasks, changing setting), per
+    seed."""
+    reference = reference_levels(groups)
+    versus = " vs the oracle's level (per seed) |" if reference else ""
     lines = [
         "| method | seeds | reward recovery, own level (per seed) |"
         f"{versus} latent identification (per seed) |",
-        "| --- " * (4 + bool(levels)) + "|",
+        "| --- " * (4 + bool(reference)) + "|",
     ]
     for name, group in groups.items():
+        cells = [_recovery_cells(run, reference) for run in group]
         changing = [(r.results or {}).get("changing") or {} for r in group]
-        rewards = [c.get("reward_recovery_steps") for c in changing if "reward_curve" in c]
-        ids = [c.get("identification_steps") for c in changing if "identification_curve" in c]
-        fixed = [recovery_against(c, levels) for c in changing if "reward_by_new_task" in c]
-        if rewards or ids:
-            cell = f" {_per_seed(fixed)} |" if levels else ""
+        ids = [
+            c.get("identification_steps") if "identification_curve" in c else "-" for c in changing
+        ]
+        if any(own != "-" for own, _ in cells) or any(i != "-" for i in ids):
+            fixed = f" {_per_seed([oracle for _, oracle in cells])} |" if reference else ""
             lines.append(
-                f"| `{name}` | {len(group)} | {_per_seed(rewards)} |{cell} {_per_seed(ids)} |"
+                f"| `{name}` | {len(group)} | {_per_seed([own for own, _ in cells])} |{fixed} "
+                f"{_per_seed(ids)} |"
             )
     return lines if len(lines) > 2 else []
 
@@ -646,10 +684,11 @@ def _suite_section(
     if changes:
         md += [
             "",
-            "After a change: steps until the reward stays within 10% of the new task's "
-            "stationary level (the method's own; and the oracle's, the same for every method, "
-            "where an oracle ran: a method poor on every task is not 'recovered' at once), and "
-            "until the latent stays within 10% of its range of the new task's:",
+            "After a change: steps until the mean reward after the changes to a task stays "
+            "within 10% of that task's stationary level, the method's own and, where an oracle "
+            "ran, the oracle's of the same seed (the same for every method: a method poor on "
+            "every task is not 'recovered' at once); and until the latent stays within 10% of "
+            "its range of the new task's:",
             "",
         ]
         md += changes

@@ -289,7 +289,8 @@ def train(
             _check_lockstep(run_dirs, states)
             for seat, state in zip(trainer.seats, states, strict=True):
                 seat.restore(state)
-        say_precision(config, trainer.device)  # once all checks passed: a refusal is one line
+        if not ALGOS[config.algo].on_policy:  # promp has no bf16 products to speak of
+            say_precision(config, trainer.device)  # once all checks passed: one-line refusals
         try:
             results = _train_locked(trainer, resume, continuing, stop)
         except OSError as error:  # a write of the metrics, the status or eval.json
