@@ -110,9 +110,12 @@ def test_provenance_names_the_evaluating_code_where_it_is_not_the_training_code(
     assert len(lines) == 2 and "trained" in lines[0] and lines[0].endswith("2 runs")
     assert lines[1].startswith("- evaluated (eval.json): escp 0.1.0 (commit bbbbbbbbbbbb)")
     assert lines[1].endswith(": 1 run")
-    # resumed at b and evaluated there, at the end of its training: no separate line
+    # resumed at b and evaluated there, at the end of its training: named once, as a resume
     resumed = {**code("a" * 40), "resumed": [code("b" * 40)]}
-    assert len(provenance_lines([Run(tmp_path, config, {}, [], resumed, code("b" * 40))])) == 1
+    lines = provenance_lines([Run(tmp_path, config, {}, [], resumed, code("b" * 40))])
+    assert len(lines) == 2 and lines[1].startswith(
+        "- resumed with other code: escp 0.1.0 (commit bbb"
+    )
     # the same commit with other packages is other code
     other = {**code("a" * 40), "versions": {**code("a" * 40)["versions"], "torch": "2.14.1"}}
     assert len(provenance_lines([Run(tmp_path, config, {}, [], code("a" * 40), other)])) == 2

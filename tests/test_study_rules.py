@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import shutil
 from pathlib import Path
 
 SCRIPT = Path(__file__).parents[1] / "docs" / "study-halfcheetah" / "decide.py"
@@ -13,7 +14,8 @@ spec.loader.exec_module(decide)
 def _record(folder, algo, seed, stationary, changing, ood, ident=None):
     run = folder / f"halfcheetah-gravity-{algo}-{seed}"
     run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps({"algo": algo, "seed": seed}))
+    config = {"suite": "halfcheetah-gravity", "algo": algo, "seed": seed}
+    (run / "config.json").write_text(json.dumps(config))
     results = {
         "stationary": {"return_mean": stationary},
         "changing": {"return_mean": changing, "identification_steps": ident},
@@ -53,11 +55,38 @@ def test_a_failed_rule_0_leaves_the_others_undecided(tmp_path):
     assert all("not testable at this budget" in row for row in table[3:])
 
 
-def test_missing_seeds_make_a_rule_incomplete_and_a_weak_escp_fails(tmp_path):
+def test_missing_seeds_or_figures_make_a_rule_incomplete_and_a_weak_escp_fails(tmp_path):
     _study(tmp_path, escp_changing=4000.0)  # level with sac, and it drops more than osi
     (tmp_path / "halfcheetah-gravity-dm-2" / "eval.json").unlink()
+    escp_2 = tmp_path / "halfcheetah-gravity-escp-2" / "eval.json"
+    data = json.loads(escp_2.read_text())
+    del data["results"]["ood_paper_changing"]  # a record evaluated without the paper's split
+    escp_2.write_text(json.dumps(data))
     rows = decide.Rules(decide.load(tmp_path), seeds=3).table()[2:]
     outcomes = [row.split(" | ")[1] for row in rows]
     assert outcomes[1] == "fails" and outcomes[2] == "fails"  # rules 1 and 2
-    assert outcomes[5].startswith("incomplete (seeds: escp 3, osi 3, dm 2 of 3)")
+    assert outcomes[4].startswith("incomplete") and outcomes[5].startswith("incomplete")
+    assert outcomes[6].startswith("incomplete")  # never decided on 2 seeds of escp
     assert decide.main([str(tmp_path / "nowhere")]) == 2
+
+
+def test_while_rule_0_is_incomplete_the_others_are_pending_not_untestable(tmp_path):
+    _study(tmp_path)
+    (tmp_path / "halfcheetah-gravity-oracle-2" / "eval.json").unlink()
+    rows = decide.Rules(decide.load(tmp_path), seeds=3).table()[2:]
+    assert rows[0].split(" | ")[1].startswith("incomplete")
+    assert rows[1].split(" | ")[1] == "pending rule 0 (would hold)"
+
+
+def test_identification_unknown_is_not_never_and_duplicates_are_refused(tmp_path, capsys):
+    _study(tmp_path)
+    osi_0 = tmp_path / "halfcheetah-gravity-osi-0" / "eval.json"
+    data = json.loads(osi_0.read_text())
+    del data["results"]["changing"]["identification_steps"]  # not measured: not "never"
+    osi_0.write_text(json.dumps(data))
+    rows = decide.Rules(decide.load(tmp_path), seeds=3).table()[2:]
+    assert rows[3].split(" | ")[1].startswith("incomplete")
+    copy = tmp_path / "halfcheetah-gravity-escp-0-again"
+    shutil.copytree(tmp_path / "halfcheetah-gravity-escp-0", copy)
+    assert decide.main([str(tmp_path)]) == 2
+    assert "two records of escp seed 0" in capsys.readouterr().err

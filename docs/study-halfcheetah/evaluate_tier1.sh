@@ -21,13 +21,23 @@ while true; do
         grep -q '"finished"' "$run/status.json" 2>/dev/null || continue
         if ! grep -q '"task_rewards"' "$run/eval.json" || ! grep -q '"ood_paper_changing"' "$run/eval.json"; then
             echo "$(date -u +%H:%M) evaluating $run"
-            if ! $ESCP eval "$run" --paper-ood > "$run/final-eval.txt" 2>&1; then
+            $ESCP eval "$run" --paper-ood > "$run/final-eval.txt" 2>&1
+            rc=$?
+            if [ "$rc" -ge 128 ]; then  # stopped by a signal (a pause): end, retry next time
+                echo "eval of $run stopped by a signal; run this script again"; exit "$rc"
+            elif grep -q "is in use by process" "$run/final-eval.txt"; then
+                continue  # another process holds the run: try again on the next pass
+            elif [ "$rc" -ne 0 ]; then
                 echo "eval of $run failed (see $run/final-eval.txt); rm $run/eval-failed to retry"
                 touch "$run/eval-failed"
                 continue
             fi
         fi
-        [ -f "$run/policy.pt" ] || $ESCP export "$run" --out "$run/policy.pt" || { touch "$run/eval-failed"; continue; }
+        if [ ! -f "$run/policy.pt" ] && ! $ESCP export "$run" --out "$run/policy.pt"; then
+            echo "export of $run failed; rm $run/eval-failed to retry"
+            touch "$run/eval-failed"
+            continue
+        fi
         settled=$((settled + 1))
     done
     [ "$settled" -ge "$RUNS" ] || [ "${1:-}" = "--once" ] && break

@@ -110,6 +110,14 @@ def provenance_lines(loaded: list[Run]) -> list[str]:
     gymnasium, MuJoCo) and how many runs it started or evaluated; runs from before provenance
     was recorded counted."""
     lines = _code_lines([run.provenance for run in loaded], "trained")
+    resumed = [  # resumes by other code than the run was started with
+        entry
+        for run in loaded
+        for entry in (run.provenance or {}).get("resumed") or []
+        if isinstance(entry, dict) and _code(entry) != _code(run.provenance)
+    ]
+    if resumed:
+        lines += _code_lines(resumed, "resumed with other code")
     done = [run for run in loaded if run.results is not None]
     evaluated = [_code(run.eval_provenance) for run in done]
     if evaluated != [_code(_last_training(run.provenance)) for run in done]:
@@ -264,9 +272,9 @@ def reference_levels(groups: dict[str, list[Run]]) -> dict[int, dict[str, float]
         levels = {
             run.config.seed: {
                 task: level
-                for task, level in ((run.results or {}).get("stationary") or {})
-                .get("task_rewards", {})
-                .items()
+                for task, level in (
+                    (((run.results or {}).get("stationary") or {}).get("task_rewards")) or {}
+                ).items()
                 if level is not None
             }
             for run in group
