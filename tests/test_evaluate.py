@@ -229,13 +229,19 @@ def test_latent_points_are_segment_means_after_the_warmup_with_their_context():
     assert len(trace["latent"]) == 8 and trace["context"][-1] == [0.5, -0.5]
 
 
-def test_a_policy_that_recovers_in_k_steps_reports_k_for_reward_and_latent():
-    T, change = 12, 4
+def _one_change(T=12, change=4):
+    """One env, task 0 then task 1 from step `change`; rewards 1 then 2, but 0 for the 3 steps
+    after the change (far from task 1's steady reward of 2)."""
     changed = np.zeros((1, T), dtype=bool)
     changed[0, change] = True
     tasks = np.where(np.arange(T) < change, 0, 1)[None]
     rewards = np.where(tasks == 0, 1.0, 2.0)
-    rewards[0, change : change + 3] = 0.0  # 3 steps far from task 1's steady reward of 2
+    rewards[0, change : change + 3] = 0.0
+    return T, change, changed, tasks, rewards
+
+
+def test_a_policy_that_recovers_in_k_steps_reports_k_for_reward_and_latent():
+    T, change, changed, tasks, rewards = _one_change()
     latents = np.where(tasks[..., None] == 0, 0.0, 1.0) * np.ones((1, T, 2))
     latents[0, change : change + 2] = 0.0  # still task 0's latent for 2 steps
     result = {"rewards": rewards, "changed": changed, "task_ids": tasks, "latents": latents}
@@ -252,12 +258,7 @@ def test_a_policy_that_recovers_in_k_steps_reports_k_for_reward_and_latent():
 
 
 def test_recovery_against_a_fixed_level_tells_a_poor_policy_from_a_recovered_one():
-    T, change = 12, 4
-    changed = np.zeros((1, T), dtype=bool)
-    changed[0, change] = True
-    tasks = np.where(np.arange(T) < change, 0, 1)[None]
-    rewards = np.where(tasks == 0, 1.0, 2.0)
-    rewards[0, change : change + 3] = 0.0
+    T, _, changed, tasks, rewards = _one_change()
     result = {
         "rewards": rewards,
         "changed": changed,
