@@ -19,6 +19,7 @@ import time
 import torch
 
 from escp import fused_gru
+from escp.algos import make_learner
 from escp.bench import _config, random_replay
 from escp.envs import get_suite
 from escp.sac import Learner
@@ -52,7 +53,7 @@ def measure(suite: str, rounds: int, updates: int) -> dict[str, dict[str, list[f
     runs = {}
     for name, (precision, _) in VARIANTS.items():
         config = _config("escp", precision=precision)
-        learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
+        learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
         runs[name] = (learner, random_replay(config, obs_dim, act_dim, 2_000, suite))
     learner, replay = runs["nn.GRU"]
     windows = replay.sample(learner.config.sac.batch_size, torch.Generator().manual_seed(0))

@@ -18,12 +18,12 @@ import time
 
 import torch
 
+from escp.algos import ALGOS, make_learner
 from escp.bench import SUITE, _config, random_replay
 from escp.config import replace
 from escp.envs import get_suite
 from escp.packed_learner import PackedLearner
 from escp.replay import Batch, stack_batches
-from escp.sac import Learner
 
 
 def _clock(device: torch.device):
@@ -44,7 +44,7 @@ def per_seed_ms(
     env = get_suite(SUITE).make("train")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     configs = [replace(_config(algo, **changes), seed=seed) for seed in range(packs)]
-    singles = [Learner(c, obs_dim, act_dim, env.contexts, device) for c in configs]
+    singles = [make_learner(c, obs_dim, act_dim, env.contexts, device) for c in configs]
     replays = [random_replay(c, obs_dim, act_dim, 2_000) for c in configs]
     samplers = [torch.Generator().manual_seed(seed) for seed in range(packs)]  # on the CPU
     clock = _clock(device)
@@ -65,7 +65,9 @@ def per_seed_ms(
         single_round()
         times = [single_round() for _ in range(rounds)]
         return statistics.median(times), statistics.median(times)
-    packed = PackedLearner(configs, obs_dim, act_dim, [env.contexts] * packs, device)
+    packed = PackedLearner(
+        configs, obs_dim, act_dim, [env.contexts] * packs, device, ALGOS[configs[0].algo].context
+    )
 
     def packed_round() -> float:
         batches = [stack_batches([sample(k) for k in range(packs)]) for _ in range(updates)]

@@ -19,6 +19,7 @@ import time
 
 import torch
 
+from escp.algos import make_learner
 from escp.bench import random_replay
 from escp.config import replace
 from escp.envs import get_suite
@@ -49,10 +50,10 @@ def main() -> None:
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     config = preset("paper", args.suite, **{"objective.min_transitions": 0})
     contexts = env.contexts  # only their number matters to escp
-    escp = Learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
+    escp = make_learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
     fast_config = replace(config, **{"encoder.kind": "mlp"})
-    fast = Learner(fast_config, obs_dim, act_dim, contexts, torch.device("cpu"))
-    sac_only = Learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
+    fast = make_learner(fast_config, obs_dim, act_dim, contexts, torch.device("cpu"))
+    sac_only = make_learner(config, obs_dim, act_dim, contexts, torch.device("cpu"))
     real_latents = sac_only.context._latents
 
     def latents_without_gradient(windows):

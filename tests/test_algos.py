@@ -5,11 +5,10 @@ import pytest
 import torch
 
 import escp
-from escp.algos import ALGOS
+from escp.algos import ALGOS, make_learner
 from escp.envs import get_suite
 from escp.evaluate import rollout
 from escp.presets import preset
-from escp.sac import Learner
 
 SMALL = {"sac.actor_hidden": (16,), "sac.critic_hidden": (16,), "sac.batch_size": 16}
 
@@ -17,7 +16,7 @@ SMALL = {"sac.actor_hidden": (16,), "sac.critic_hidden": (16,), "sac.batch_size"
 def _learner(algo):
     config = preset("quick", "gridworld", algo=algo, **SMALL)
     contexts = get_suite("gridworld").tasks("train") / 2
-    return Learner(config, 2, 2, contexts, torch.device("cpu")), contexts
+    return make_learner(config, 2, 2, contexts, torch.device("cpu")), contexts
 
 
 def test_registry_holds_escp_and_its_two_bounds():
@@ -110,7 +109,7 @@ def test_a_run_folder_of_escp_from_before_escp_dyn_loads_resumes_and_reports_by_
 ):
     import json
 
-    from escp import runs
+    from escp import run_config, runs
     from escp.cli import main
     from escp.report import method
 
@@ -126,11 +125,11 @@ def test_a_run_folder_of_escp_from_before_escp_dyn_loads_resumes_and_reports_by_
     state["config"] = old
     torch.save(state, run / "checkpoint.pt")
 
-    loaded = runs.read_config(run)
+    loaded = run_config.read_config(run)
     assert loaded.algo == today and method(loaded) == method(config)  # reported as today's
     assert loaded == config
     agent = escp.load(run)
     assert agent.act(np.zeros(2, dtype=np.float32)).shape == (2,)
     assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
     assert main(["eval", str(run), "--envs", "1"]) == 0
-    assert runs.read_config(run).algo == today
+    assert run_config.read_config(run).algo == today

@@ -11,12 +11,11 @@ import pytest
 import torch
 from test_learner import SMALL as LEARNER_SMALL
 
-from escp import runs
-from escp.algos import ALGOS
+from escp import run_config, runs
+from escp.algos import ALGOS, make_trainer
 from escp.cli import main
 from escp.presets import preset
 from escp.sac import actor_loss, critic_loss, td_target
-from escp.train import Trainer
 
 # the entries with a GRU over the last H transitions
 WINDOWED = ["escp", "escp-dyn", "osi", "dm", "escp-no-ce", "escp-curl", "sac-rnn"]
@@ -71,7 +70,7 @@ def test_the_fast_encoder_trains_resumes_and_evaluates_from_the_cli(tmp_path, al
     assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
     assert runs.load_checkpoint(out)["step"] == 300
     assert main(["eval", out, "--envs", "1"]) == 0
-    assert runs.read_config(out).encoder.kind == "mlp"
+    assert run_config.read_config(out).encoder.kind == "mlp"
 
 
 def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_written(
@@ -104,7 +103,7 @@ def _trainer(tmp_path, algo, steps=600, **overrides):
     """A trainer whose replay holds `steps` random transitions of the grid world's training
     tasks, and a fixed batch of it."""
     config = preset("quick", "gridworld", algo=algo, seed=0, **{**SMALL, **overrides})
-    trainer = Trainer(config, tmp_path / algo, progress=False)
+    trainer = make_trainer(config, tmp_path / algo, progress=False)
     for _ in range(steps):
         trainer.collector.step(random_action=True)
     batch = trainer.replay.sample(256, torch.Generator().manual_seed(1)) if steps else None

@@ -20,7 +20,7 @@ import pytest
 from test_faults import TOTAL, _results, _snapshot, at_collector_step, tiny
 
 import escp
-from escp import runs
+from escp import run_config, runs
 from escp.cli import main
 from escp.collect import Collector
 from escp.config_io import to_dict
@@ -41,7 +41,7 @@ def reference(tmp_path_factory):
 DRIVER = """
 import importlib, os, signal, sys, time
 import torch
-train_module = importlib.import_module("escp.train")
+import escp.replay_trainer as replay_trainer  # where a seed evaluates
 from escp import runs
 from escp.cli import main
 from escp.collect import Collector
@@ -63,11 +63,11 @@ SIGNAL_POINTS = {
         runs.torch.save = save
     """,
     "during the final evaluation": """
-        real = train_module.evaluate
+        real = replay_trainer.evaluate
         def evaluate(*args, **kwargs):
             os.kill(os.getpid(), SIGNAL)
             return real(*args, **kwargs)
-        train_module.evaluate = evaluate
+        replay_trainer.evaluate = evaluate
     """,
     "a second signal mid-episode": at_collector_step(
         450,
@@ -153,7 +153,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
             err = capsys.readouterr().err.strip()
             assert err.count("\n") == 0
             assert f"is in use by process {os.getpid()}" in err and "(a test, since" in err
-        (outcome,) = run_pack([run.name], [to_dict(runs.read_config(run))], str(tmp_path))
+        (outcome,) = run_pack([run.name], [to_dict(run_config.read_config(run))], str(tmp_path))
     snapshot = {k: v for k, v in _snapshot(run).items() if k != LOCK_NAME}
     assert snapshot == {k: v for k, v in before.items() if k != LOCK_NAME}
     assert outcome["outcome"] in ("skipped", "in use")  # finished: a sweep leaves it alone
@@ -163,7 +163,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
 def test_a_sweep_never_starts_a_run_that_another_process_holds(tmp_path):
     run = _fresh_folder(tmp_path / "gridworld-escp-0")
     with RunLock(run, "another sweep"):
-        (outcome,) = run_pack([run.name], [to_dict(runs.read_config(run))], str(tmp_path))
+        (outcome,) = run_pack([run.name], [to_dict(run_config.read_config(run))], str(tmp_path))
     assert outcome["outcome"] == "in use" and "another sweep" in outcome["detail"]
     assert not runs.has_checkpoint(run)
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import escp
+from escp.algos import make_learner
 from escp.envs import get_suite
 from escp.evaluate import (
     adaptation_curve,
@@ -25,7 +26,6 @@ from escp.evaluate import (
 )
 from escp.presets import preset
 from escp.replay import ReplayBuffer
-from escp.sac import Learner
 
 H = 4
 SMALL = {
@@ -60,7 +60,7 @@ class Recorder(gym.Wrapper):
 def _agent(algo="escp"):
     config = preset("quick", "gridworld", algo=algo, **SMALL)
     contexts = get_suite("gridworld").tasks("train") / 2
-    learner = Learner(config, 2, 2, contexts, torch.device("cpu"))
+    learner = make_learner(config, 2, 2, contexts, torch.device("cpu"))
     return learner.agent(2, -np.ones(2), np.ones(2))
 
 

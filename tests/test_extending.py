@@ -2,21 +2,24 @@
 test as a user would define theirs, trained and evaluated by the unchanged package."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 import escp
-from escp import runs
-from escp.algos import ALGOS, AlgoSpec
+from escp import run_config
+from escp.algos import ALGOS, RUN, AlgoSpec, check_settings
 from escp.contexts import EncoderContext
 from escp.envs import suites
 from escp.envs.suites import Suite
+from escp.evaluate import evaluate
 from escp.nets import ContextEncoder, transition_features
 from escp.objectives import EncoderObjective, ObjectiveOutput
 from escp.objectives.base import moving_average, per_task, task_means
 from escp.presets import preset
+from escp.trainer_base import Checkpointed, TrainingLoop, training_env
 
 # --- a new algorithm: ESCP's variance term alone, without the log-det that separates tasks ---
 
@@ -102,6 +105,125 @@ def test_the_new_objective_pulls_each_tasks_latents_together():
     assert after < 0.5 * loss
 
 
+# --- a new algorithm with its own learner and trainer: the uniform random policy ---
+
+
+class RandomAgent:
+    """Acts uniformly within the action bounds, the floor every method must beat; the shared
+    evaluation drives it like any agent (`reset`, `act`, `latent`, `adapt`, `history`)."""
+
+    history = 0  # it reads no window
+
+    def __init__(self, low, high, train_contexts, seed: int):
+        self.low, self.high = np.asarray(low), np.asarray(high)
+        self.train_contexts = train_contexts
+        self.rng = np.random.default_rng(seed)
+        self.latent = np.zeros(0, dtype=np.float32)
+
+    def adapt(self, make_env, num_envs: int, seed: int) -> None:
+        """No test-time steps: nothing to adapt."""
+
+    def reset(self) -> None:
+        """No memory between episodes."""
+
+    def act(self, obs, deterministic: bool = False, context=None):
+        single = np.asarray(obs).ndim == 1
+        count = 1 if single else len(obs)
+        actions = self.rng.uniform(self.low, self.high, size=(count, len(self.low)))
+        self.latent = np.zeros((count, 0), dtype=np.float32)
+        if single:
+            self.latent = self.latent[0]
+            return actions[0]
+        return actions
+
+
+class RandomLearner:
+    """Nothing to learn; it counts the episodes it was shown (what its checkpoint keeps)."""
+
+    def __init__(self, config, obs_dim, act_dim, task_contexts, device, make_context=None):
+        self.config, self.device = config, device
+        self.task_contexts = np.asarray(task_contexts)
+        self.updates = 0
+
+    def state_dict(self) -> dict:
+        return {"updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.updates = int(state["updates"])
+
+    def eval(self) -> None:
+        """No networks to switch to evaluation mode."""
+
+    def agent(self, obs_dim, action_low, action_high) -> RandomAgent:
+        return RandomAgent(action_low, action_high, self.task_contexts, self.config.seed)
+
+
+class RandomTrainer(Checkpointed, TrainingLoop):
+    """One episode per unit of work; the shared loop does evaluation, checkpoints, status."""
+
+    def __init__(self, config, run_dir, progress=True, *, make_context=None):
+        self.config, self.run_dir, self.progress = config, Path(run_dir), progress
+        self.device = torch.device("cpu")
+        self.env = training_env(config)
+        low, high = self.env.action_space.low, self.env.action_space.high
+        obs_dim, act_dim = self.env.observation_space.shape[0], len(low)
+        self.learner = RandomLearner(config, obs_dim, act_dim, self.env.contexts, self.device)
+        self.acting = self.learner.agent(obs_dim, low, high)
+        self.step = self.episodes = 0
+
+    @property
+    def seats(self):
+        return [self]
+
+    def parts(self):
+        return {"learner": self.learner}
+
+    def evaluate(self, num_envs):
+        agent = self.learner.agent(0, self.env.action_space.low, self.env.action_space.high)
+        return evaluate(agent, self.config.suite, self.config.seed, num_envs)
+
+    def advance(self):
+        obs, _ = self.env.reset(seed=self.config.seed + self.episodes)
+        episode_return, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = self.env.step(self.acting.act(obs))
+            episode_return += float(reward)
+            self.step += 1
+            done = terminated or truncated
+        self.episodes += 1
+        self.learner.updates += 1
+        return [{"train/episode_return": episode_return}]
+
+
+RANDOM_POLICY = AlgoSpec(
+    "random-policy",
+    None,  # no context model
+    "Uniform random actions: the floor",
+    reads=RUN,  # the run's own settings alone: no replay, no SAC, no encoder
+    on_policy=True,
+    packable=False,
+    learner=RandomLearner,
+    trainer=RandomTrainer,
+)
+
+
+def test_an_algorithm_with_its_own_learner_and_trainer_is_one_registry_entry(tmp_path, monkeypatch):
+    monkeypatch.setitem(ALGOS, RANDOM_POLICY.name, RANDOM_POLICY)
+    config = preset("quick", "gridworld", algo=RANDOM_POLICY.name, total_steps=400)
+    config = escp.config.replace(config, checkpoint_every=200, final_eval_envs=2)
+    results = escp.train(config, tmp_path / "run", progress=False)
+    assert set(results) == {"stationary", "changing", "ood_changing"}
+    status = json.loads((tmp_path / "run" / "status.json").read_text())
+    assert status["state"] == "finished" and status["step"] >= 400
+    assert "train/episode_return" in (tmp_path / "run" / "metrics.csv").read_text()
+    agent = escp.load(tmp_path / "run")  # rebuilt through the entry's learner
+    assert isinstance(agent, RandomAgent) and agent.act(np.zeros(2)).shape == (2,)
+    with pytest.raises(escp.ConfigError, match="--sac.batch-size is not a setting"):
+        check_settings(RANDOM_POLICY.name, ["sac.batch_size"])  # what the CLI asks of a flag
+    with pytest.raises(escp.ConfigError, match="random-policy cannot be packed"):
+        escp.train(config, tmp_path / "packed", seeds=(0, 1), progress=False)
+
+
 # --- a new suite: HalfCheetah with its joints' damping alone varying ---
 
 CHEETAH_DAMPING = Suite(
@@ -123,7 +245,7 @@ def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
     escp.train(config, tmp_path / "run", progress=False)
     summary = json.loads((tmp_path / "run" / "eval.json").read_text())
     assert summary["results"]["changing"]["changes"] > 0
-    assert runs.read_config(tmp_path / "run").suite == CHEETAH_DAMPING.name
+    assert run_config.read_config(tmp_path / "run").suite == CHEETAH_DAMPING.name
 
 
 def test_an_unregistered_name_is_refused_with_the_registry_listed():

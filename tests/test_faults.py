@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import escp
-from escp import runs
+from escp import run_config, runs
 from escp.cli import _settings, main
 from escp.config_io import dumps
 from escp.presets import preset
@@ -86,7 +86,7 @@ KILL_POINTS = {
     "during the final evaluation": """
         def evaluate(*args, **kwargs):
             os.kill(os.getpid(), signal.SIGKILL)
-        train_module.evaluate = evaluate
+        replay_trainer.evaluate = evaluate
     """,
 }
 
@@ -94,6 +94,7 @@ DRIVER = """
 import importlib, os, signal, sys, json
 import torch
 train_module = importlib.import_module("escp.train")  # the module, not escp.train the function
+import escp.replay_trainer as replay_trainer  # where a seed evaluates
 from escp import runs
 from escp.collect import Collector
 from escp.config_io import from_dict
@@ -330,16 +331,16 @@ def test_a_config_json_with_a_fractional_step_count_is_refused(tmp_path, referen
     data["total_steps"] = 2500.5
     (run / "config.json").write_text(json.dumps(data))
     with pytest.raises(runs.RunError, match="total_steps must be an integer, got 2500.5"):
-        runs.read_config(run)
+        run_config.read_config(run)
 
 
 def test_a_resume_on_another_device_type_reseeds_the_sampler_after_restoring_the_count():
     import torch
 
-    from escp.sac import Learner
+    from escp.algos import make_learner
 
     config = tiny()
-    learner = Learner(config, 2, 2, escp.envs.make("gridworld").contexts, torch.device("cpu"))
+    learner = make_learner(config, 2, 2, escp.envs.make("gridworld").contexts, torch.device("cpu"))
     state = learner.state_dict()
     state["updates"] = 1234
     state["generator"] = torch.zeros(5, dtype=torch.uint8)  # another device's state layout

@@ -156,10 +156,10 @@ def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch
 
 @needs_bf16
 def test_bf16_where_the_cpu_has_it_reaches_the_encoder(tmp_path, capsys):
+    from escp.algos import make_trainer
     from escp.presets import preset
-    from escp.train import Trainer
 
     config = replace(preset("quick", "gridworld"), precision="bf16")
-    trainer = Trainer(config, tmp_path / "run", progress=False)
+    trainer = make_trainer(config, tmp_path / "run", progress=False)
     assert capsys.readouterr().err == ""
     assert trainer.learner.context.encoder.bf16 is True

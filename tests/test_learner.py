@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
+from escp.algos import make_learner
 from escp.config_io import diff
 from escp.objectives import ESCP_LOSSES
 from escp.presets import preset
 from escp.replay import ReplayBuffer
-from escp.sac import Learner
 
 SMALL = {
     "encoder.pre_hidden": 16,
@@ -24,7 +24,7 @@ SMALL = {
 def _setup(**overrides):
     config = preset("quick", "gridworld", **{**SMALL, **overrides})
     contexts = np.zeros((4, 2))  # only the number of tasks matters to escp
-    learner = Learner(config, 2, 2, contexts, torch.device("cpu"))
+    learner = make_learner(config, 2, 2, contexts, torch.device("cpu"))
     replay = ReplayBuffer(500, 2, 2, 4)
     rng = np.random.default_rng(0)
     for i in range(400):

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 import escp
-from escp import fused_gru, runs
+from escp import fused_gru, run_config, runs
+from escp.algos import ALGOS, make_learner
 from escp.cli import main
 from escp.config import replace
 from escp.errors import ConfigError
@@ -17,7 +18,6 @@ from escp.packed_learner import PackedLearner, seed_slice, stack_states
 from escp.packing import stack_modules
 from escp.presets import preset
 from escp.replay import ReplayBuffer, stack_batches
-from escp.sac import Learner
 
 SMALL = {
     "encoder.pre_hidden": 16,
@@ -63,7 +63,7 @@ def _single_runs(algo, **changes):
     """Each seed alone, as a single run does it: its learner, then its updates."""
     runs = []
     for seed in SEEDS:
-        learner = Learner(
+        learner = make_learner(
             _config(algo, seed, **changes), 2, 2, _contexts(seed), torch.device("cpu")
         )
         replay = _replay(seed)
@@ -77,7 +77,14 @@ def _single_runs(algo, **changes):
 
 def _packed_run(algo, **changes):
     configs = [_config(algo, seed, **changes) for seed in SEEDS]
-    learner = PackedLearner(configs, 2, 2, [_contexts(s) for s in SEEDS], torch.device("cpu"))
+    learner = PackedLearner(
+        configs,
+        2,
+        2,
+        [_contexts(s) for s in SEEDS],
+        torch.device("cpu"),
+        ALGOS[configs[0].algo].context,
+    )
     replays = [_replay(seed) for seed in SEEDS]
     stats = []
     for _ in range(UPDATES):
@@ -143,12 +150,19 @@ def test_seed_states_round_trip_and_a_packed_run_continues_like_singles():
     packed, _ = _packed_run("escp")
     states = [packed.seed_state(k) for k in range(len(SEEDS))]
     configs = [_config("escp", seed) for seed in SEEDS]
-    resumed = PackedLearner(configs, 2, 2, [_contexts(s) for s in SEEDS], torch.device("cpu"))
+    resumed = PackedLearner(
+        configs,
+        2,
+        2,
+        [_contexts(s) for s in SEEDS],
+        torch.device("cpu"),
+        ALGOS[configs[0].algo].context,
+    )
     resumed.load_seed_states(states)
     for k in range(len(SEEDS)):
         _assert_states_close(resumed.seed_state(k), states[k])
     # a packed seed's state is a single run's: a single learner loads it as it is
-    single = Learner(configs[1], 2, 2, _contexts(SEEDS[1]), torch.device("cpu"))
+    single = make_learner(configs[1], 2, 2, _contexts(SEEDS[1]), torch.device("cpu"))
     single.load_state_dict(states[1])
     _assert_states_close(single.state_dict(), states[1])
 
@@ -169,13 +183,22 @@ def test_each_seed_acts_with_its_own_trained_networks():
 def test_a_context_model_that_cannot_be_packed_is_refused(algo):
     configs = [_config(algo, seed) for seed in SEEDS]
     with pytest.raises(ConfigError, match=f"--algo {algo} cannot be packed"):
-        PackedLearner(configs, 2, 2, [_contexts(s) for s in SEEDS], torch.device("cpu"))
+        PackedLearner(
+            configs,
+            2,
+            2,
+            [_contexts(s) for s in SEEDS],
+            torch.device("cpu"),
+            ALGOS[configs[0].algo].context,
+        )
 
 
 def test_packed_seeds_must_differ():
     configs = [_config("sac", 1), _config("sac", 1)]
     with pytest.raises(ConfigError, match="must differ"):
-        PackedLearner(configs, 2, 2, [_contexts(1)] * 2, torch.device("cpu"))
+        PackedLearner(
+            configs, 2, 2, [_contexts(1)] * 2, torch.device("cpu"), ALGOS[configs[0].algo].context
+        )
 
 
 def test_stacked_modules_keep_their_names_and_slice_back():
@@ -223,7 +246,7 @@ def test_a_packed_run_writes_each_seed_as_the_single_run_of_that_seed(tmp_path):
     assert set(packed) == {4, 5}
     for seed in (4, 5):
         seed_dir = tmp_path / "packed" / f"seed-{seed}"
-        assert runs.read_config(seed_dir) == replace(config, seed=seed)
+        assert run_config.read_config(seed_dir) == replace(config, seed=seed)
         assert json.loads((seed_dir / "status.json").read_text())["state"] == "finished"
         single = escp.train(replace(config, seed=seed), tmp_path / f"single-{seed}", progress=False)
         saved_packed, saved_single = (
@@ -296,12 +319,12 @@ def test_cli_trains_packed_seeds_and_resumes_them_together(tmp_path, capsys):
 def test_packed_seeds_out_of_phase_checkpoint_after_one_episode_overdue(tmp_path):
     """Seeds whose episodes end at different steps may never start one together: they
     checkpoint where they are once an episode's length overdue (a single run always waits)."""
+    from escp.algos import make_trainer
     from escp.envs.suites import get_suite
-    from escp.train import Trainer
 
     length = get_suite("gridworld").episode_steps
-    packed = Trainer(_run_config(), tmp_path / "p", progress=False, seeds=(0, 1))
-    single = Trainer(_run_config(), tmp_path / "s", progress=False)
+    packed = make_trainer(_run_config(), tmp_path / "p", progress=False, seeds=(0, 1))
+    single = make_trainer(_run_config(), tmp_path / "s", progress=False)
     for trainer in (packed, single):
         trainer.train_step()  # every seat is inside its first episode now
         assert not trainer.ready_to_checkpoint(0)

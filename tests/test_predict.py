@@ -7,9 +7,9 @@ import pytest
 import torch
 from gymnasium.wrappers import TimeLimit
 
+from escp.algos import make_learner
 from escp.envs import get_suite
 from escp.presets import preset
-from escp.sac import Learner
 
 EPISODE_STEPS = (7, 12, 40)  # each env's episode length: they end at different steps
 STEPS = 45
@@ -26,7 +26,7 @@ def _agent(algo: str):
     config = preset("quick", "gridworld", algo=algo, **SMALL)
     env = get_suite("gridworld").make("test", changing=True, period=5)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
+    learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
     learner.eval()
     return learner, lambda: learner.agent(obs_dim, env.action_space.low, env.action_space.high)
 

@@ -3,10 +3,10 @@
 import numpy as np
 import torch
 
+from escp.algos import make_learner
 from escp.envs import make
 from escp.presets import preset
 from escp.replay import ReplayBuffer
-from escp.sac import Learner
 
 H = 4
 
@@ -66,7 +66,7 @@ def test_sampled_batch_holds_the_last_transition_of_its_window():
 def test_acting_window_equals_the_training_window_for_the_same_step():
     env = make("gridworld", changing=True, period=7)
     small = {"encoder.pre_hidden": 8, "encoder.gru_hidden": 8, "encoder.history": H}
-    learner = Learner(preset("quick", "gridworld", **small), 2, 2, env.contexts, "cpu")
+    learner = make_learner(preset("quick", "gridworld", **small), 2, 2, env.contexts, "cpu")
     agent = learner.agent(2, -np.ones(2), np.ones(2))
     replay = ReplayBuffer(1000, 2, 2, H)
     acting_windows = []

@@ -17,7 +17,7 @@ import pytest
 import torch
 
 import escp
-from escp import runs
+from escp import run_config, runs
 from escp.cli import main
 
 TINY = [
@@ -42,7 +42,7 @@ def test_a_sweep_runs_everything_then_skips_what_is_finished(tmp_path):
     first = _outcomes(out)
     assert {r["outcome"] for r in first.values()} == {"trained"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
-        assert runs.read_config(out / name).seed == int(name[-1])
+        assert run_config.read_config(out / name).seed == int(name[-1])
         assert (out / name / "eval.json").is_file()
     stamp = (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns
     assert _sweep(out) == 0
@@ -87,7 +87,7 @@ def test_packed_seeds_sweep_into_their_own_folders_as_unpacked_ones_do(tmp_path)
     assert _sweep(alone, "--workers", "1") == 0
     assert {r["outcome"] for r in _outcomes(packed).values()} == {"trained"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
-        assert runs.read_config(packed / name).seed == int(name[-1])
+        assert run_config.read_config(packed / name).seed == int(name[-1])
         got, want = (runs.load_checkpoint(d / name)["learner"]["actor"] for d in (packed, alone))
         for key, value in want.items():
             assert torch.allclose(got[key], value, rtol=1e-4, atol=1e-5), (name, key)

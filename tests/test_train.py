@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import escp
-from escp import runs
+from escp import run_config, runs
 from escp.algos import ALGOS
 from escp.cli import main
 from escp.objectives import ESCP_LOSSES
@@ -44,7 +44,7 @@ def test_a_run_writes_its_folder(tmp_path):
         "checkpoint.pt",
         "status.json",
     }
-    assert runs.read_config(run) == tiny()
+    assert run_config.read_config(run) == tiny()
     assert json.loads((run / "status.json").read_text())["state"] == "finished"
     summary = json.loads((run / "eval.json").read_text())
     assert set(summary["results"]) == {"stationary", "changing", "ood_changing"}
@@ -229,9 +229,9 @@ def test_a_non_finite_action_while_collecting_ends_in_the_diverged_error(tmp_pat
 
 
 def test_train_tasks_sets_the_number_of_training_tasks_and_is_checked_before_writing(tmp_path):
-    from escp.train import Trainer
+    from escp.algos import make_trainer
 
-    trainer = Trainer(tiny(train_tasks=25), tmp_path / "all", progress=False)
+    trainer = make_trainer(tiny(train_tasks=25), tmp_path / "all", progress=False)
     assert trainer.env.num_tasks == 25 and trainer.learner.context.zbar.shape == (25, 2)
     with pytest.raises(escp.ConfigError, match="only 25 distinct winds, 26 requested"):
         escp.train(tiny(train_tasks=26), tmp_path / "too-many", progress=False)
@@ -258,7 +258,7 @@ def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path
     escp.train(longer, run, resume=True, progress=False)
     stored = json.loads((run / "config.json").read_text())
     assert stored["provenance"] == first and len(stored["resumed"]) == 1
-    assert runs.read_config(run) == longer
+    assert run_config.read_config(run) == longer
 
 
 def test_every_command_runs_at_one_torch_thread_and_version_is_printed(capsys):
@@ -290,7 +290,7 @@ def test_a_run_can_be_run_again_from_its_config_json_with_flags_on_top(tmp_path,
     again = tmp_path / "again"
     argv = ["train", "--config", str(first / "config.json"), "--out", str(again), "--seed", "5"]
     assert main(argv) == 0
-    assert runs.read_config(again) == escp.config.replace(tiny(total_steps=300), seed=5)
+    assert run_config.read_config(again) == escp.config.replace(tiny(total_steps=300), seed=5)
     capsys.readouterr()
     for argv, message in (
         (["train", "--config", str(first / "config.json")], "needs --out"),

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,6 +28,7 @@ from escp.config import (
 )
 from escp.config_io import flatten, from_dict, to_dict
 from escp.contexts import (
+    ContextFactory,
     ContextModel,
     EncoderContext,
     NoContext,
@@ -52,9 +55,10 @@ from escp.objectives import (
     NoObjective,
     dynamics_model,
 )
-
-# (config, obs_dim, act_dim, training tasks' contexts [M, C], device) -> the context model
-ContextFactory = Callable[[Config, int, int, np.ndarray, torch.device], ContextModel]
+from escp.promp import PrompLearner, PrompTrainer
+from escp.replay_trainer import ReplayTrainer
+from escp.sac import Learner
+from escp.trainer_base import TrainingLoop
 
 
 def settings(section: type, prefix: str, only: str | None = None) -> tuple[str, ...]:
@@ -97,10 +101,11 @@ DYNAMICS_MODEL = ("objective.dynamics_hidden",)  # read by dm and escp-dyn
 @dataclass(frozen=True)
 class AlgoSpec:
     """One algorithm: its context model, a line for listings, the settings it reads (a flag
-    for any other is refused: never a silent no-op).
+    for any other is refused: never a silent no-op), and how it trains: its learner and
+    trainer, by default the SAC learner over its context model and the replay-based trainer.
 
     An on-policy entry (promp) has no context model: it brings its own learner and trainer
-    (escp.train.make_trainer) and shares the envs, the evaluation and the run folders."""
+    and shares the envs, the evaluation and the run folders."""
 
     name: str
     context: ContextFactory | None
@@ -113,6 +118,10 @@ class AlgoSpec:
     upper_bound: bool = False
     # (preset base, preset name, suite) -> its own budget, where it trains by other units
     budget: Callable[[Config, str, Suite], Config] | None = None
+    # (config, obs_dim, act_dim, task contexts, device, make_context=) -> its learner
+    learner: Callable[..., Any] = Learner
+    # (config, run_dir, progress[, seeds, run_dirs], make_context=) -> its trainer
+    trainer: Callable[..., TrainingLoop] = ReplayTrainer
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.reads) - set(flatten(to_dict(Config()))))
@@ -123,6 +132,38 @@ class AlgoSpec:
     def ignores(self) -> tuple[str, ...]:
         """Every setting it does not read (dotted names)."""
         return tuple(k for k in flatten(to_dict(Config())) if k not in self.reads)
+
+    def make_learner(
+        self, config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device
+    ) -> Any:
+        """Its learner: to train with, or to load a run's checkpoint into (escp.trained)."""
+        return self.learner(
+            config, obs_dim, act_dim, task_contexts, device, make_context=self.context
+        )
+
+    def make_trainer(
+        self,
+        config: Config,
+        run_dir: Path,
+        progress: bool = True,
+        seeds: tuple[int, ...] | None = None,
+        run_dirs: list[Path] | None = None,
+    ) -> TrainingLoop:
+        """Its trainer of one run, or of `seeds` packed in one learner (each into run_dir/
+        seed-S, or into `run_dirs`); ConfigError where it cannot be packed."""
+        if seeds is None:
+            return self.trainer(config, run_dir, progress, make_context=self.context)
+        if not self.packable:
+            why = (
+                "it trains on-policy, without the replay-based learner"
+                if self.on_policy
+                else "its context model trains one seed at a time"
+            )
+            raise ConfigError(
+                f"--algo {self.name} cannot be packed: {why}; run its seeds as separate runs "
+                "(escp sweep without --pack)"
+            )
+        return self.trainer(config, run_dir, progress, seeds, run_dirs, make_context=self.context)
 
 
 def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
@@ -379,6 +420,8 @@ ALGOS: dict[str, AlgoSpec] = {
             on_policy=True,
             packable=False,
             budget=_promp_budget,
+            learner=PrompLearner,
+            trainer=PrompTrainer,
         ),
     )
 }
@@ -410,6 +453,26 @@ def check_settings(algo: str, names: list[str]) -> None:
 def check_algo(name: str) -> None:
     """ConfigError unless `name` is a registry entry (listing them)."""
     check_choice("algo", name, ALGOS)
+
+
+def make_learner(
+    config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device
+) -> Any:
+    """The learner of `config.algo` (AlgoSpec.make_learner)."""
+    check_algo(config.algo)
+    return ALGOS[config.algo].make_learner(config, obs_dim, act_dim, task_contexts, device)
+
+
+def make_trainer(
+    config: Config,
+    run_dir: str | Path,
+    progress: bool = True,
+    seeds: tuple[int, ...] | None = None,
+    run_dirs: list[Path] | None = None,
+) -> TrainingLoop:
+    """The trainer of `config.algo` (AlgoSpec.make_trainer)."""
+    check_algo(config.algo)
+    return ALGOS[config.algo].make_trainer(config, Path(run_dir), progress, seeds, run_dirs)
 
 
 def stored_config(data: dict) -> Config:

@@ -43,6 +43,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from escp.algos import make_learner, make_trainer
 from escp.config import Config, replace
 from escp.envs import get_suite
 from escp.envs.suites import quiet_model_compile
@@ -50,7 +51,6 @@ from escp.errors import ConfigError
 from escp.nets import cpu_bf16_available
 from escp.presets import preset
 from escp.replay import ReplayBuffer
-from escp.sac import Learner
 
 SUITE = "halfcheetah-gravity"
 WIDE = (256, 256)  # SB3's default SAC network, and escp's `sac` in the comparison
@@ -123,7 +123,7 @@ def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
 
 
 def _config(algo: str, **changes) -> Config:
-    """The paper preset at the measuring process's thread count (a Trainer sets its own)."""
+    """The paper preset at the measuring process's thread count (a trainer sets its own)."""
     settings = {
         "objective.min_transitions": 0,
         "eval_every": 0,
@@ -159,7 +159,7 @@ def escp_update_rate(algo: str, budget: Budget, **changes) -> float:
     config = _config(algo, **changes)
     env = get_suite(SUITE).make("train")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    learner = Learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
+    learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
     replay = random_replay(config, obs_dim, act_dim, max(budget.warm_steps, 2_000))
     batch_size = config.sac.batch_size
 
@@ -212,14 +212,12 @@ def sb3_update_rate(budget: Budget) -> float:
 
 
 def _escp_trainer(algo: str, budget: Budget, packs: int = 1, **changes):
-    """A Trainer of `algo` on the suite (`packs` > 1: that many seeds packed), its warm-up
+    """A ReplayTrainer of `algo` on the suite (`packs` > 1: that many seeds packed), its warm-up
     steps and two updates done."""
-    from escp.train import Trainer
-
     warm = budget.warm_steps
     config = _config(algo, random_steps=warm, learning_starts=warm, **changes)
     seeds = tuple(range(packs)) if packs > 1 else None
-    trainer = Trainer(config, Path("unused"), progress=False, seeds=seeds)
+    trainer = make_trainer(config, Path("unused"), progress=False, seeds=seeds)
     for _ in range(warm + 2):
         trainer.train_step()
     return trainer
@@ -233,7 +231,8 @@ def _timed(step, steps: int) -> float:
 
 
 def escp_training_rate(algo: str, budget: Budget, steps: int | None = None, **changes) -> float:
-    """Env-steps/s of `Trainer.train_step` (one env step, one update) after the warm-up steps."""
+    """Env-steps/s of `ReplayTrainer.train_step` (one env step, one update) after the warm-up
+    steps."""
     trainer = _escp_trainer(algo, budget, **changes)
     return _timed(trainer.train_step, steps or budget.e2e_steps)
 
@@ -291,9 +290,8 @@ def study_core_hours(rates: dict[str, float]) -> float:
 def eval_share(budget: Budget, escp_rate: float) -> dict[str, object]:
     """Evaluation wall time of the paper preset's schedule / its training wall time."""
     from escp.evaluate import evaluate
-    from escp.train import Trainer
 
-    agent = Trainer(_config("escp"), Path("unused"), progress=False).eval_agent
+    agent = make_trainer(_config("escp"), Path("unused"), progress=False).eval_agent
     config = preset("paper", SUITE)  # its schedule
     start = time.perf_counter()
     evaluate(agent, SUITE, 0, budget.eval_envs)

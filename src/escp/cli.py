@@ -130,7 +130,8 @@ def eval_run(
     """
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
-    from escp.runs import read_config, write_eval
+    from escp.run_config import read_config
+    from escp.runs import write_eval
     from escp.trained import load_with_step
 
     if period is not None:
@@ -248,7 +249,7 @@ def _train_base(known: argparse.Namespace):
     """The configuration the flags apply over: the run's own (resume), another run's
     (--config) or the preset's."""
     from escp import presets as cfg
-    from escp.runs import read_config, read_config_file
+    from escp.run_config import read_config, read_config_file
 
     if known.resume is not None and known.config is not None:
         raise ConfigError("--resume DIR continues DIR with its own settings; drop --config")

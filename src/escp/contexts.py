@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,6 +123,11 @@ class ContextModel(ABC):
 def _recent(steps: int, filled_E: torch.Tensor) -> torch.Tensor:
     """[E, T] True on each env's last `filled[e]` of T window rows: its episode's."""
     return torch.arange(steps, device=filled_E.device) >= steps - filled_E.unsqueeze(1)
+
+
+# An entry's context model, built per run: (config, obs_dim, act_dim, the training tasks'
+# contexts [M, C], device) -> its ContextModel (escp.algos holds one per entry)
+ContextFactory = Callable[[Config, int, int, np.ndarray, torch.device], ContextModel]
 
 
 class NoContext(ContextModel):

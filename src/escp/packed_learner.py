@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from escp.agent import Agent
-from escp.algos import packable
 from escp.config import Config
+from escp.contexts import ContextFactory
 from escp.errors import ConfigError
 from escp.packing import share_seed, stack_modules
 from escp.replay import ReplayBuffer, stack_batches
@@ -103,19 +103,18 @@ class PackedLearner(Learner):
         act_dim: int,
         task_contexts: list[np.ndarray],
         device: torch.device,
+        make_context: ContextFactory,
     ):
         """`configs`: one per seed, alike but for the seed; `task_contexts[k]` [M, C]: seed k's
-        training tasks (a suite draws them by the seed)."""
+        training tasks (a suite draws them by the seed); `make_context`: as Learner's."""
         seeds = [config.seed for config in configs]
         if len(set(seeds)) != len(seeds):
             raise ConfigError(f"packed seeds must differ, got {seeds}")
-        if not packable(configs[0]):
-            raise ConfigError(_refusal(configs[0].algo))
         self.config, self.device, self.configs = configs[0], device, configs
         self.task_contexts = np.asarray(task_contexts[0])
         self._seeds, self.noise_streams = [], []
         for config, contexts in zip(configs, task_contexts, strict=False):
-            self._seeds.append(Learner(config, obs_dim, act_dim, contexts, device))
+            self._seeds.append(Learner(config, obs_dim, act_dim, contexts, device, make_context))
             # the stream a single run goes on drawing its noise from after building its
             # networks: torch's global one of the device (the CPU's, or the GPU's)
             stream = torch.Generator(device=device)

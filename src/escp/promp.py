@@ -323,7 +323,9 @@ class PrompLearner:
         act_dim: int,
         task_contexts: np.ndarray,
         device: torch.device,
+        make_context: None = None,
     ):
+        """`make_context`: ProMP has no context model (its registry entry's is None)."""
         self.config, self.device = config, device
         self.task_contexts = np.asarray(task_contexts)
         pro = config.promp
@@ -505,15 +507,18 @@ class PrompAgent:
 
 
 class PrompTrainer(Checkpointed, TrainingLoop):
-    """One promp run in memory, the counterpart of escp.train.Trainer: `run()` (TrainingLoop's)
-    meta-trains to total_steps env steps (whole meta-iterations), checkpointing between
-    iterations."""
+    """One promp run in memory, the counterpart of escp.replay_trainer.ReplayTrainer: `run()`
+    (TrainingLoop's) meta-trains to total_steps env steps (whole meta-iterations),
+    checkpointing between iterations."""
 
     @property
     def seats(self) -> list[PrompTrainer]:
         return [self]
 
-    def __init__(self, config: Config, run_dir: Path, progress: bool = True):
+    def __init__(
+        self, config: Config, run_dir: Path, progress: bool = True, *, make_context: None = None
+    ):
+        """`make_context`: as PrompLearner's. One seed a run: it cannot be packed."""
         self.config, self.run_dir, self.progress = config, Path(run_dir), progress
         if config.threads:
             torch.set_num_threads(config.threads)

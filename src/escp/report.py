@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from escp import runs
+from escp import run_config, runs
 from escp.config import Config
 from escp.config_io import flatten, to_dict
 from escp.errors import ConfigError
@@ -69,7 +69,7 @@ def find_runs(paths: list[Path]) -> list[Path]:
 
 
 def load_run(path: Path) -> Run:
-    config = runs.read_config(path)
+    config = run_config.read_config(path)
     results, evaluated = None, None
     eval_path = path / "eval.json"
     if eval_path.is_file():

@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 from escp.agent import Agent
-from escp.algos import ALGOS
 from escp.config import Config
+from escp.contexts import ContextFactory
 from escp.errors import TrainingDiverged
 from escp.nets import Actor, Normal, TwinQ
 from escp.replay import Batch, ReplayBuffer
@@ -107,14 +107,16 @@ class Learner:
         act_dim: int,
         task_contexts: np.ndarray,
         device: torch.device,
+        make_context: ContextFactory,
     ):
         """`task_contexts` [M, C]: the true contexts of the training tasks (only the oracle
-        reads them; the others take their number)."""
+        reads them; the others take their number). `make_context`: the algorithm's context
+        model (its registry entry's, AlgoSpec.context); escp.algos.make_learner passes it."""
         self.config, self.device = config, device
         self.task_contexts = np.asarray(task_contexts)
         sac = config.sac
         torch.manual_seed(config.seed)
-        self.context = ALGOS[config.algo].context(config, obs_dim, act_dim, task_contexts, device)
+        self.context = make_context(config, obs_dim, act_dim, task_contexts, device)
         self.actor = Actor(obs_dim, self.context.policy_dim, act_dim, sac.actor_hidden).to(device)
         self.critic = TwinQ(obs_dim, self.context.critic_dim, act_dim, sac.critic_hidden).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)

@@ -27,7 +27,7 @@ from typing import Any
 
 import torch
 
-from escp import runs
+from escp import run_config, runs
 from escp.algos import packable
 from escp.config import Config
 from escp.config_io import from_dict, to_dict
@@ -76,8 +76,8 @@ def _state(run_dir: Path, config: Config) -> str:
     if status.is_file() and (run_dir / "eval.json").is_file():
         try:
             finished = json.loads(status.read_text(encoding="utf-8")).get("state") == "finished"
-            stored = runs.read_config(run_dir)
-            same = not runs.unresumable_changes(stored, config)
+            stored = run_config.read_config(run_dir)
+            same = not run_config.unresumable_changes(stored, config)
             if finished and same and stored.total_steps >= config.total_steps:
                 return "finished"
         except (json.JSONDecodeError, UnicodeDecodeError, ConfigError):

@@ -13,13 +13,12 @@ from pathlib import Path
 
 import torch
 
-from escp import runs
+from escp import run_config, runs
 from escp.agent import Agent
-from escp.algos import ALGOS, stored_config
+from escp.algos import ALGOS, make_learner, stored_config
 from escp.config_io import to_dict
 from escp.errors import ConfigError
 from escp.nets import Actor
-from escp.train import make_learner
 from escp.trainer_base import training_env
 
 FORMAT = "escp-policy/1"
@@ -33,9 +32,9 @@ def load(run_dir: str | Path, device: str = "cpu"):
 def load_with_step(run_dir: str | Path, device: str = "cpu"):
     """The trained agent of a run and the training step of its checkpoint."""
     run_dir = Path(run_dir)
-    config = runs.read_config(run_dir)
+    config = run_config.read_config(run_dir)
     state = runs.load_checkpoint(run_dir)
-    runs.check_checkpoint_config(run_dir, state, config)
+    run_config.check_checkpoint_config(run_dir, state, config)
     env = training_env(config)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device(device))
@@ -58,7 +57,7 @@ def export_policy(run_dir: str | Path, out: str | Path) -> Path:
         raise ConfigError(f"{out} exists; give a new file (nothing is overwritten)")
     if not out.parent.is_dir():
         raise ConfigError(f"the folder of {out} does not exist")
-    config = runs.read_config(run_dir)
+    config = run_config.read_config(run_dir)
     if ALGOS[config.algo].on_policy:
         raise ConfigError(
             f"{config.algo} adapts by policy-gradient steps in each test env and has no "

@@ -14,10 +14,11 @@ import torch
 from tqdm import tqdm
 
 from escp import runs
-from escp.config import Config
+from escp.config import Config, replace
 from escp.config_io import to_dict
 from escp.envs.nonstationary import NonstationaryEnv
 from escp.envs.suites import get_suite
+from escp.errors import ConfigError
 from escp.rng import global_rng_states, load_global_rng_states
 from escp.safety import StopOnSignal
 
@@ -36,6 +37,25 @@ def training_env(config: Config) -> NonstationaryEnv:
     return get_suite(config.suite).make(
         "train", changing=False, seed=config.seed, num_tasks=config.train_tasks or None
     )
+
+
+def seed_runs(
+    config: Config,
+    run_dir: Path,
+    seeds: tuple[int, ...] | None,
+    run_dirs: list[Path] | None = None,
+) -> tuple[list[Config], list[Path]]:
+    """The (config, folder) of each run: `run_dir` itself, or with `seeds` run_dir/seed-S for
+    each seed S (or `run_dirs`, one per seed: a sweep names its own)."""
+    if seeds is None:
+        return [config], [Path(run_dir)]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds needs one or more different seeds, got {list(seeds)}")
+    if run_dirs is None:
+        run_dirs = [Path(run_dir) / f"seed-{seed}" for seed in seeds]
+    elif len(run_dirs) != len(seeds):
+        raise ConfigError(f"{len(seeds)} packed seeds need as many run folders, got {run_dirs}")
+    return [replace(config, seed=seed) for seed in seeds], [Path(d) for d in run_dirs]
 
 
 class Checkpointed(ABC):
@@ -68,7 +88,6 @@ class Checkpointed(ABC):
         return state
 
     def restore(self, state: dict[str, Any]) -> None:
-        runs.check_checkpoint_config(self.run_dir, state, self.config)
         try:
             for name, part in self.parts().items():
                 part.load_state_dict(state[name])

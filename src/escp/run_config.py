@@ -1,0 +1,97 @@
+"""A run folder's configuration, read back and checked: config.json (or a checkpoint's copy)
+in today's names with its algorithm known to the registry (algos.stored_config), against what a
+command asks for (a resume, a checkpoint copied from another run).
+
+It sits above the registry because reading a stored configuration needs it; the folder's files
+themselves (escp.runs) sit below, for the trainers to write.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from escp.algos import stored_config
+from escp.config import Config
+from escp.config_io import diff
+from escp.errors import ConfigError
+from escp.runs import PROVENANCE_KEYS, RunError, is_run
+from escp.safety import LOCK_NAME
+
+
+def read_config(run_dir: Path) -> Config:
+    """The configuration a run was started with."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        raise RunError(f"{run_dir} is not an escp run (no config.json)")
+    return read_config_file(path)
+
+
+def read_config_file(path: Path) -> Config:
+    """The configuration in a run's config.json (its provenance aside), from any path."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunError(f"{path} is not a file")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(data, dict):
+            data = {key: value for key, value in data.items() if key not in PROVENANCE_KEYS}
+        return stored_config(data)
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise RunError(f"{path} is not valid UTF-8 JSON: {error}") from error
+    except ConfigError as error:
+        raise RunError(f"{path}: {error}") from error
+
+
+def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
+    """Check the folder against the request; writes nothing.
+
+    A new run needs a missing or empty folder; a resumed one needs an escp run whose
+    configuration matches (only total_steps and device may change).
+    """
+    run_dir = Path(run_dir)
+    if resume:
+        stored = read_config(run_dir)
+        changes = unresumable_changes(stored, config)
+        if changes:
+            raise RunError(
+                "--resume with a configuration that differs from the run's:\n  "
+                + "\n  ".join(changes)
+            )
+    elif run_dir.exists() and (
+        not run_dir.is_dir() or any(p.name != LOCK_NAME for p in run_dir.iterdir())
+    ):
+        if is_run(run_dir):
+            raise RunError(
+                f"{run_dir} already holds an escp run; use --resume {run_dir} to "
+                f"continue it or choose another --out"
+            )
+        raise RunError(
+            f"{run_dir} exists and is not an empty folder or an escp run; choose another --out"
+        )
+
+
+RESUMABLE_CHANGES = ("total_steps:", "device:", "track:", "track_project:")
+
+
+def unresumable_changes(stored: Config, config: Config) -> list[str]:
+    """The differences 'name: a -> b' that --resume does not allow."""
+    return [line for line in diff(stored, config) if not line.startswith(RESUMABLE_CHANGES)]
+
+
+def check_checkpoint_config(run_dir: Path, state: dict[str, Any], config: Config) -> None:
+    """Refuse a checkpoint written by a run of another configuration (a file copied from
+    another run folder). Checkpoints from before this check carry no configuration."""
+    if "config" not in state:
+        return
+    try:
+        stored = stored_config(state["config"])
+    except ConfigError as error:
+        raise RunError(f"{run_dir}/checkpoint.pt has a damaged configuration: {error}") from error
+    changes = unresumable_changes(stored, config)
+    if changes:
+        raise RunError(
+            f"{run_dir}/checkpoint.pt belongs to another run: its configuration differs from "
+            f"config.json ({'; '.join(changes)})"
+        )
