@@ -140,7 +140,7 @@ class RandomAgent:
 class RandomLearner:
     """Nothing to learn; it counts the episodes it was shown (what its checkpoint keeps)."""
 
-    def __init__(self, config, obs_dim, act_dim, task_contexts, device, make_context=None):
+    def __init__(self, config, obs_dim, act_dim, task_contexts, device):
         self.config, self.device = config, device
         self.task_contexts = np.asarray(task_contexts)
         self.updates = 0
@@ -161,14 +161,14 @@ class RandomLearner:
 class RandomTrainer(Checkpointed, TrainingLoop):
     """One episode per unit of work; the shared loop does evaluation, checkpoints, status."""
 
-    def __init__(self, config, run_dir, progress=True, *, make_context=None):
+    def __init__(self, config, run_dir, progress=True):
         self.config, self.run_dir, self.progress = config, Path(run_dir), progress
         self.device = torch.device("cpu")
         self.env = training_env(config)
-        low, high = self.env.action_space.low, self.env.action_space.high
-        obs_dim, act_dim = self.env.observation_space.shape[0], len(low)
-        self.learner = RandomLearner(config, obs_dim, act_dim, self.env.contexts, self.device)
-        self.acting = self.learner.agent(obs_dim, low, high)
+        self.bounds = self.env.action_space.low, self.env.action_space.high
+        self.obs_dim, act_dim = self.env.observation_space.shape[0], len(self.bounds[0])
+        self.learner = RandomLearner(config, self.obs_dim, act_dim, self.env.contexts, self.device)
+        self.acting = self.learner.agent(self.obs_dim, *self.bounds)
         self.step = self.episodes = 0
 
     @property
@@ -179,7 +179,7 @@ class RandomTrainer(Checkpointed, TrainingLoop):
         return {"learner": self.learner}
 
     def evaluate(self, num_envs):
-        agent = self.learner.agent(0, self.env.action_space.low, self.env.action_space.high)
+        agent = self.learner.agent(self.obs_dim, *self.bounds)
         return evaluate(agent, self.config.suite, self.config.seed, num_envs)
 
     def advance(self):
@@ -200,8 +200,6 @@ RANDOM_POLICY = AlgoSpec(
     None,  # no context model
     "Uniform random actions: the floor",
     reads=RUN,  # the run's own settings alone: no replay, no SAC, no encoder
-    on_policy=True,
-    packable=False,
     learner=RandomLearner,
     trainer=RandomTrainer,
 )
@@ -222,6 +220,17 @@ def test_an_algorithm_with_its_own_learner_and_trainer_is_one_registry_entry(tmp
         check_settings(RANDOM_POLICY.name, ["sac.batch_size"])  # what the CLI asks of a flag
     with pytest.raises(escp.ConfigError, match="random-policy cannot be packed"):
         escp.train(config, tmp_path / "packed", seeds=(0, 1), progress=False)
+    with pytest.raises(escp.ConfigError, match="no stand-alone policy to export"):
+        escp.export_policy(tmp_path / "run", tmp_path / "policy.pt")
+
+
+def test_an_entry_is_a_context_model_or_its_own_learner_and_trainer():
+    with pytest.raises(ValueError, match="not a mix"):
+        AlgoSpec("half", None, "a learner without a context model", learner=RandomLearner)
+    with pytest.raises(ValueError, match="not a mix"):
+        AlgoSpec(
+            "both", variance_only_context, "both", learner=RandomLearner, trainer=RandomTrainer
+        )
 
 
 # --- a new suite: HalfCheetah with its joints' damping alone varying ---

@@ -118,15 +118,29 @@ class AlgoSpec:
     upper_bound: bool = False
     # (preset base, preset name, suite) -> its own budget, where it trains by other units
     budget: Callable[[Config, str, Suite], Config] | None = None
-    # (config, obs_dim, act_dim, task contexts, device, make_context=) -> its learner
-    learner: Callable[..., Any] = Learner
-    # (config, run_dir, progress[, seeds, run_dirs], make_context=) -> its trainer
-    trainer: Callable[..., TrainingLoop] = ReplayTrainer
+    # An entry without a context model brings its own learner and trainer, both (promp's):
+    # (config, obs_dim, act_dim, training tasks' contexts [M, C], device) -> its learner, with
+    # agent(obs_dim, low, high), eval(), state_dict() and load_state_dict();
+    # (config, run_dir, progress) -> its trainer, one seed a run.
+    learner: Callable[[Config, int, int, np.ndarray, torch.device], Any] | None = None
+    trainer: Callable[[Config, Path, bool], TrainingLoop] | None = None
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.reads) - set(flatten(to_dict(Config()))))
         if unknown:
             raise ValueError(f"{self.name} reads settings that do not exist: {unknown}")
+        own = (self.learner is not None, self.trainer is not None)
+        if own != (self.context is None,) * 2:
+            raise ValueError(
+                f"{self.name}: an entry names a context model (for the shared SAC learner and "
+                "the replay trainer) or its own learner and trainer, both; not a mix"
+            )
+
+    @property
+    def sac_based(self) -> bool:
+        """It trains the shared SAC learner over its context model: what packing, bf16
+        products and `escp export` work on."""
+        return self.context is not None
 
     @property
     def ignores(self) -> tuple[str, ...]:
@@ -137,9 +151,9 @@ class AlgoSpec:
         self, config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device
     ) -> Any:
         """Its learner: to train with, or to load a run's checkpoint into (escp.trained)."""
-        return self.learner(
-            config, obs_dim, act_dim, task_contexts, device, make_context=self.context
-        )
+        if self.learner is not None:
+            return self.learner(config, obs_dim, act_dim, task_contexts, device)
+        return Learner(config, obs_dim, act_dim, task_contexts, device, self.context)
 
     def make_trainer(
         self,
@@ -150,20 +164,25 @@ class AlgoSpec:
         run_dirs: list[Path] | None = None,
     ) -> TrainingLoop:
         """Its trainer of one run, or of `seeds` packed in one learner (each into run_dir/
-        seed-S, or into `run_dirs`); ConfigError where it cannot be packed."""
-        if seeds is None:
-            return self.trainer(config, run_dir, progress, make_context=self.context)
-        if not self.packable:
-            why = (
-                "it trains on-policy, without the replay-based learner"
-                if self.on_policy
-                else "its context model trains one seed at a time"
-            )
-            raise ConfigError(
-                f"--algo {self.name} cannot be packed: {why}; run its seeds as separate runs "
-                "(escp sweep without --pack)"
-            )
-        return self.trainer(config, run_dir, progress, seeds, run_dirs, make_context=self.context)
+        seed-S, or into `run_dirs`); ConfigError, before anything is built, where it cannot
+        be packed."""
+        if seeds is not None and not (self.sac_based and self.packable):
+            raise ConfigError(self._packing_refusal())
+        if self.trainer is not None:
+            return self.trainer(config, run_dir, progress)
+        return ReplayTrainer(config, run_dir, progress, seeds, run_dirs, make_context=self.context)
+
+    def _packing_refusal(self) -> str:
+        if self.on_policy:
+            why = "it trains on-policy, without the replay-based learner"
+        elif not self.sac_based:
+            why = "it trains with a learner of its own, not the shared SAC learner"
+        else:
+            why = "its context model trains one seed at a time"
+        return (
+            f"--algo {self.name} cannot be packed: {why}; run its seeds as separate runs "
+            "(escp sweep without --pack)"
+        )
 
 
 def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
@@ -185,7 +204,8 @@ def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
 
 def packable(config: Config) -> bool:
     """Whether seeds of `config` can train packed in one learner (packed_learner.py)."""
-    return ALGOS[config.algo].packable
+    spec = ALGOS[config.algo]
+    return spec.sac_based and spec.packable
 
 
 def uses_bf16(config: Config) -> bool:

@@ -106,7 +106,9 @@ class PackedLearner(Learner):
         make_context: ContextFactory,
     ):
         """`configs`: one per seed, alike but for the seed; `task_contexts[k]` [M, C]: seed k's
-        training tasks (a suite draws them by the seed); `make_context`: as Learner's."""
+        training tasks (a suite draws them by the seed); `make_context`: as Learner's. A context
+        model that cannot be packed is refused once built (ContextModel.pack); the registry
+        refuses such an entry before (AlgoSpec.make_trainer)."""
         seeds = [config.seed for config in configs]
         if len(set(seeds)) != len(seeds):
             raise ConfigError(f"packed seeds must differ, got {seeds}")

@@ -323,9 +323,7 @@ class PrompLearner:
         act_dim: int,
         task_contexts: np.ndarray,
         device: torch.device,
-        make_context: None = None,
     ):
-        """`make_context`: ProMP has no context model (its registry entry's is None)."""
         self.config, self.device = config, device
         self.task_contexts = np.asarray(task_contexts)
         pro = config.promp
@@ -515,10 +513,7 @@ class PrompTrainer(Checkpointed, TrainingLoop):
     def seats(self) -> list[PrompTrainer]:
         return [self]
 
-    def __init__(
-        self, config: Config, run_dir: Path, progress: bool = True, *, make_context: None = None
-    ):
-        """`make_context`: as PrompLearner's. One seed a run: it cannot be packed."""
+    def __init__(self, config: Config, run_dir: Path, progress: bool = True):
         self.config, self.run_dir, self.progress = config, Path(run_dir), progress
         if config.threads:
             torch.set_num_threads(config.threads)

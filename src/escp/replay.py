@@ -25,13 +25,15 @@ class Batch(NamedTuple):
     next_obs: torch.Tensor
     terminated: torch.Tensor
     task_id: torch.Tensor
-    # pearl: K transitions drawn from those before each sampled one in its episode [B, K, D],
-    # which of them exist [B, K], and how many there were to draw from [B]
+    # What a context model asks of the replay beyond the window (ContextModel.episode_samples,
+    # .memory_dim), else None. Episode samples (pearl's): K transitions drawn from those before
+    # each sampled one in its episode [B, K, D], which of them exist [B, K], and how many there
+    # were to draw from [B].
     context_BKD: torch.Tensor | None = None
     context_mask_BK: torch.Tensor | None = None
     context_count_B: torch.Tensor | None = None
-    # sac-rnn: which window rows are this episode's [B, T], and the recurrent state stored with
-    # the window's first row (zeros where that row is not this episode's) [B, M]
+    # A stored recurrent state (sac-rnn's): which window rows are this episode's [B, T], and
+    # the state stored with the window's first row (zeros where it is not this episode's) [B, M]
     window_valid_BT: torch.Tensor | None = None
     memory_start_BM: torch.Tensor | None = None
 

@@ -72,6 +72,7 @@ def check_run_dir(run_dir: Path, config: Config, resume: bool) -> None:
         )
 
 
+# what --resume may change: the budget, and where the run computes and logs
 RESUMABLE_CHANGES = ("total_steps:", "device:", "track:", "track_project:")
 
 

@@ -176,7 +176,6 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
         ) from error
 
 
-# what --resume may change: the budget, and where the run computes and logs
 def has_checkpoint(run_dir: Path) -> bool:
     """Whether a run got as far as its first checkpoint (else it is fresh: config only)."""
     return (Path(run_dir) / "checkpoint.pt").is_file()

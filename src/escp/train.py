@@ -1,11 +1,10 @@
-"""train(config, run_dir): the one entry point. It checks the run folders, builds the entry's
-trainer (its registry entry's: escp.algos), holds the folders' locks, resumes from checkpoints,
-and writes config, metrics, status and eval.json around the trainer's loop.
-
-envs -> Collector -> ReplayBuffer -> Learner.update -> evaluate -> eval.json / metrics
+"""train(config, run_dir): the one entry point. It checks the run folders, builds the trainer
+of the run's registry entry (escp.algos: the replay trainer, escp.replay_trainer, or an entry's
+own), holds the folders' locks, resumes from checkpoints, and writes config, metrics, status
+and eval.json around the trainer's loop (escp.trainer_base.TrainingLoop).
 
 A run trains one seed, or several packed in one learner (`seeds`: packed_learner.py), each seed
-with its own env, replay, collector and run folder.
+into its own run folder.
 """
 
 from __future__ import annotations
@@ -89,7 +88,7 @@ def train(
             for seat, state in zip(trainer.seats, states, strict=True):
                 run_config.check_checkpoint_config(seat.run_dir, state, seat.config)
                 seat.restore(state)
-        if not ALGOS[config.algo].on_policy:  # promp has no bf16 products to speak of
+        if ALGOS[config.algo].sac_based:  # an entry's own learner (promp's): no bf16 products
             say_precision(config, trainer.device)  # once all checks passed: one-line refusals
         try:
             results = _train_locked(trainer, resume, continuing, stop)

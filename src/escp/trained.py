@@ -58,10 +58,11 @@ def export_policy(run_dir: str | Path, out: str | Path) -> Path:
     if not out.parent.is_dir():
         raise ConfigError(f"the folder of {out} does not exist")
     config = run_config.read_config(run_dir)
-    if ALGOS[config.algo].on_policy:
+    if not ALGOS[config.algo].sac_based:
         raise ConfigError(
-            f"{config.algo} adapts by policy-gradient steps in each test env and has no "
-            "stand-alone policy to export; use escp.load on its run folder"
+            f"--algo {config.algo} trains a learner of its own, not the SAC actor and context "
+            "model that a policy file holds: it has no stand-alone policy to export; use "
+            "escp.load on its run folder"
         )
     agent, step = load_with_step(run_dir)
     record = {

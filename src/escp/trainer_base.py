@@ -60,7 +60,8 @@ def seed_runs(
 
 class Checkpointed(ABC):
     """What every trainer's checkpoint holds: the config (which tells a checkpoint of another run
-    apart), the counters, the RNG states, and each of its `parts()` by its state_dict."""
+    apart: run_config.check_checkpoint_config, which train() asks before `restore`), the
+    counters, the RNG states, and each of its `parts()` by its state_dict."""
 
     config: Config
     run_dir: Path
