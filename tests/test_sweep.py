@@ -150,6 +150,8 @@ def test_a_sweep_checks_every_configuration_before_it_writes_anything(tmp_path, 
 def ray_head(monkeypatch):
     """A Ray head on loopback for this test alone (auth off: a throwaway local cluster)."""
     monkeypatch.setenv("RAY_AUTH_MODE", "disabled")  # read when ray is imported
+    # Ray's workers run at nice 15: beside other work on this machine they would all but stop
+    monkeypatch.setenv("RAY_worker_niceness", "0")
     pytest.importorskip("ray")  # the dev extra installs it
     port = _free_port()
     ray_bin = Path(sys.executable).parent / "ray"
