@@ -6,7 +6,7 @@ import pytest
 import escp
 from escp.cli import main
 from escp.presets import preset
-from escp.report import Run, change_table, file_slug, method, provenance_lines
+from escp.report import Run, change_table, file_slug, find_runs, method, provenance_lines
 
 TINY = {
     "total_steps": 300,
@@ -213,3 +213,9 @@ def test_bad_figure_options_are_refused_before_anything_is_written(sweep_dir, tm
         assert message in capsys.readouterr().err
         assert not out.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_among_the_paths_is_refused_saying_what_is_taken(tmp_path):
+    (tmp_path / "sweep.json").write_text("{}")  # what `escp status runs/grid/*` also names
+    with pytest.raises(escp.ConfigError, match="is not a folder: give run folders"):
+        find_runs([tmp_path / "sweep.json"])

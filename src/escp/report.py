@@ -56,8 +56,11 @@ def find_runs(paths: list[Path]) -> list[Path]:
     """Each path a run folder or a folder holding run folders (a sweep's output)."""
     found = []
     for path in paths:
-        if not path.is_dir():
-            raise ConfigError(f"{path} is not a folder")
+        if not path.is_dir():  # e.g. the sweep.json that `runs/grid/*` also names
+            raise ConfigError(
+                f"{path} is not a folder: give run folders, or a folder of runs such as a "
+                "sweep's --out (its folder itself, not a glob over its files)"
+            )
         if runs.is_run(path):
             found.append(path)
             continue
