@@ -143,6 +143,11 @@ class AlgoSpec:
         return self.context is not None
 
     @property
+    def can_pack(self) -> bool:
+        """Its seeds can train packed in one learner (packing is the SAC learner's)."""
+        return self.sac_based and self.packable
+
+    @property
     def ignores(self) -> tuple[str, ...]:
         """Every setting it does not read (dotted names)."""
         return tuple(k for k in flatten(to_dict(Config())) if k not in self.reads)
@@ -166,7 +171,7 @@ class AlgoSpec:
         """Its trainer of one run, or of `seeds` packed in one learner (each into run_dir/
         seed-S, or into `run_dirs`); ConfigError, before anything is built, where it cannot
         be packed."""
-        if seeds is not None and not (self.sac_based and self.packable):
+        if seeds is not None and not self.can_pack:
             raise ConfigError(self._packing_refusal())
         if self.trainer is not None:
             return self.trainer(config, run_dir, progress)
@@ -204,8 +209,7 @@ def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
 
 def packable(config: Config) -> bool:
     """Whether seeds of `config` can train packed in one learner (packed_learner.py)."""
-    spec = ALGOS[config.algo]
-    return spec.sac_based and spec.packable
+    return ALGOS[config.algo].can_pack
 
 
 def uses_bf16(config: Config) -> bool:
