@@ -48,7 +48,13 @@ def _build() -> tuple[ModuleType | None, str]:
             module = load(
                 name=NAME,
                 sources=[str(SOURCE)],
-                extra_cflags=["-O3", "-march=native", "-mprefer-vector-width=512", "-fopenmp-simd"],
+                extra_cflags=[
+                    "-O3",
+                    "-march=native",
+                    "-mprefer-vector-width=512",
+                    "-fopenmp-simd",
+                    "-fno-trapping-math",  # lets the gate loops vectorise (gru_kernel.cpp: vexp)
+                ],
                 verbose=False,
             )
         return module, ""

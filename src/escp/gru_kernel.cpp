@@ -28,8 +28,11 @@ namespace {
 // exp in a form the compiler vectorises (no libm calls, no branches): 2^k * e^f with
 // k = round(x log2 e) by the 1.5 * 2^23 trick, |f| <= ln(2) / 2 and e^f by its degree-7 Taylor
 // polynomial (relative error below 1e-8 there); x is clamped where float exp over/underflows.
+// The clamp is two plain selects (a NaN passes through): GCC turns them into vector blends only
+// in this form and with -fno-trapping-math; nested, or as std::fmin, the loops stay scalar.
 inline float vexp(float x) {
-  x = x < -87.0f ? -87.0f : (x > 88.0f ? 88.0f : x);
+  x = x < -87.0f ? -87.0f : x;
+  x = x > 88.0f ? 88.0f : x;
   const float shifted = x * 1.4426950408889634f + 12582912.0f;
   const float k = shifted - 12582912.0f;
   const float f = x - k * 0.6931471805599453f;
