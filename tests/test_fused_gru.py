@@ -63,6 +63,19 @@ def test_the_fused_recurrence_matches_at_saturated_gates(monkeypatch):
 
 
 @needs_kernel
+def test_a_nan_stays_a_nan_in_its_own_window(monkeypatch):
+    """The clamp inside the kernel's exp must not turn a NaN into a finite gate: the learner
+    skips an update whose loss is not finite (sac.py), and a window's NaN must not reach others."""
+    encoder, windows = _encoder(), _windows()
+    windows[2, 3, 5] = float("nan")
+    z_ref, _, _ = _loss_and_grads(encoder, windows, False, monkeypatch)
+    z, _, _ = _loss_and_grads(encoder, windows, True, monkeypatch)
+    assert torch.isnan(z[2]).all() and torch.isnan(z_ref[2]).all()
+    others = [row for row in range(len(z)) if row != 2]
+    torch.testing.assert_close(z[others], z_ref[others], rtol=1e-5, atol=1e-6)
+
+
+@needs_kernel
 @needs_bf16
 def test_bf16_products_stay_within_bf16_rounding_of_fp32(monkeypatch):
     windows = _windows(batch=64, steps=16)
