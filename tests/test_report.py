@@ -47,6 +47,8 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     assert "one seed, no standard error" in md  # sac
     assert "| reward recovery, own level (per seed) | latent identification (per seed) |" in md
     assert "oracle's level" not in md  # no oracle among these runs
+    assert "What each run cost" in md
+    assert f"| `{escp_label}` | 2 | 300 | " in md  # the finished runs' wall time, per seed
     for name in ("learning", "adaptation", "recovery", "reward"):
         name = f"{name}-gridworld"
         assert f"({name}.png)" in md

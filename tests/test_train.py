@@ -192,6 +192,33 @@ def test_resumed_metrics_drop_rows_logged_after_the_checkpoint(tmp_path):
     assert rows[-1].endswith(",3")
 
 
+def test_training_seconds_sums_the_clock_of_every_process_of_a_resumed_run(tmp_path):
+    (tmp_path / "metrics.csv").write_text(
+        "step,time,key,value\n"
+        "1000,10.0,train/episode_return,1\n"
+        "2000,25.5,train/episode_return,2\n"  # the first process, stopped at its checkpoint
+        "3000,4.0,train/episode_return,3\n"  # the resumed one: its clock began at 0
+        "4000,30.0,train/episode_return,4\n"
+        "4000,30.0,eval/changing/return_mean,5\n"
+        "40"  # a row cut short by a kill
+    )
+    assert runs.training_seconds(tmp_path) == 55.5
+    assert runs.training_seconds(tmp_path / "none") is None
+
+
+def test_a_resumed_run_reports_the_training_time_of_all_its_processes(tmp_path):
+    run = tmp_path / "run"
+    escp.train(tiny(total_steps=600), run, progress=False)
+    first = json.loads((run / "status.json").read_text())["wall_seconds"]
+    escp.train(tiny(total_steps=1200), run, resume=True, progress=False)
+    status = json.loads((run / "status.json").read_text())
+    rows = [line.split(",") for line in (run / "metrics.csv").read_text().splitlines()[1:]]
+    last_process = max(float(time) for step, time, *_ in rows if int(step) > 600)
+    assert status["wall_seconds"] > first and status["wall_seconds"] >= last_process
+    assert json.loads((run / "eval.json").read_text())["wall_seconds"] == status["wall_seconds"]
+    assert abs(status["wall_seconds"] - runs.training_seconds(run)) < 1.0
+
+
 def test_evaluation_survives_episodes_shorter_than_the_history():
     from escp.evaluate import latent_separation
 

@@ -187,7 +187,11 @@ def describe_status(run_dir: Path, info: dict) -> str:
     if state == "failed":
         return f"failed at step {step}: {info.get('error')}; after fixing it, {resume}"
     if state == "finished":
-        return f"finished at step {step} ({info.get('wall_seconds')} s)"
+        # from metrics.csv: runs of older versions wrote only their last process's time
+        from escp.runs import training_seconds
+
+        seconds = training_seconds(run_dir) or info.get("wall_seconds")
+        return f"finished at step {step} ({seconds} s of training)"
     return f"no readable status.json; {resume}"
 
 

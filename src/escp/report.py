@@ -50,6 +50,7 @@ class Run:
     curve: list[tuple[int, float]] = field(default_factory=list)  # eval/changing/return_mean
     provenance: dict[str, Any] | None = None  # config.json's: what started the run
     eval_provenance: dict[str, Any] | None = None  # eval.json's: what evaluated it last
+    training_seconds: float | None = None  # its processes' wall time summed (runs.py)
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
@@ -92,7 +93,9 @@ def load_run(path: Path) -> Run:
                 if len(row) == 4 and row[2] == "eval/changing/return_mean":
                     step = min(int(row[0]), config.total_steps)
                     curve.append((step // every * every, float(row[3])))
-    return Run(path, config, results, curve, _provenance(path), evaluated)
+    return Run(
+        path, config, results, curve, _provenance(path), evaluated, runs.training_seconds(path)
+    )
 
 
 def _provenance(path: Path) -> dict[str, Any] | None:
@@ -232,6 +235,28 @@ def returns_table(groups: dict[str, list[Run]]) -> list[str]:
             f"| `{name}` | {len(done)} | " + " | ".join(cells) + f" | {iqm_interval(changing)} |"
         )
     return lines
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min" if seconds < 3600 else f"{seconds / 3600:.2f} h"
+
+
+def cost_table(groups: dict[str, list[Run]]) -> list[str]:
+    """Each method's training wall time per finished run: its processes summed over resumes,
+    mean and per seed."""
+    lines = ["| method | runs | budget (env steps) | wall time a run, mean | per seed |"]
+    lines.append("| --- " * 5 + "|")
+    for name, group in groups.items():
+        timed = [r for r in group if r.results and r.training_seconds]  # finished ones
+        if not timed:
+            continue
+        seconds = [r.training_seconds for r in timed]
+        budgets = sorted({r.config.total_steps for r in timed})
+        lines.append(
+            f"| `{name}` | {len(timed)} | {', '.join(f'{b:,}' for b in budgets)} | "
+            f"{_duration(sum(seconds) / len(seconds))} | {', '.join(map(_duration, seconds))} |"
+        )
+    return lines if len(lines) > 2 else []
 
 
 def adaptation_table(groups: dict[str, list[Run]]) -> list[str]:
@@ -705,6 +730,16 @@ def _suite_section(
         md += changes
     else:
         notes.append(f"- {suite}: no recovery or identification steps (eval.json from before them)")
+    cost = cost_table(groups)
+    if cost:
+        md += [
+            "",
+            "What each run cost: its training's wall time, every process of it summed where it "
+            "was resumed (what a killed process trained after its last checkpoint is not "
+            "counted). It depends on the machine and on what ran beside the run:",
+            "",
+            *cost,
+        ]
     notes += [
         f"- {suite}, `{name}`: one seed, no standard error or interval"
         for name, group in groups.items()

@@ -4,7 +4,8 @@ A run folder holds:
   config.json      the resolved configuration (the run's only input)
   status.json      "fresh" (config only), "running" (with the step of the last checkpoint and
                    the writer's pid and host), "interrupted" (by a signal, with its name),
-                   "failed" (with the error), "finished"; `read_status` tells a dead
+                   "failed" (with the error), "finished" (with `wall_seconds`, the training
+                   time of all its processes); `read_status` tells a dead
                    "running" apart ("killed" is what versions before "interrupted" wrote)
   .lock            held by the one command that writes into the folder (escp.safety)
   metrics.csv      one row per logged value: step, wall time, key, value
@@ -214,6 +215,29 @@ def _row_step(row: list[str]) -> int | None:
         return int(row[0])
     except ValueError:
         return None
+
+
+def training_seconds(run_dir: Path) -> float | None:
+    """Wall time spent training the run as it stands, from metrics.csv: each process's clock
+    starts again at a resume, so the last time of every stretch is summed. What a killed
+    process trained after its last checkpoint is not counted (a resume drops those rows), and
+    a resume's counts to within one logging interval. None without a metrics row."""
+    path = Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        return None
+    total, last = 0.0, None
+    with path.open(newline="", encoding="utf-8", errors="replace") as file:
+        for row in csv.reader(file):
+            if _row_step(row) is None:
+                continue
+            try:
+                now = float(row[1])
+            except ValueError:
+                continue
+            if last is not None and now < last:  # a resumed process: its clock began at 0
+                total += last
+            last = now
+    return None if last is None else round(total + last, 1)
 
 
 def _truncate_csv(path: Path, last_step: int) -> None:

@@ -139,23 +139,26 @@ def _train_locked(
                 )
             )
             runs.write_status(seat.run_dir, "running" if continuing else "fresh", seat.step)
+        # the earlier processes' training time (their rows past the checkpoint are dropped by now)
+        before = [runs.training_seconds(seat.run_dir) or 0.0 for seat in seats]
         started = time.time()
         results = trainer.run(loggers, stop)
-        elapsed = round(time.time() - started, 1)
-        for seat, logger, result in zip(seats, loggers, results, strict=True):
+        elapsed = time.time() - started
+        totals = [round(earlier + elapsed, 1) for earlier in before]
+        for seat, logger, result, total in zip(seats, loggers, results, totals, strict=True):
             runs.write_eval(
                 seat.run_dir,
                 seat.step,
                 result,
-                wall_seconds=elapsed,
+                wall_seconds=total,
                 updates=trainer.learner.updates,
             )
             final = eval_scalars(result)
             logger.log(seat.step, final)  # the final evaluation, in the CSV and TensorBoard
             logger.hparams(seat.config, final)
-        for seat, logger in zip(seats, loggers, strict=True):
+        for seat, logger, total in zip(seats, loggers, totals, strict=True):
             logger.close()
-            runs.write_status(seat.run_dir, "finished", seat.step, wall_seconds=elapsed)
+            runs.write_status(seat.run_dir, "finished", seat.step, wall_seconds=total)
         loggers = []
         return results
     except KeyboardInterrupt as error:  # a signal (Interrupted), or Ray's cancel of a task
