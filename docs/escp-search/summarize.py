@@ -1,11 +1,25 @@
-"""The budget candidate's rows: seen winds of each finished run (recovery, at +10, settled,
-stationary settled, changing return, wall seconds)."""
-import glob, json
-for path in sorted(glob.glob("runs/*/s*/gridworld*-escp-*/eval.json")):
-    d = json.load(open(path)); r = d["results"]
-    c = r["changing"]["action_diff"]["seen"]; s = r["stationary"]["action_diff"]["seen"]
-    world = path.split("/")[3].rsplit("-escp-", 1)[0]
-    print(f"{world:18s} {path.split('/')[1]:13s} s{path.split('/')[2][1]}  recovery {str(c['recovery_steps']):>5s}  at+10 {c['at_10']:.3f}"
-          f"  settled {c['settled']:.3f}  stationary {s['settled']:.3f}  return {r['changing']['return_mean']:.1f}  wall {d['wall_seconds']:.0f}"
-          + (f"  unseen settled {r['changing']['action_diff']['unseen']['settled']:.3f}"
-             if r["changing"]["action_diff"].get("unseen") else ""))
+"""The search's rows: for each finished run under runs/ (in the search's folder), the seen winds'
+recovery, action difference at +10, settled and stationary settled, the changing return, the
+wall seconds, and on the full gridworld the unseen winds' settled action difference.
+
+    python summarize.py
+"""
+
+import json
+from pathlib import Path
+
+for path in sorted(Path("runs").glob("*/s*/gridworld*-escp-*/eval.json")):
+    record = json.loads(path.read_text())
+    results = record["results"]
+    changing = results["changing"]["action_diff"]
+    seen, stationary = changing["seen"], results["stationary"]["action_diff"]["seen"]
+    candidate, seed, run = path.parts[1], path.parts[2], path.parts[3]
+    world = run.rsplit("-escp-", 1)[0]
+    unseen = changing.get("unseen")
+    print(
+        f"{world:18s} {candidate:13s} {seed}  recovery {seen['recovery_steps']!s:>5s}"
+        f"  at+10 {seen['at_10']:.3f}  settled {seen['settled']:.3f}"
+        f"  stationary {stationary['settled']:.3f}"
+        f"  return {results['changing']['return_mean']:.1f}  wall {record['wall_seconds']:.0f}"
+        + (f"  unseen settled {unseen['settled']:.3f}" if unseen else "")
+    )
