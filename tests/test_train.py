@@ -193,7 +193,7 @@ def test_resumed_metrics_drop_rows_logged_after_the_checkpoint(tmp_path):
 
 
 def test_training_seconds_sums_the_clock_of_every_process_of_a_resumed_run(tmp_path):
-    (tmp_path / "metrics.csv").write_text(
+    (tmp_path / "metrics.csv").write_text(  # as versions before the clock went on wrote it
         "step,time,key,value\n"
         "1000,10.0,train/episode_return,1\n"
         "2000,25.5,train/episode_return,2\n"  # the first process, stopped at its checkpoint
@@ -213,8 +213,10 @@ def test_a_resumed_run_reports_the_training_time_of_all_its_processes(tmp_path):
     escp.train(tiny(total_steps=1200), run, resume=True, progress=False)
     status = json.loads((run / "status.json").read_text())
     rows = [line.split(",") for line in (run / "metrics.csv").read_text().splitlines()[1:]]
-    last_process = max(float(time) for step, time, *_ in rows if int(step) > 600)
-    assert status["wall_seconds"] > first and status["wall_seconds"] >= last_process
+    seconds = [float(time) for _, time, *_ in rows]
+    assert seconds == sorted(seconds)  # the clock goes on from the first process's last row
+    assert min(float(time) for step, time, *_ in rows if int(step) > 600) >= first - 1.0
+    assert status["wall_seconds"] > first and status["wall_seconds"] >= seconds[-1] - 1.0
     assert json.loads((run / "eval.json").read_text())["wall_seconds"] == status["wall_seconds"]
     assert abs(status["wall_seconds"] - runs.training_seconds(run)) < 1.0
 

@@ -14,6 +14,7 @@ Shape letters: B batch, T time steps, P inputs, H units.
 from __future__ import annotations
 
 import functools
+import hashlib
 import sys
 import warnings
 from pathlib import Path
@@ -28,7 +29,19 @@ from escp.packing import PackedGRU, packed_linear
 SOURCE = Path(__file__).with_name("gru_kernel.cpp")
 
 
-NAME = "escp_gru_kernel"
+FLAGS = [
+    "-O3",
+    "-march=native",
+    "-mprefer-vector-width=512",
+    "-fopenmp-simd",
+    "-fno-trapping-math",  # lets the gate loops vectorise (gru_kernel.cpp: vexp)
+]
+# one build per source and flags: checkouts of other versions would otherwise rebuild the same
+# cache entry back and forth, each process that switches compiling inside its training
+NAME = (
+    "escp_gru_kernel_"
+    + hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode()).hexdigest()[:10]
+)
 
 
 @functools.cache
@@ -48,13 +61,7 @@ def _build() -> tuple[ModuleType | None, str]:
             module = load(
                 name=NAME,
                 sources=[str(SOURCE)],
-                extra_cflags=[
-                    "-O3",
-                    "-march=native",
-                    "-mprefer-vector-width=512",
-                    "-fopenmp-simd",
-                    "-fno-trapping-math",  # lets the gate loops vectorise (gru_kernel.cpp: vexp)
-                ],
+                extra_cflags=FLAGS,
                 verbose=False,
             )
         return module, ""

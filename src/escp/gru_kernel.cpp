@@ -28,8 +28,9 @@ namespace {
 // exp in a form the compiler vectorises (no libm calls, no branches): 2^k * e^f with
 // k = round(x log2 e) by the 1.5 * 2^23 trick, |f| <= ln(2) / 2 and e^f by its degree-7 Taylor
 // polynomial (relative error below 1e-8 there); x is clamped where float exp over/underflows.
-// The clamp is two plain selects (a NaN passes through): GCC turns them into vector blends only
-// in this form and with -fno-trapping-math; nested, or as std::fmin, the loops stay scalar.
+// The clamp is two plain selects (a NaN passes through). GCC 12 turns selects into vector
+// blends only with -fno-trapping-math (fused_gru.py's flags): without it the forward loops stay
+// scalar; std::fmin would stay scalar even with it, on its NaN rules.
 inline float vexp(float x) {
   x = x < -87.0f ? -87.0f : x;
   x = x > 88.0f ? 88.0f : x;

@@ -93,9 +93,11 @@ def load_run(path: Path) -> Run:
                 if len(row) == 4 and row[2] == "eval/changing/return_mean":
                     step = min(int(row[0]), config.total_steps)
                     curve.append((step // every * every, float(row[3])))
-    return Run(
-        path, config, results, curve, _provenance(path), evaluated, runs.training_seconds(path)
-    )
+    # only a finished run's time is what it cost (one resumed towards a longer budget keeps
+    # its earlier eval.json)
+    finished = runs.read_status(path).get("state") == "finished"
+    seconds = runs.training_seconds(path) if finished else None
+    return Run(path, config, results, curve, _provenance(path), evaluated, seconds)
 
 
 def _provenance(path: Path) -> dict[str, Any] | None:
@@ -247,7 +249,7 @@ def cost_table(groups: dict[str, list[Run]]) -> list[str]:
     lines = ["| method | runs | budget (env steps) | wall time a run, mean | per seed |"]
     lines.append("| --- " * 5 + "|")
     for name, group in groups.items():
-        timed = [r for r in group if r.results and r.training_seconds]  # finished ones
+        timed = [r for r in group if r.training_seconds]  # the finished ones
         if not timed:
             continue
         seconds = [r.training_seconds for r in timed]
@@ -736,7 +738,8 @@ def _suite_section(
             "",
             "What each run cost: its training's wall time, every process of it summed where it "
             "was resumed (what a killed process trained after its last checkpoint is not "
-            "counted). It depends on the machine and on what ran beside the run:",
+            "counted). It depends on the machine and on what ran beside the run; seeds "
+            "trained packed in one process each show that process's whole time:",
             "",
             *cost,
         ]

@@ -24,6 +24,7 @@ import math
 import os
 import socket
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -217,26 +218,34 @@ def _row_step(row: list[str]) -> int | None:
         return None
 
 
+def _row_seconds(path: Path):
+    """The seconds column of metrics.csv's rows, in order."""
+    with path.open(newline="", encoding="utf-8", errors="replace") as file:
+        for row in csv.reader(file):
+            if _row_step(row) is not None:
+                with contextlib.suppress(ValueError):
+                    yield float(row[1])
+
+
+def _last_seconds(path: Path) -> float:
+    return next(iter(deque(_row_seconds(path), maxlen=1)), 0.0)
+
+
 def training_seconds(run_dir: Path) -> float | None:
-    """Wall time spent training the run as it stands, from metrics.csv: each process's clock
-    starts again at a resume, so the last time of every stretch is summed. What a killed
-    process trained after its last checkpoint is not counted (a resume drops those rows), and
-    a resume's counts to within one logging interval. None without a metrics row."""
+    """Wall time spent training the run as it stands, from metrics.csv: its last row's
+    seconds, the clock going on across resumes; in runs of older versions, whose clock began at
+    0 in each process, the last seconds of every stretch summed (a resume found where the
+    clock goes back). What a killed process trained after its last checkpoint is not counted
+    (a resume drops those rows); a resume loses at most a logging interval. None without a
+    metrics row."""
     path = Path(run_dir) / "metrics.csv"
     if not path.is_file():
         return None
     total, last = 0.0, None
-    with path.open(newline="", encoding="utf-8", errors="replace") as file:
-        for row in csv.reader(file):
-            if _row_step(row) is None:
-                continue
-            try:
-                now = float(row[1])
-            except ValueError:
-                continue
-            if last is not None and now < last:  # a resumed process: its clock began at 0
-                total += last
-            last = now
+    for now in _row_seconds(path):
+        if last is not None and now < last:  # an older version's resumed process
+            total += last
+        last = now
     return None if last is None else round(total + last, 1)
 
 
@@ -257,7 +266,9 @@ class MetricsLogger:
     """Namespaced scalars ("train/return") to metrics.csv and TensorBoard.
 
     `resume_step` continues a run from its checkpoint at that step: later rows are dropped
-    from the CSV and purged from TensorBoard, so nothing is counted twice.
+    from the CSV and purged from TensorBoard, so nothing is counted twice, and the clock goes
+    on from the last row kept, so the CSV's seconds are the run's training time so far (older
+    versions started it at 0 in each process: `training_seconds` reads both).
     """
 
     def __init__(
@@ -272,11 +283,12 @@ class MetricsLogger:
         if resume_step is not None and path.exists():
             _truncate_csv(path, resume_step)
         new = not path.exists()
+        earlier = 0.0 if new or resume_step is None else _last_seconds(path)
         self._file = path.open("a", newline="")
         self._csv = csv.writer(self._file)
         if new:
             self._csv.writerow(METRICS_HEADER)
-        self._start = time.time()
+        self._start = time.monotonic() - earlier  # monotonic: a clock set back is no resume
         self._tb = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
@@ -285,7 +297,7 @@ class MetricsLogger:
             self._tb = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=purge)
 
     def log(self, step: int, values: dict[str, float]) -> None:
-        now = round(time.time() - self._start, 3)
+        now = round(time.monotonic() - self._start, 3)
         for key, value in values.items():
             self._csv.writerow([step, now, key, f"{value:.6g}"])
             if self._tb is not None:
