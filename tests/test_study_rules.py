@@ -2,12 +2,15 @@
 
 import importlib.util
 import json
+import math
 import shutil
+import sys
 from pathlib import Path
 
 SCRIPT = Path(__file__).parents[1] / "docs" / "study-halfcheetah" / "decide.py"
 spec = importlib.util.spec_from_file_location("decide", SCRIPT)
 decide = importlib.util.module_from_spec(spec)
+sys.modules["decide"] = decide  # dataclasses look their module up
 spec.loader.exec_module(decide)
 
 
@@ -90,3 +93,65 @@ def test_identification_unknown_is_not_never_and_duplicates_are_refused(tmp_path
     shutil.copytree(tmp_path / "halfcheetah-gravity-escp-0", copy)
     assert decide.main([str(tmp_path)]) == 2
     assert "two records of escp seed 0" in capsys.readouterr().err
+
+
+STEPS = (50_000, 100_000, 150_000, 200_000, 250_000, 300_000)
+
+
+def _curves(folder, algo, changing, stationary=None, seeds=(0, 1, 2)):
+    """metrics.csv of each seed's record: `changing(step)` (and `stationary`) at each
+    evaluation, the same for every seed (so their standard errors are zero)."""
+    for seed in seeds:
+        rows = ["step,time,key,value", "1000,1.0,train/episode_return,-100"]
+        for step in STEPS:
+            rows.append(f"{step},2.0,eval/changing/return_mean,{changing(step)}")
+            rows.append(f"{step},2.0,eval/ood_changing/return_mean,{changing(step) - 1000}")
+            if stationary is not None:
+                rows.append(f"{step},2.0,eval/stationary/return_mean,{stationary(step)}")
+        path = folder / f"halfcheetah-gravity-{algo}-{seed}" / "metrics.csv"
+        path.write_text("\n".join(rows) + "\n")
+
+
+def _decided(folder):
+    rows = decide.Rules(decide.load(folder), 3, decide.load_curves(folder)).table()[2:]
+    return {row.split(" | ")[0][2:]: row.split(" | ")[1:] for row in rows}
+
+
+def test_a_failed_rule_is_extrapolated_from_the_learning_curves(tmp_path):
+    _study(tmp_path, escp_changing=4000.0)  # level with sac at the end: rule 1 fails
+    # escp's changing return gains 200 a decade of steps on sac's, 100 short at 100,000
+    _curves(tmp_path, "sac", lambda t: 4000.0)
+    _curves(tmp_path, "escp", lambda t: 3900.0 + 200 * math.log10(t / 100_000))
+    rule_1 = _decided(tmp_path)["1"]
+    assert rule_1[0] == "fails"
+    assert rule_1[2].endswith("zero near 320,000 |")  # 100,000 x 10^0.5 = 316,228
+    assert "margin -4.6 at 300,000, +200.0 a decade" in rule_1[2]
+    assert _decided(tmp_path)["0"][2] == "- |"  # a rule that holds is not extrapolated
+
+
+def test_a_gap_that_widens_or_closes_too_late_predicts_no_budget(tmp_path):
+    _study(tmp_path, escp_changing=4000.0)
+    _curves(tmp_path, "sac", lambda t: 4000.0)
+    _curves(tmp_path, "escp", lambda t: 3900.0 - 50 * math.log10(t / 100_000))
+    assert _decided(tmp_path)["1"][2].endswith("not closing |")
+    _curves(tmp_path, "escp", lambda t: 3000.0 + 100 * math.log10(t / 100_000))
+    assert _decided(tmp_path)["1"][2].endswith("zero beyond 3,000,000 |")  # 10^10 x 100,000
+    (tmp_path / "halfcheetah-gravity-escp-1" / "metrics.csv").unlink()
+    assert _decided(tmp_path)["1"][2] == "no learning curve for every seed |"
+
+
+def test_the_paired_drop_rule_is_extrapolated_seed_by_seed(tmp_path):
+    _study(tmp_path, escp_changing=4000.0)  # escp's drop is 1200 against osi's 800: rule 2 fails
+    flat = lambda t: 5000.0  # noqa: E731
+    _curves(tmp_path, "osi", lambda t: 4200.0, stationary=flat)  # a drop of 800 throughout
+    # per seed, osi's drop minus escp's: a + b log10(t / 100,000); zero at 400,000, at
+    # 1,000,000, and never (widening)
+    for seed, (a, b) in enumerate([(-200 * math.log10(4), 200), (-100, 100), (-100, -50)]):
+        changing = lambda t, a=a, b=b: 4200.0 + a + b * math.log10(t / 100_000)  # noqa: E731
+        _curves(tmp_path, "escp", changing, stationary=flat, seeds=(seed,))
+    rule_2 = _decided(tmp_path)["2"]
+    assert rule_2[0] == "fails"
+    assert "seed 0: margin -25.0 at 300,000, +200.0 a decade: zero near 400,000" in rule_2[2]
+    assert "seed 1: margin -52.3 at 300,000, +100.0 a decade: zero near 1,000,000" in rule_2[2]
+    assert "seed 2: margin -123.9 at 300,000, -50.0 a decade: not closing" in rule_2[2]
+    assert rule_2[2].endswith("(2 of 3 by about 1,000,000) |")

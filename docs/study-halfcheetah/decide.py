@@ -10,14 +10,23 @@ R(a, s) - R(b, s) > se(a, s) + se(b, s). A rule is decided only when each of its
 seeds 0 .. `--seeds`-1 with every figure it reads (else: incomplete); while rule 0 is incomplete
 the others are pending, and if it fails they are shown but not decided (the protocol's "not
 testable at this budget").
+
+For a rule that fails (or would, where rule 0 fails), the last column extrapolates from the
+learning curves, the evaluations every 50,000 steps in each record's metrics.csv, the budget
+at which it might hold (the protocol's amendment 4, fixed before tier 1 was complete): the
+rule's margin at each evaluation, fitted by least squares against log10(steps) over the
+evaluations from FIT_FROM steps on, and solved for the margin's zero. A guide to the next
+budget, not a result.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 CHANGING, OOD, OOD_PAPER = "changing", "ood_changing", "ood_paper_changing"
@@ -25,6 +34,9 @@ TIER_1 = ("escp", "sac", "oracle", "osi", "dm")
 
 
 SUITE = "halfcheetah-gravity"
+FIT_FROM = 100_000  # the first evaluation (50,000: 30,000 updates in) is left out of the fits
+HORIZON = 10  # a zero beyond 10 x the budget is reported as such, not as a number
+CURVE_SETTINGS = ("stationary", CHANGING, OOD)  # the paper's OOD split is evaluated at the end only
 
 
 def load(folder: Path) -> dict[str, dict[int, dict]]:
@@ -43,13 +55,99 @@ def load(folder: Path) -> dict[str, dict[int, dict]]:
     return records
 
 
+def load_curves(folder: Path) -> dict[str, dict[int, dict[str, dict[int, float]]]]:
+    """{algo: {seed: {setting: {step: return}}}}: the study suite's learning curves, the
+    evaluations during training (`eval/<setting>/return_mean` in metrics.csv; a step logged
+    twice, as a resumed run's can be, keeps its last value). Records without one are left out."""
+    curves: dict[str, dict[int, dict[str, dict[int, float]]]] = {}
+    for run in sorted(p for p in folder.iterdir() if (p / "metrics.csv").is_file()):
+        config_path = run / "config.json"
+        if not config_path.is_file():
+            continue
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+        if config.get("suite") != SUITE:
+            continue
+        settings: dict[str, dict[int, float]] = {}
+        with open(run / "metrics.csv", encoding="utf-8", newline="") as handle:
+            for row in csv.DictReader(handle):
+                key = row["key"]
+                if key.startswith("eval/") and key.endswith("/return_mean"):
+                    setting = key[len("eval/") : -len("/return_mean")]
+                    if setting in CURVE_SETTINGS:
+                        settings.setdefault(setting, {})[int(row["step"])] = float(row["value"])
+        curves.setdefault(config["algo"], {})[int(config["seed"])] = settings
+    return curves
+
+
+@dataclass(frozen=True)
+class Extrapolation:
+    """Where a rule's margin is extrapolated to reach zero: `steps` (0: it holds on the curves
+    already; inf: no budget predicted) and the sentence that says it."""
+
+    steps: float
+    text: str
+
+
+def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
+    """Where the least-squares line margin = a + b log10(steps), over the evaluations from
+    FIT_FROM on, crosses zero; the last evaluation is the budget."""
+    points = [(math.log10(t), m) for t, m in zip(steps, margins, strict=True) if t >= FIT_FROM]
+    if len(points) < 3:
+        return Extrapolation(math.inf, f"{len(points)} evaluations from {FIT_FROM:,} on: no fit")
+    budget = steps[-1]
+    mean_x = sum(x for x, _ in points) / len(points)
+    mean_y = sum(y for _, y in points) / len(points)
+    sxx = sum((x - mean_x) ** 2 for x, _ in points)
+    slope = sum((x - mean_x) * (y - mean_y) for x, y in points) / sxx
+    fit = f"margin {points[-1][1]:+.1f} at {budget:,}, {slope:+.1f} a decade"
+    if points[-1][1] > 0:
+        return Extrapolation(0, f"{fit}: holds on the curve (not on the final evaluation)")
+    if slope <= 0:
+        return Extrapolation(math.inf, f"{fit}: not closing")
+    zero = 10 ** (mean_x - mean_y / slope)
+    if zero <= budget:
+        return Extrapolation(budget, f"{fit}: the fit is at zero already (noise)")
+    if zero > HORIZON * budget:
+        return Extrapolation(math.inf, f"{fit}: zero beyond {HORIZON * budget:,}")
+    return Extrapolation(zero, f"{fit}: zero near {_round_steps(zero):,}")
+
+
+def _round_steps(steps: float) -> int:
+    """Two significant figures: the fit is no finer than that."""
+    digits = max(math.floor(math.log10(steps)) - 1, 0)
+    return int(round(steps, -digits))
+
+
+def _when(steps: float) -> str:
+    """An extrapolated budget in words."""
+    if math.isinf(steps):
+        return "never, on these fits"
+    return "on the curves already" if steps == 0 else f"by about {_round_steps(steps):,}"
+
+
 def _finite(value: object) -> bool:
     return isinstance(value, (int, float)) and math.isfinite(value)
 
 
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    """The mean and its standard error (NaN where there are too few values)."""
+    if not values:
+        return math.nan, math.nan
+    mean = sum(values) / len(values)
+    if len(values) < 2:
+        return mean, math.nan
+    var = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
+    return mean, math.sqrt(var / len(values))
+
+
 class Rules:
-    def __init__(self, records: dict[str, dict[int, dict]], seeds: int):
-        self.records, self.seeds = records, tuple(range(seeds))
+    def __init__(
+        self,
+        records: dict[str, dict[int, dict]],
+        seeds: int,
+        curves: dict[str, dict[int, dict[str, dict[int, float]]]] | None = None,
+    ):
+        self.records, self.seeds, self.curves = records, tuple(range(seeds)), curves or {}
 
     def complete(self, methods: list[str], settings: tuple[str, ...], key: str = "") -> bool:
         """Whether every method has every pre-registered seed with each setting's return (and
@@ -75,14 +173,7 @@ class Rules:
         ]
 
     def mean_se(self, method: str, setting: str) -> tuple[float, float]:
-        values = self.returns(method, setting)
-        if not values:
-            return math.nan, math.nan
-        mean = sum(values) / len(values)
-        if len(values) < 2:
-            return mean, math.nan
-        var = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
-        return mean, math.sqrt(var / len(values))
+        return _mean_se(self.returns(method, setting))
 
     def beats(self, a: str, b: str, setting: str) -> tuple[bool, str]:
         (ra, sa), (rb, sb) = self.mean_se(a, setting), self.mean_se(b, setting)
@@ -103,6 +194,80 @@ class Rules:
             for seed, r in self.records.get(method, {}).items()
             if "identification_steps" in (r.get(CHANGING) or {})
         }
+
+    # The extrapolations: each rule's margin over the learning curves (module docstring).
+
+    def curve(self, method: str, setting: str) -> dict[int, dict[int, float]] | None:
+        """{seed: {step: return}} over the steps that every pre-registered seed evaluated, or
+        None where a seed has no curve of `setting`."""
+        runs = self.curves.get(method, {})
+        if any(setting not in runs.get(seed, {}) for seed in self.seeds):
+            return None
+        common = set.intersection(*(set(runs[seed][setting]) for seed in self.seeds))
+        return {seed: {t: runs[seed][setting][t] for t in common} for seed in self.seeds}
+
+    def beats_curve(self, a: str, b: str, setting: str, sign: float = 1.0) -> Extrapolation:
+        """`a beats b` extrapolated: sign x (R_a - R_b - se_a - se_b) at each evaluation
+        (sign -1: the margin of `a no longer beats b`)."""
+        ca, cb = self.curve(a, setting), self.curve(b, setting)
+        if ca is None or cb is None:
+            return Extrapolation(math.inf, "no learning curve for every seed")
+        steps = sorted(set(ca[self.seeds[0]]) & set(cb[self.seeds[0]]))
+        margins = []
+        for t in steps:
+            (ra, sa), (rb, sb) = (_mean_se([c[s][t] for s in self.seeds]) for c in (ca, cb))
+            margins.append(sign * (ra - rb - sa - sb))
+        return fit_zero(steps, margins)
+
+    def drop_curves(self) -> dict[int, Extrapolation]:
+        """Rule 2 per seed: drop(osi) - drop(escp) at each evaluation."""
+        settings = ("stationary", CHANGING)
+        curves = {m: {x: self.curve(m, x) for x in settings} for m in ("escp", "osi")}
+        if any(c is None for by_setting in curves.values() for c in by_setting.values()):
+            return {}
+        out = {}
+        for seed in self.seeds:
+            drop = {
+                m: {t: c["stationary"][seed][t] - c[CHANGING][seed][t] for t in c[CHANGING][seed]}
+                for m, c in curves.items()
+            }
+            steps = sorted(set(drop["escp"]) & set(drop["osi"]))
+            out[seed] = fit_zero(steps, [drop["osi"][t] - drop["escp"][t] for t in steps])
+        return out
+
+    def extrapolations(self) -> dict[str, str]:
+        """Each rule's extrapolated budget, in words (rule 3 and the paper's OOD split have no
+        curves to extrapolate)."""
+
+        def both(parts: dict[str, Extrapolation]) -> str:
+            latest = max(e.steps for e in parts.values())
+            return (
+                "; ".join(f"{name}: {e.text}" for name, e in parts.items())
+                + f" (all {_when(latest)})"
+            )
+
+        out = {
+            "0": self.beats_curve("oracle", "sac", CHANGING).text,
+            "1": self.beats_curve("escp", "sac", CHANGING).text,
+            "3": "not extrapolated: identification steps are a count or never, no curve to fit",
+        }
+        drops = self.drop_curves()
+        if drops:
+            second = sorted(e.steps for e in drops.values())[1]  # 2 of 3 seeds hold from here
+            per_seed = "; ".join(f"seed {s}: {e.text}" for s, e in drops.items())
+            out["2"] = f"{per_seed} (2 of 3 {_when(second)})"
+        else:
+            out["2"] = "no learning curve for every seed"
+        above = {
+            f"{m} under oracle": self.beats_curve(m, "oracle", CHANGING, sign=-1.0)
+            for m in TIER_1
+            if m != "oracle" and self.beats(m, "oracle", CHANGING)[0]
+        }
+        out["4"] = both(above) if above else "-"
+        out["5"] = both({f"over {b}": self.beats_curve("escp", b, CHANGING) for b in ("osi", "dm")})
+        ood = {f"over {b}, true OOD": self.beats_curve("escp", b, OOD) for b in ("sac", "osi")}
+        out["6"] = both(ood) + "; the paper's split is evaluated at the end only"
+        return out
 
     def rows(self) -> list[tuple[str, bool, bool, str]]:
         """(rule, complete, holds, the numbers) for rules 0-6."""
@@ -141,8 +306,11 @@ class Rules:
         return out
 
     def table(self) -> list[str]:
-        lines = ["| rule | outcome | the numbers |", "| --- | --- | --- |"]
-        rows = self.rows()
+        lines = [
+            "| rule | outcome | the numbers | extrapolated from the learning curves, if it fails |",
+            "| --- | --- | --- | --- |",
+        ]
+        rows, extrapolated = self.rows(), self.extrapolations()
         _, rule0_complete, rule0_holds, _ = rows[0]
         for rule, complete, holds, numbers in rows:
             would = "hold" if holds else "fail"
@@ -154,7 +322,8 @@ class Rules:
                 outcome = f"not testable at this budget (would {would})"
             else:
                 outcome = "holds" if holds else "fails"
-            lines.append(f"| {rule} | {outcome} | {numbers} |")
+            guide = extrapolated[rule] if complete and not holds else "-"
+            lines.append(f"| {rule} | {outcome} | {numbers} | {guide} |")
         return lines
 
 
@@ -175,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"decide.py: {error}", file=sys.stderr)
         return 2
-    print("\n".join(Rules(records, args.seeds).table()))
+    print("\n".join(Rules(records, args.seeds, load_curves(args.records)).table()))
     return 0
 
 
