@@ -1,42 +1,61 @@
-"""What the HalfCheetah study's first tier costs on this machine: each entry's training rate
-(env steps/s, one env step and one update each, the paper preset, one torch thread) beside
+"""What a tier of the HalfCheetah study costs on this machine: each run's training rate (env
+steps/s, one env step and one update each, the paper preset, one torch thread) beside
 Stable-Baselines3's SAC timed in the same rounds, and the core-hours of 3 seeds x 300,000 steps
-(docs/study-halfcheetah.md).
+(docs/study-halfcheetah.md; the tiers are escp.bench.STUDY_TIERS).
 
-    python benchmarks/study_cost.py [--precision fp32|bf16] [--rounds 4] [--steps 600]
+    python benchmarks/study_cost.py [--tier 1|2|3] [--precision fp32|bf16] [--rounds 4]
+        [--steps 600] [--escp-rate R]
 
-The entries are warmed up, then timed in interleaved rounds (bench.interleaved_training_rates),
+The runs are warmed up, then timed in interleaved rounds (bench.interleaved_training_rates),
 so a slow spell of the machine falls on all of them alike; a rate is its median round. Run it on
-an idle machine: beside a busy process the figures say little.
+an idle machine. Beside busy processes, `--escp-rate R` (escp's rate measured on the idle
+machine, e.g. `study_tier1_rates` of `escp bench`) times tier 1's `escp` in the same rounds and
+scales every rate by R / its measured rate: an estimate of the idle figures, which assumes the
+slowdown falls on every run alike.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 
 import torch
 
-from escp.bench import STUDY_TIER1, Budget, TimedRun, interleaved_training_rates, study_core_hours
+from escp.bench import STUDY_TIERS, Budget, interleaved_training_rates, study_core_hours
 from escp.nets import cpu_bf16_available
+
+REFERENCE = "escp (tier 1)"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tier", type=int, choices=sorted(STUDY_TIERS), default=1)
     parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     parser.add_argument("--rounds", type=int, default=4)
-    parser.add_argument("--steps", type=int, default=600, help="timed steps per entry, all rounds")
+    parser.add_argument("--steps", type=int, default=600, help="timed steps per run, all rounds")
+    parser.add_argument("--escp-rate", type=float, help="escp's env steps/s on the idle machine")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.precision == "bf16" and not cpu_bf16_available():
-        print("this CPU has no bf16 matrix units: the entries train in fp32")
+        print("this CPU has no bf16 matrix units: the runs train in fp32")
     budget = Budget(warm_steps=1000, e2e_steps=args.steps, e2e_rounds=args.rounds)
-    entries = {algo: TimedRun(algo, {"precision": args.precision}) for algo in STUDY_TIER1}
-    rates = interleaved_training_rates(entries, budget)
-    reference = rates.pop("sb3")  # SB3's SAC, timed in the same rounds: the reference
-    print(json.dumps({k: round(v, 1) for k, v in rates.items()}, indent=1))
-    print(f"SB3 SAC (reference, same rounds): {reference:.1f} env steps/s")
-    print(f"tier 1: {study_core_hours(rates):.1f} core-hours")
+    precision = {"precision": args.precision}
+    tier = STUDY_TIERS[args.tier]
+    runs = {name: replace(run, changes=run.changes | precision) for name, run in tier.items()}
+    if args.escp_rate is not None:
+        runs[REFERENCE] = replace(STUDY_TIERS[1]["escp"], changes=precision)
+    rates = interleaved_training_rates(runs, budget)
+    sb3 = rates.pop("sb3")  # SB3's SAC, timed in the same rounds
+    scale = 1.0
+    if args.escp_rate is not None:
+        scale = args.escp_rate / rates.pop(REFERENCE)
+        print(f"rates scaled by {scale:.2f}: escp's idle {args.escp_rate} / measured here")
+    rates = {name: rate * scale for name, rate in rates.items()}
+    print(json.dumps({name: round(rate, 1) for name, rate in rates.items()}, indent=1))
+    print(f"SB3 SAC (reference, same rounds, unscaled): {sb3:.1f} env steps/s")
+    hours = study_core_hours(rates, tuple(tier))
+    print(f"tier {args.tier}: {hours:.1f} core-hours ({len(tier)} runs x 3 seeds x 300,000 steps)")
 
 
 if __name__ == "__main__":

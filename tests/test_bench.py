@@ -1,6 +1,7 @@
 """`escp bench`: every figure of the contract, measured side by side, in one JSON file."""
 
 import json
+from pathlib import Path
 
 from escp.cli import main
 
@@ -52,3 +53,26 @@ def test_bench_refuses_an_output_it_cannot_write_before_measuring(tmp_path, caps
     assert "does not exist" in capsys.readouterr().err
     assert main(["bench", "--out", str(tmp_path / "b.json"), "--threads", "0"]) == 2
     assert not (tmp_path / "b.json").exists()
+
+
+def test_every_run_of_the_study_tiers_trains_what_its_name_says():
+    """The tiers that benchmarks/study_cost.py costs: each run's config is the paper preset of
+    its suite with its changes, and its trainer takes a step."""
+    from escp.bench import STUDY_TIERS, _config, study_core_hours
+    from escp.algos import make_trainer
+
+    assert len(STUDY_TIERS[1]) == 5 and len(STUDY_TIERS[2]) == 6 and len(STUDY_TIERS[3]) == 4
+    for tier, runs in STUDY_TIERS.items():
+        for name, run in runs.items():
+            config = _config(run.algo, **run.changes)
+            assert config.algo == run.algo
+            damping = config.suite == "halfcheetah-gravity-damping"
+            assert damping == (tier == 3), name
+            assert config.encoder.history == {"escp-h2": 2, "escp-h32": 32}.get(name, 16), name
+    h32 = STUDY_TIERS[2]["escp-h32"]
+    config = _config(h32.algo, **h32.changes, random_steps=2, learning_starts=2, total_steps=4)
+    trainer = make_trainer(config, Path("unused"), progress=False)
+    for _ in range(4):
+        trainer.train_step()
+    # 3 seeds x 300,000 steps at 250 steps/s is 1 core-hour a run
+    assert study_core_hours(dict.fromkeys(STUDY_TIERS[3], 250.0), tuple(STUDY_TIERS[3])) == 4.0

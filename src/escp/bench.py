@@ -123,14 +123,16 @@ def env_wrapper_overhead(budget: Budget) -> dict[str, object]:
 
 
 def _config(algo: str, **changes) -> Config:
-    """The paper preset at the measuring process's thread count (a trainer sets its own)."""
+    """The paper preset (of `suite`, if a change names one) at the measuring process's thread
+    count (a trainer sets its own)."""
+    suite = changes.pop("suite", SUITE)
     settings = {
         "objective.min_transitions": 0,
         "eval_every": 0,
         "checkpoint_every": 0,
         "threads": torch.get_num_threads(),
     }
-    return replace(preset("paper", SUITE, algo=algo), **{**settings, **changes})
+    return replace(preset("paper", suite, algo=algo), **{**settings, **changes})
 
 
 def random_replay(
@@ -281,10 +283,24 @@ STUDY_SEEDS, STUDY_STEPS = 3, 300_000
 PACKS = 3  # seeds per process in `packed3_escp_vs_sb3` and the study's packed rates
 
 
-def study_core_hours(rates: dict[str, float]) -> float:
-    """Core-hours of training of the study's first tier at these env-steps/s per entry (per
-    core: summed over the seeds a process packs)."""
-    return sum(STUDY_SEEDS * STUDY_STEPS / rates[algo] / 3600 for algo in STUDY_TIER1)
+# What each run of the study's tiers trains (docs/study-halfcheetah.md), by the name it is
+# costed under: tier 1, the paper's comparison; tier 2, the further baselines, the ablations and
+# Fig. 7's memory lengths; tier 3, Table 2's suite.
+STUDY_TIERS: dict[int, dict[str, TimedRun]] = {
+    1: {algo: TimedRun(algo, {}) for algo in STUDY_TIER1},
+    2: {algo: TimedRun(algo, {}) for algo in ("sac-rnn", "pearl", "escp-no-ce", "escp-curl")}
+    | {f"escp-h{h}": TimedRun("escp", {"encoder.history": h}) for h in (2, 32)},
+    3: {
+        f"{algo}-damping": TimedRun(algo, {"suite": "halfcheetah-gravity-damping"})
+        for algo in ("escp", "sac", "oracle", "osi")
+    },
+}
+
+
+def study_core_hours(rates: dict[str, float], runs: tuple[str, ...] = STUDY_TIER1) -> float:
+    """Core-hours of training of a tier of the study (the first by default) at these
+    env-steps/s per run name (per core: summed over the seeds a process packs)."""
+    return sum(STUDY_SEEDS * STUDY_STEPS / rates[name] / 3600 for name in runs)
 
 
 def eval_share(budget: Budget, escp_rate: float) -> dict[str, object]:
