@@ -7,6 +7,8 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
+
 SCRIPT = Path(__file__).parents[1] / "docs" / "study-halfcheetah" / "decide.py"
 spec = importlib.util.spec_from_file_location("decide", SCRIPT)
 decide = importlib.util.module_from_spec(spec)
@@ -98,14 +100,15 @@ def test_identification_unknown_is_not_never_and_duplicates_are_refused(tmp_path
 STEPS = (50_000, 100_000, 150_000, 200_000, 250_000, 300_000)
 
 
-def _curves(folder, algo, changing, stationary=None, seeds=(0, 1, 2)):
+def _curves(folder, algo, changing, stationary=None, seeds=(0, 1, 2), spread=0.0):
     """metrics.csv of each seed's record: `changing(step)` (and `stationary`) at each
-    evaluation, the same for every seed (so their standard errors are zero)."""
+    evaluation, for seed s plus (s - 1) x `spread` (spread 0: standard errors of zero)."""
     for seed in seeds:
         rows = ["step,time,key,value", "1000,1.0,train/episode_return,-100"]
         for step in STEPS:
-            rows.append(f"{step},2.0,eval/changing/return_mean,{changing(step)}")
-            rows.append(f"{step},2.0,eval/ood_changing/return_mean,{changing(step) - 1000}")
+            value = changing(step) + (seed - 1) * spread
+            rows.append(f"{step},2.0,eval/changing/return_mean,{value}")
+            rows.append(f"{step},2.0,eval/ood_changing/return_mean,{value - 1000}")
             if stationary is not None:
                 rows.append(f"{step},2.0,eval/stationary/return_mean,{stationary(step)}")
         path = folder / f"halfcheetah-gravity-{algo}-{seed}" / "metrics.csv"
@@ -154,4 +157,85 @@ def test_the_paired_drop_rule_is_extrapolated_seed_by_seed(tmp_path):
     assert "seed 0: margin -25.0 at 300,000, +200.0 a decade: zero near 400,000" in rule_2[2]
     assert "seed 1: margin -52.3 at 300,000, +100.0 a decade: zero near 1,000,000" in rule_2[2]
     assert "seed 2: margin -123.9 at 300,000, -50.0 a decade: not closing" in rule_2[2]
-    assert rule_2[2].endswith("(2 of 3 by about 1,000,000) |")
+    assert rule_2[2].endswith("(2 seeds: by about 1,000,000) |")
+
+
+def test_the_fit_is_least_squares_from_100000_on_with_the_standard_errors_in_the_margin(
+    tmp_path,
+):
+    _study(tmp_path, escp_changing=4000.0)
+    gaps = {50_000: 5000.0, 100_000: -100.0, 150_000: -60.0, 200_000: -70.0, 250_000: -20.0}
+    gaps[300_000] = -25.0  # noisy; the 50,000 point far off and left out of the fit
+    _curves(tmp_path, "sac", lambda t: 4000.0)
+    _curves(tmp_path, "escp", lambda t: 4000.0 + gaps[t], spread=30.0)  # se 17.3
+    se = 30.0 / math.sqrt(3)
+    x = np.log10(STEPS[1:])
+    slope, intercept = np.polyfit(x, [gaps[t] - se for t in STEPS[1:]], 1)
+    zero = 10 ** (-intercept / slope)
+    assert 300_000 < zero < 3_000_000
+    expected = f"margin {-25.0 - se:+.1f} at 300,000, {slope:+.1f} a decade: zero near"
+    rule_1 = _decided(tmp_path)["1"][2]
+    assert expected in rule_1
+    digits = math.floor(math.log10(zero)) - 1
+    assert rule_1.endswith(f"zero near {int(round(zero, -digits)):,} |")
+
+
+def test_noise_a_curve_that_holds_and_a_comparison_that_holds_at_the_end(tmp_path):
+    _study(tmp_path, escp_changing=4000.0)  # fails rules 1 and 5 (against osi 4200, dm 4300)
+    _curves(tmp_path, "sac", lambda t: 4000.0)
+    _curves(tmp_path, "osi", lambda t: 4000.0)
+    _curves(tmp_path, "dm", lambda t: 4000.0)
+    # rising above sac from 150,000, just below at 300,000: the fit is at zero by 171,000
+    gaps = {50_000: -50.0, 100_000: -40.0, 150_000: 10.0, 200_000: 20.0, 250_000: 30.0}
+    _curves(tmp_path, "escp", lambda t: 4000.0 + gaps.get(t, -1.0))
+    assert _decided(tmp_path)["1"][2].endswith("the fit is at zero by 300,000 (noise) |")
+    _curves(tmp_path, "escp", lambda t: 4010.0)  # above sac on every curve point
+    assert _decided(tmp_path)["1"][2].endswith("holds on the curve (not on the final evaluation) |")
+    for seed in (0, 1, 2):  # escp now beats osi at the end, not dm
+        run = tmp_path / f"halfcheetah-gravity-osi-{seed}" / "eval.json"
+        data = json.loads(run.read_text())
+        data["results"]["changing"]["return_mean"] = 3500.0 + seed
+        run.write_text(json.dumps(data))
+    # escp's lead over dm: -100 + 200 a decade from 100,000, zero at 316,228
+    _curves(tmp_path, "dm", lambda t: 4110.0 - 200 * math.log10(t / 100_000))
+    rule_5 = _decided(tmp_path)["5"][2]
+    assert rule_5.startswith("over osi: holds at the end; over dm: margin -4.6 at 300,000")
+    assert rule_5.endswith("zero near 320,000 (all: by about 320,000) |")  # the later part
+
+
+def test_a_method_above_the_oracle_is_extrapolated_to_fall_under_it(tmp_path):
+    _study(tmp_path)
+    for seed in (0, 1, 2):  # dm above the oracle at the end: rule 4 fails
+        run = tmp_path / f"halfcheetah-gravity-dm-{seed}" / "eval.json"
+        data = json.loads(run.read_text())
+        data["results"]["changing"]["return_mean"] = 7000.0 + seed
+        run.write_text(json.dumps(data))
+    _curves(tmp_path, "oracle", lambda t: 5000.0 + 400 * math.log10(t / 100_000))
+    _curves(tmp_path, "dm", lambda t: 5100.0 + 200 * math.log10(t / 100_000))
+    for algo in ("sac", "escp", "osi"):
+        _curves(tmp_path, algo, lambda t: 4000.0)
+    rule_4 = _decided(tmp_path)["4"]
+    assert rule_4[0] == "fails"  # the oracle's gain of 200 a decade over dm: zero at 316,228
+    assert (
+        rule_4[2] == "dm under oracle: margin -4.6 at 300,000, +200.0 a decade: zero near "
+        "320,000 (all: by about 320,000) |"
+    )
+
+
+def test_one_seed_or_a_value_that_is_not_a_number_is_no_fit_and_no_crash(tmp_path, capsys):
+    _study(tmp_path, escp_changing=4000.0)
+    _curves(tmp_path, "sac", lambda t: 4000.0)
+    _curves(tmp_path, "escp", lambda t: {200_000: math.nan}.get(t, 3900.0))
+    assert _decided(tmp_path)["1"][2].startswith("a margin is not finite")
+    metrics = tmp_path / "halfcheetah-gravity-escp-0" / "metrics.csv"
+    metrics.write_text(metrics.read_text() + "300000,2.0,eval/chan")  # a cut-off last line
+    assert decide.load_curves(tmp_path)["escp"][0]["changing"][300_000] == 3900.0
+    assert decide.main([str(tmp_path), "--seeds", "1"]) == 2
+    assert "--seeds >= 2" in capsys.readouterr().err
+
+
+def test_the_studys_own_records_go_through(capsys):
+    records = Path(__file__).parents[1] / "docs" / "study-halfcheetah" / "runs"
+    assert decide.main([str(records)]) == 0
+    assert decide.main([str(records), "--seeds", "2"]) == 0
+    assert capsys.readouterr().out.count("| incomplete") >= 7

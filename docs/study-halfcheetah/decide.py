@@ -56,44 +56,72 @@ def load(folder: Path) -> dict[str, dict[int, dict]]:
 
 
 def load_curves(folder: Path) -> dict[str, dict[int, dict[str, dict[int, float]]]]:
-    """{algo: {seed: {setting: {step: return}}}}: the study suite's learning curves, the
-    evaluations during training (`eval/<setting>/return_mean` in metrics.csv; a step logged
-    twice, as a resumed run's can be, keeps its last value). Records without one are left out."""
+    """{algo: {seed: {setting: {step: return}}}}: the learning curves of the records `load`
+    reads, the evaluations during training (`eval/<setting>/return_mean` in metrics.csv; a
+    step logged twice keeps its last value; a row that does not parse, as a cut-off last line,
+    is skipped). A record without metrics.csv has no curve."""
     curves: dict[str, dict[int, dict[str, dict[int, float]]]] = {}
-    for run in sorted(p for p in folder.iterdir() if (p / "metrics.csv").is_file()):
-        config_path = run / "config.json"
-        if not config_path.is_file():
+    for run in sorted(p for p in folder.iterdir() if (p / "eval.json").is_file()):
+        config = json.loads((run / "config.json").read_text(encoding="utf-8"))
+        if config.get("suite") != SUITE or not (run / "metrics.csv").is_file():
             continue
-        config = json.loads(config_path.read_text(encoding="utf-8"))
-        if config.get("suite") != SUITE:
-            continue
+        algo, seed = config["algo"], int(config["seed"])
+        if seed in curves.get(algo, {}):
+            raise ValueError(f"two records of {algo} seed {seed} in {folder} (one is {run})")
         settings: dict[str, dict[int, float]] = {}
         with open(run / "metrics.csv", encoding="utf-8", newline="") as handle:
-            for row in csv.DictReader(handle):
-                key = row["key"]
-                if key.startswith("eval/") and key.endswith("/return_mean"):
-                    setting = key[len("eval/") : -len("/return_mean")]
-                    if setting in CURVE_SETTINGS:
-                        settings.setdefault(setting, {})[int(row["step"])] = float(row["value"])
-        curves.setdefault(config["algo"], {})[int(config["seed"])] = settings
+            for row in csv.reader(handle):
+                if len(row) != 4 or not row[2].startswith("eval/"):
+                    continue
+                setting = row[2][len("eval/") :].removesuffix("/return_mean")
+                if setting not in CURVE_SETTINGS or not row[2].endswith("/return_mean"):
+                    continue
+                try:
+                    settings.setdefault(setting, {})[int(row[0])] = float(row[3])
+                except ValueError:
+                    continue
+        curves.setdefault(algo, {})[seed] = settings
     return curves
 
 
 @dataclass(frozen=True)
 class Extrapolation:
-    """Where a rule's margin is extrapolated to reach zero: `steps` (0: it holds on the curves
-    already; inf: no budget predicted) and the sentence that says it."""
+    """Where a margin is extrapolated to reach zero, and the sentence that says it. `steps`: 0
+    where it holds already, the budget where the fit is at zero by then (noise), inf where no
+    budget is predicted (not closing, or beyond the horizon), NaN where it cannot be told (no
+    curve, no fit, a margin that is not finite)."""
 
     steps: float
     text: str
 
+    @property
+    def when(self) -> str:
+        """The budget in words."""
+        if math.isnan(self.steps):
+            return "unknown"
+        if math.isinf(self.steps):
+            return "never, on these fits"
+        if self.steps == 0:
+            return "holds already"
+        return f"by about {_round_steps(self.steps):,}"
+
+
+HOLDS = Extrapolation(0, "holds at the end")
+
+
+def _order(e: Extrapolation) -> tuple[bool, float]:
+    """Sooner first; unknown last (a rule is no sooner than its least known part)."""
+    return math.isnan(e.steps), e.steps
+
 
 def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
     """Where the least-squares line margin = a + b log10(steps), over the evaluations from
-    FIT_FROM on, crosses zero; the last evaluation is the budget."""
+    FIT_FROM on (`steps` ascending), crosses zero; the last evaluation is the budget."""
     points = [(math.log10(t), m) for t, m in zip(steps, margins, strict=True) if t >= FIT_FROM]
+    if not all(math.isfinite(m) for _, m in points):
+        return Extrapolation(math.nan, "a margin is not finite (too few seeds?): no fit")
     if len(points) < 3:
-        return Extrapolation(math.inf, f"{len(points)} evaluations from {FIT_FROM:,} on: no fit")
+        return Extrapolation(math.nan, f"{len(points)} evaluations from {FIT_FROM:,} on: no fit")
     budget = steps[-1]
     mean_x = sum(x for x, _ in points) / len(points)
     mean_y = sum(y for _, y in points) / len(points)
@@ -106,7 +134,7 @@ def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
         return Extrapolation(math.inf, f"{fit}: not closing")
     zero = 10 ** (mean_x - mean_y / slope)
     if zero <= budget:
-        return Extrapolation(budget, f"{fit}: the fit is at zero already (noise)")
+        return Extrapolation(budget, f"{fit}: the fit is at zero by {budget:,} (noise)")
     if zero > HORIZON * budget:
         return Extrapolation(math.inf, f"{fit}: zero beyond {HORIZON * budget:,}")
     return Extrapolation(zero, f"{fit}: zero near {_round_steps(zero):,}")
@@ -116,13 +144,6 @@ def _round_steps(steps: float) -> int:
     """Two significant figures: the fit is no finer than that."""
     digits = max(math.floor(math.log10(steps)) - 1, 0)
     return int(round(steps, -digits))
-
-
-def _when(steps: float) -> str:
-    """An extrapolated budget in words."""
-    if math.isinf(steps):
-        return "never, on these fits"
-    return "on the curves already" if steps == 0 else f"by about {_round_steps(steps):,}"
 
 
 def _finite(value: object) -> bool:
@@ -206,12 +227,12 @@ class Rules:
         common = set.intersection(*(set(runs[seed][setting]) for seed in self.seeds))
         return {seed: {t: runs[seed][setting][t] for t in common} for seed in self.seeds}
 
-    def beats_curve(self, a: str, b: str, setting: str, sign: float = 1.0) -> Extrapolation:
+    def margin_curve(self, a: str, b: str, setting: str, sign: float = 1.0) -> Extrapolation:
         """`a beats b` extrapolated: sign x (R_a - R_b - se_a - se_b) at each evaluation
-        (sign -1: the margin of `a no longer beats b`)."""
+        (sign -1: the margin of `a does not beat b`)."""
         ca, cb = self.curve(a, setting), self.curve(b, setting)
         if ca is None or cb is None:
-            return Extrapolation(math.inf, "no learning curve for every seed")
+            return Extrapolation(math.nan, "no learning curve for every seed")
         steps = sorted(set(ca[self.seeds[0]]) & set(cb[self.seeds[0]]))
         margins = []
         for t in steps:
@@ -219,55 +240,66 @@ class Rules:
             margins.append(sign * (ra - rb - sa - sb))
         return fit_zero(steps, margins)
 
+    def comparison(self, a: str, b: str, setting: str, sign: float = 1.0) -> Extrapolation:
+        """`a beats b` (sign -1: `a does not beat b`): HOLDS where the final evaluation says
+        so, else extrapolated from the curves."""
+        beats = self.beats(a, b, setting)[0]
+        return HOLDS if beats == (sign > 0) else self.margin_curve(a, b, setting, sign)
+
     def drop_curves(self) -> dict[int, Extrapolation]:
-        """Rule 2 per seed: drop(osi) - drop(escp) at each evaluation."""
+        """Rule 2 per seed: HOLDS where escp drops less than osi at the end, else drop(osi) -
+        drop(escp) at each evaluation, extrapolated."""
+        final = {m: self.drops(m) for m in ("escp", "osi")}
         settings = ("stationary", CHANGING)
         curves = {m: {x: self.curve(m, x) for x in settings} for m in ("escp", "osi")}
-        if any(c is None for by_setting in curves.values() for c in by_setting.values()):
-            return {}
+        known = all(c is not None for by_setting in curves.values() for c in by_setting.values())
         out = {}
         for seed in self.seeds:
-            drop = {
-                m: {t: c["stationary"][seed][t] - c[CHANGING][seed][t] for t in c[CHANGING][seed]}
-                for m, c in curves.items()
-            }
+            if final["escp"].get(seed, math.nan) < final["osi"].get(seed, math.nan):
+                out[seed] = HOLDS
+                continue
+            if not known:
+                out[seed] = Extrapolation(math.nan, "no learning curve for every seed")
+                continue
+            drop = {}
+            for m, c in curves.items():
+                stationary, changing = c["stationary"][seed], c[CHANGING][seed]
+                drop[m] = {t: stationary[t] - changing[t] for t in set(stationary) & set(changing)}
             steps = sorted(set(drop["escp"]) & set(drop["osi"]))
             out[seed] = fit_zero(steps, [drop["osi"][t] - drop["escp"][t] for t in steps])
         return out
 
-    def extrapolations(self) -> dict[str, str]:
-        """Each rule's extrapolated budget, in words (rule 3 and the paper's OOD split have no
-        curves to extrapolate)."""
+    def extrapolation(self, rule: str) -> str:
+        """The extrapolated budget of a rule that fails, in words (the protocol's amendment 4;
+        rule 3 and the paper's OOD split have no curves to extrapolate)."""
 
-        def both(parts: dict[str, Extrapolation]) -> str:
-            latest = max(e.steps for e in parts.values())
-            return (
-                "; ".join(f"{name}: {e.text}" for name, e in parts.items())
-                + f" (all {_when(latest)})"
+        def every(parts: dict[str, Extrapolation]) -> str:
+            latest = max(parts.values(), key=_order)
+            listed = "; ".join(f"{name}: {e.text}" for name, e in parts.items())
+            return f"{listed} (all: {latest.when})"
+
+        if rule == "0":
+            return self.comparison("oracle", "sac", CHANGING).text
+        if rule == "1":
+            return self.comparison("escp", "sac", CHANGING).text
+        if rule == "2":
+            seeds = self.drop_curves()
+            if len(seeds) < 2:
+                return "the rule needs 2 seeds: not extrapolated"
+            second = sorted(seeds.values(), key=_order)[1]  # 2 seeds hold from here on
+            listed = "; ".join(f"seed {s}: {e.text}" for s, e in seeds.items())
+            return f"{listed} (2 seeds: {second.when})"
+        if rule == "3":
+            return "not extrapolated: identification steps are a count or never, no curve to fit"
+        if rule == "4":
+            above = [m for m in TIER_1 if m != "oracle" and self.beats(m, "oracle", CHANGING)[0]]
+            return every(
+                {f"{m} under oracle": self.comparison(m, "oracle", CHANGING, -1.0) for m in above}
             )
-
-        out = {
-            "0": self.beats_curve("oracle", "sac", CHANGING).text,
-            "1": self.beats_curve("escp", "sac", CHANGING).text,
-            "3": "not extrapolated: identification steps are a count or never, no curve to fit",
-        }
-        drops = self.drop_curves()
-        if drops:
-            second = sorted(e.steps for e in drops.values())[1]  # 2 of 3 seeds hold from here
-            per_seed = "; ".join(f"seed {s}: {e.text}" for s, e in drops.items())
-            out["2"] = f"{per_seed} (2 of 3 {_when(second)})"
-        else:
-            out["2"] = "no learning curve for every seed"
-        above = {
-            f"{m} under oracle": self.beats_curve(m, "oracle", CHANGING, sign=-1.0)
-            for m in TIER_1
-            if m != "oracle" and self.beats(m, "oracle", CHANGING)[0]
-        }
-        out["4"] = both(above) if above else "-"
-        out["5"] = both({f"over {b}": self.beats_curve("escp", b, CHANGING) for b in ("osi", "dm")})
-        ood = {f"over {b}, true OOD": self.beats_curve("escp", b, OOD) for b in ("sac", "osi")}
-        out["6"] = both(ood) + "; the paper's split is evaluated at the end only"
-        return out
+        if rule == "5":
+            return every({f"over {b}": self.comparison("escp", b, CHANGING) for b in ("osi", "dm")})
+        ood = {f"over {b}, true OOD": self.comparison("escp", b, OOD) for b in ("sac", "osi")}
+        return every(ood) + "; the paper's split is evaluated at the end only"
 
     def rows(self) -> list[tuple[str, bool, bool, str]]:
         """(rule, complete, holds, the numbers) for rules 0-6."""
@@ -310,7 +342,7 @@ class Rules:
             "| rule | outcome | the numbers | extrapolated from the learning curves, if it fails |",
             "| --- | --- | --- | --- |",
         ]
-        rows, extrapolated = self.rows(), self.extrapolations()
+        rows = self.rows()
         _, rule0_complete, rule0_holds, _ = rows[0]
         for rule, complete, holds, numbers in rows:
             would = "hold" if holds else "fail"
@@ -322,7 +354,8 @@ class Rules:
                 outcome = f"not testable at this budget (would {would})"
             else:
                 outcome = "holds" if holds else "fails"
-            guide = extrapolated[rule] if complete and not holds else "-"
+            decided = rule == "0" or rule0_complete  # a pending rule is not extrapolated
+            guide = self.extrapolation(rule) if complete and decided and not holds else "-"
             lines.append(f"| {rule} | {outcome} | {numbers} | {guide} |")
         return lines
 
@@ -336,15 +369,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("records", type=Path, help="a folder of run records")
     parser.add_argument("--seeds", type=int, default=3, help="seeds a method needs (3)")
     args = parser.parse_args(argv)
+    if args.seeds < 2:
+        print(
+            "decide.py: the rules compare standard errors over seeds: --seeds >= 2", file=sys.stderr
+        )
+        return 2
     if not args.records.is_dir():
         print(f"decide.py: {args.records} is not a folder of run records", file=sys.stderr)
         return 2
     try:
-        records = load(args.records)
+        records, curves = load(args.records), load_curves(args.records)
     except ValueError as error:
         print(f"decide.py: {error}", file=sys.stderr)
         return 2
-    print("\n".join(Rules(records, args.seeds, load_curves(args.records)).table()))
+    print("\n".join(Rules(records, args.seeds, curves).table()))
     return 0
 
 
