@@ -1,6 +1,7 @@
 """Runs: CLI, checkpoints, exact resume, loading, and bad input; tiny networks and budgets."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -176,6 +177,9 @@ def test_cli_train_resume_and_eval(tmp_path, capsys):
     assert runs.load_checkpoint(out)["step"] == 600
     assert main(["eval", out, "--envs", "2"]) == 0
     assert "stationary" in capsys.readouterr().out
+    # the re-evaluation keeps the finished run's training time, every process summed
+    wall = json.loads((Path(out) / "eval.json").read_text())["wall_seconds"]
+    assert wall == runs.training_seconds(out) and wall > 0
     assert main(["train", "--suite", "gridworld", "--out", out]) == 2  # already a run
 
 

@@ -131,7 +131,7 @@ def eval_run(
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
     from escp.run_config import read_config
-    from escp.runs import write_eval
+    from escp.runs import finished_training_seconds, write_eval
     from escp.trained import load_with_step
 
     if period is not None:
@@ -146,8 +146,13 @@ def eval_run(
         agent, step = load_with_step(run_dir)
         results = evaluate(agent, config.suite, config.seed, envs, period, paper_ood)
         path = Path(run_dir) / "eval.json"
-        # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read.
-        write_eval(run_dir, step, results, period=period, envs=envs, paper_ood=paper_ood)
+        # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read;
+        # a finished run's training time is kept beside it, as training writes it.
+        about = {"period": period, "envs": envs, "paper_ood": paper_ood}
+        seconds = finished_training_seconds(run_dir)
+        if seconds is not None:
+            about["wall_seconds"] = seconds
+        write_eval(run_dir, step, results, **about)
     print(format_table(results))
     print(f"written: {path}")
 
@@ -188,10 +193,9 @@ def describe_status(run_dir: Path, info: dict) -> str:
         return f"failed at step {step}: {info.get('error')}; after fixing it, {resume}"
     if state == "finished":
         # from metrics.csv: runs of older versions wrote only their last process's time
-        from escp.runs import training_seconds
+        from escp.runs import finished_training_seconds
 
-        seconds = training_seconds(run_dir) or info.get("wall_seconds")
-        return f"finished at step {step} ({seconds} s of training)"
+        return f"finished at step {step} ({finished_training_seconds(run_dir)} s of training)"
     return f"no readable status.json; {resume}"
 
 

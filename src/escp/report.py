@@ -95,8 +95,7 @@ def load_run(path: Path) -> Run:
                     curve.append((step // every * every, float(row[3])))
     # only a finished run's time is what it cost (one resumed towards a longer budget keeps
     # its earlier eval.json)
-    finished = runs.read_status(path).get("state") == "finished"
-    seconds = runs.training_seconds(path) if finished else None
+    seconds = runs.finished_training_seconds(path)
     return Run(path, config, results, curve, _provenance(path), evaluated, seconds)
 
 

@@ -249,6 +249,16 @@ def training_seconds(run_dir: Path) -> float | None:
     return None if last is None else round(total + last, 1)
 
 
+def finished_training_seconds(run_dir: Path) -> float | None:
+    """What a finished run's training took, every process summed (training_seconds; for a run
+    without metrics rows, status.json's own figure); None for a run not finished (one resumed
+    towards a longer budget is not)."""
+    status = read_status(run_dir)
+    if status.get("state") != "finished":
+        return None
+    return training_seconds(run_dir) or status.get("wall_seconds")
+
+
 def _truncate_csv(path: Path, last_step: int) -> None:
     """Drop the rows a killed run logged after its last checkpoint (they will be logged again),
     and any row that is not a metrics row (a line cut short by the kill)."""
