@@ -58,8 +58,8 @@ def test_bench_refuses_an_output_it_cannot_write_before_measuring(tmp_path, caps
 def test_every_run_of_the_study_tiers_trains_what_its_name_says():
     """The tiers that benchmarks/study_cost.py costs: each run's config is the paper preset of
     its suite with its changes, and its trainer takes a step."""
-    from escp.bench import STUDY_TIERS, _config, study_core_hours
     from escp.algos import make_trainer
+    from escp.bench import STUDY_TIERS, _config, study_core_hours
 
     assert len(STUDY_TIERS[1]) == 5 and len(STUDY_TIERS[2]) == 6 and len(STUDY_TIERS[3]) == 4
     for tier, runs in STUDY_TIERS.items():

@@ -6,7 +6,15 @@ import pytest
 import escp
 from escp.cli import main
 from escp.presets import preset
-from escp.report import Run, change_table, file_slug, find_runs, method, provenance_lines
+from escp.report import (
+    Run,
+    change_table,
+    file_slug,
+    find_runs,
+    load_run,
+    method,
+    provenance_lines,
+)
 
 TINY = {
     "total_steps": 300,
@@ -52,6 +60,12 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     for name in ("learning", "adaptation", "recovery", "reward"):
         name = f"{name}-gridworld"
         assert f"({name}.png)" in md
+    # the learning curves of all three settings, a row of panels each
+    curves = load_run(sweep_dir / "escp-0").curves
+    assert set(curves) == {"stationary", "changing", "ood_changing"}
+    assert curves["changing"][-1][0] == 300  # the final evaluation is its last point
+    learning = matplotlib.image.imread(out / "learning-gridworld.png")
+    assert learning.shape[0] > 2 * 4 * 150  # three rows: over twice a 4-inch row at 150 dpi
     latents = sorted(out.glob("latents-gridworld-*.png"))
     assert len(latents) == 1  # escp has latents, sac none
     assert latents[0].name.startswith("latents-gridworld-escp-preset-quick-total-steps-300")
@@ -114,13 +128,13 @@ def test_provenance_names_the_evaluating_code_where_it_is_not_the_training_code(
     assert lines[1].endswith(": 1 run")
     # resumed at b and evaluated there, at the end of its training: named once, as a resume
     resumed = {**code("a" * 40), "resumed": [code("b" * 40)]}
-    lines = provenance_lines([Run(tmp_path, config, {}, [], resumed, code("b" * 40))])
+    lines = provenance_lines([Run(tmp_path, config, {}, {}, resumed, code("b" * 40))])
     assert len(lines) == 2 and lines[1].startswith(
         "- resumed with other code: escp 0.1.0 (commit bbb"
     )
     # the same commit with other packages is other code
     other = {**code("a" * 40), "versions": {**code("a" * 40)["versions"], "torch": "2.14.1"}}
-    assert len(provenance_lines([Run(tmp_path, config, {}, [], code("a" * 40), other)])) == 2
+    assert len(provenance_lines([Run(tmp_path, config, {}, {}, code("a" * 40), other)])) == 2
 
 
 def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():
@@ -195,7 +209,7 @@ def test_figures_for_a_paper_vector_formats_dpi_labels_and_captions(sweep_dir, t
     small = matplotlib.image.imread(out / "learning-gridworld.png")
     md = (out / "report.md").read_text()
     assert "| `ESCP (quick)` | 2 |" in md and f"- `ESCP (quick)`: `{full}`" in md
-    assert "*Return in the changing setting at each evaluation" in md  # a caption per figure
+    assert "*Return at each evaluation during training, a row per setting" in md  # captions
     assert md.count("\n*") >= 5
     assert "<em>Steps after a change until" in (out / "report.html").read_text()
     wide = tmp_path / "wide"

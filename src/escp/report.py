@@ -37,6 +37,12 @@ from escp.evaluate import recovery_against
 from escp.presets import preset
 
 SETTINGS = ("stationary", "changing", "ood_changing")
+# the settings whose return the learning curves show, and their names on the figure
+LEARNING_SETTINGS = {
+    "stationary": "stationary",
+    "changing": "changing",
+    "ood_changing": "OOD changing",
+}
 # settings that do not make another method
 IGNORED = ("seed", "threads", "device", "track", "track_project")
 BOOTSTRAP_REPS = 2000
@@ -47,7 +53,8 @@ class Run:
     path: Path
     config: Config
     results: dict[str, Any] | None  # eval.json's results, None when the run has none
-    curve: list[tuple[int, float]] = field(default_factory=list)  # eval/changing/return_mean
+    # {setting: [(step, eval/<setting>/return_mean)]}: the evaluations during training
+    curves: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
     provenance: dict[str, Any] | None = None  # config.json's: what started the run
     eval_provenance: dict[str, Any] | None = None  # eval.json's: what evaluated it last
     training_seconds: float | None = None  # its processes' wall time summed (runs.py)
@@ -82,21 +89,23 @@ def load_run(path: Path) -> Run:
             results, evaluated = record["results"], record.get("provenance")
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
             results, evaluated = None, None
-    curve = []
+    curves: dict[str, list[tuple[int, float]]] = {}
     metrics = path / "metrics.csv"
     # promp evaluates at the end of the iteration that crosses a multiple of eval_every: its
     # steps are put back on that multiple, so seeds line up
     every = config.eval_every or 1
+    keys = {f"eval/{setting}/return_mean": setting for setting in LEARNING_SETTINGS}
     if metrics.is_file():
         with metrics.open(encoding="utf-8", newline="") as handle:
             for row in csv.reader(handle):
-                if len(row) == 4 and row[2] == "eval/changing/return_mean":
+                if len(row) == 4 and row[2] in keys:
                     step = min(int(row[0]), config.total_steps)
-                    curve.append((step // every * every, float(row[3])))
+                    point = (step // every * every, float(row[3]))
+                    curves.setdefault(keys[row[2]], []).append(point)
     # only a finished run's time is what it cost (one resumed towards a longer budget keeps
     # its earlier eval.json)
     seconds = runs.finished_training_seconds(path)
-    return Run(path, config, results, curve, _provenance(path), evaluated, seconds)
+    return Run(path, config, results, curves, _provenance(path), evaluated, seconds)
 
 
 def _provenance(path: Path) -> dict[str, Any] | None:
@@ -417,33 +426,55 @@ def _budget_panels(groups: dict[str, list[Run]]) -> list[list[str]]:
     return panels
 
 
+def _learning_data(
+    groups: dict[str, list[Run]],
+) -> dict[str, dict[str, tuple[list[int], list[np.ndarray]]]]:
+    """{setting: {method: (the steps every seed evaluated, each seed's returns at them)}}."""
+    curves_of: dict[str, dict[str, tuple[list[int], list[np.ndarray]]]] = {}
+    for setting in LEARNING_SETTINGS:
+        for name, group in groups.items():
+            curves = [dict(r.curves[setting]) for r in group if r.curves.get(setting)]
+            steps = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
+            if steps:
+                rows = [np.array([c[s] for s in steps]) for c in curves]
+                curves_of.setdefault(setting, {})[name] = (steps, rows)
+    return curves_of
+
+
 def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> Path | None:
-    curves_of = {}
-    for name, group in groups.items():
-        curves = [dict(r.curve) for r in group if r.curve]
-        steps = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
-        if steps:
-            curves_of[name] = (steps, [np.array([c[s] for s in steps]) for c in curves])
+    """The return at each evaluation during training, a row of panels per setting (stationary,
+    changing, OOD changing: those the runs evaluated), mean over seeds with a standard-error
+    band; methods whose budgets differ more than 4x get columns of their own."""
+    curves_of = _learning_data(groups)
     if not curves_of:
         return None
     order = list(groups)
-    panels = _budget_panels({n: groups[n] for n in curves_of})
+    drawn = {name for by_name in curves_of.values() for name in by_name}
+    panels = _budget_panels({n: groups[n] for n in order if n in drawn})
+    settings = [s for s in LEARNING_SETTINGS if s in curves_of]
     plt = _figure()
     fig, axes = plt.subplots(
-        1,
+        len(settings),
         len(panels),
-        figsize=(7 + 3.5 * (len(panels) - 1), 4),
+        figsize=(7 + 3.5 * (len(panels) - 1), 1.0 + 2.8 * len(settings)),
         squeeze=False,
+        sharex="col",
+        layout="constrained",  # room for the title and the legend outside, no gaps
     )
-    for ax, names in zip(axes[0], panels, strict=True):
-        for name in names:
-            steps, rows = curves_of[name]
-            _band(ax, steps, rows, name, method_style(order.index(name)))
-        ax.set(xlabel="env steps", ylabel="return, changing setting")
-        ax.xaxis.set_major_formatter(_steps_label)
+    for row, setting in enumerate(settings):
+        for ax, names in zip(axes[row], panels, strict=True):
+            for name in names:
+                if name in curves_of[setting]:
+                    steps, rows = curves_of[setting][name]
+                    _band(ax, steps, rows, name, method_style(order.index(name)))
+            ax.set(ylabel=f"return, {LEARNING_SETTINGS[setting]}")
+            ax.xaxis.set_major_formatter(_steps_label)
+    for ax in axes[-1]:
+        ax.set(xlabel="env steps")
+    for ax in axes[0]:  # one legend per column: the same methods in every row
         if len(panels) == 1:
             _legend_outside(ax)
-        else:  # panels side by side: each legend inside its own, where it covers least
+        else:  # columns side by side: each legend inside its own, where it covers least
             ax.legend(fontsize=7, loc="best", frameon=False)
     fig.suptitle(f"{suite}: learning (mean ± standard error over seeds)", fontsize=10)
     return out.save(fig, plt, f"learning-{suite}")
@@ -605,9 +636,9 @@ def recovery_figure(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
 
 FORMATS = ("png", "pdf", "svg")
 CAPTIONS = {
-    "learning": "Return in the changing setting at each evaluation during training; mean over "
-    "seeds with a standard-error band. Methods whose budgets differ more than 4x get panels of "
-    "their own.",
+    "learning": "Return at each evaluation during training, a row per setting (stationary, "
+    "changing, OOD changing); mean over seeds with a standard-error band. Methods whose "
+    "budgets differ more than 4x get columns of their own.",
     "adaptation": "Action difference to the optimal move on seen tasks: per episode step when "
     "stationary (left), and aligned on the wind changes when changing (right); mean over seeds "
     "with a standard-error band. The dotted line is the 0.1 threshold of the recovery steps.",
