@@ -239,3 +239,19 @@ def test_the_studys_own_records_go_through(capsys):
     assert decide.main([str(records)]) == 0
     assert decide.main([str(records), "--seeds", "2"]) == 0
     assert capsys.readouterr().out.count("| incomplete") >= 7
+
+
+def test_rule_6_failing_on_the_papers_split_alone_is_not_said_to_hold(tmp_path):
+    _study(tmp_path)
+    for seed in (0, 1, 2):  # escp below osi on the paper's split only
+        run = tmp_path / f"halfcheetah-gravity-escp-{seed}" / "eval.json"
+        data = json.loads(run.read_text())
+        data["results"]["ood_paper_changing"]["return_mean"] = 2000.0 + seed
+        run.write_text(json.dumps(data))
+    for algo in ("sac", "osi", "escp", "oracle", "dm"):
+        _curves(tmp_path, algo, lambda t: 4000.0)
+    rule_6 = _decided(tmp_path)["6"]
+    assert rule_6[0] == "fails"
+    assert "over sac, true OOD: holds at the end" in rule_6[2]
+    assert "over osi, paper's OOD: no curve (evaluated at the end only)" in rule_6[2]
+    assert rule_6[2].endswith("(all: unknown) |")

@@ -298,8 +298,12 @@ class Rules:
             )
         if rule == "5":
             return every({f"over {b}": self.comparison("escp", b, CHANGING) for b in ("osi", "dm")})
-        ood = {f"over {b}, true OOD": self.comparison("escp", b, OOD) for b in ("sac", "osi")}
-        return every(ood) + "; the paper's split is evaluated at the end only"
+        parts = {f"over {b}, true OOD": self.comparison("escp", b, OOD) for b in ("sac", "osi")}
+        for b in ("sac", "osi"):  # the paper's split is evaluated at the end only: no curve
+            at_end = self.beats("escp", b, OOD_PAPER)[0]
+            no_curve = Extrapolation(math.nan, "no curve (evaluated at the end only)")
+            parts[f"over {b}, paper's OOD"] = HOLDS if at_end else no_curve
+        return every(parts)
 
     def rows(self) -> list[tuple[str, bool, bool, str]]:
         """(rule, complete, holds, the numbers) for rules 0-6."""
