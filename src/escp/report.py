@@ -453,14 +453,17 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
     panels = _budget_panels({n: groups[n] for n in order if n in drawn})
     settings = [s for s in LEARNING_SETTINGS if s in curves_of]
     plt = _figure()
+    height = 1.0 + 2.8 * len(settings)
     fig, axes = plt.subplots(
         len(settings),
         len(panels),
-        figsize=(7 + 3.5 * (len(panels) - 1), 1.0 + 2.8 * len(settings)),
+        figsize=(7 + 3.5 * (len(panels) - 1), height),
         squeeze=False,
         sharex="col",
-        layout="constrained",  # room for the title and the legend outside, no gaps
     )
+    # the title half an inch above the panels (a layout manager gives up on a legend outside
+    # with a long method name; the saved figure is cropped to what is drawn)
+    fig.subplots_adjust(top=1 - 0.5 / height, hspace=0.12)
     for row, setting in enumerate(settings):
         for ax, names in zip(axes[row], panels, strict=True):
             for name in names:
@@ -476,7 +479,9 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
             _legend_outside(ax)
         else:  # columns side by side: each legend inside its own, where it covers least
             ax.legend(fontsize=7, loc="best", frameon=False)
-    fig.suptitle(f"{suite}: learning (mean ± standard error over seeds)", fontsize=10)
+    fig.suptitle(
+        f"{suite}: learning (mean ± standard error over seeds)", fontsize=10, y=1 - 0.2 / height
+    )
     return out.save(fig, plt, f"learning-{suite}")
 
 
