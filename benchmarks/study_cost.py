@@ -9,9 +9,10 @@ Stable-Baselines3's SAC timed in the same rounds, and the core-hours of 3 seeds 
 The runs are warmed up, then timed in interleaved rounds (bench.interleaved_training_rates),
 so a slow spell of the machine falls on all of them alike; a rate is its median round. Run it on
 an idle machine. Beside busy processes, `--escp-rate R` (escp's rate measured on the idle
-machine, e.g. `study_tier1_rates` of `escp bench`) times tier 1's `escp` in the same rounds and
-scales every rate by R / its measured rate: an estimate of the idle figures, which assumes the
-slowdown falls on every run alike.
+machine in one process, e.g. `study_tier1_rates.escp.single` of `escp bench`, not its packed
+rate) times tier 1's `escp` in the same rounds and scales every rate by R / its measured rate
+(bench.scaled_to_idle): an estimate of the idle figures, which assumes the slowdown falls on
+every run alike.
 """
 
 from __future__ import annotations
@@ -22,7 +23,13 @@ from dataclasses import replace
 
 import torch
 
-from escp.bench import STUDY_TIERS, Budget, interleaved_training_rates, study_core_hours
+from escp.bench import (
+    STUDY_TIERS,
+    Budget,
+    interleaved_training_rates,
+    scaled_to_idle,
+    study_core_hours,
+)
 from escp.nets import cpu_bf16_available
 
 REFERENCE = "escp (tier 1)"
@@ -47,11 +54,10 @@ def main() -> None:
         runs[REFERENCE] = replace(STUDY_TIERS[1]["escp"], changes=precision)
     rates = interleaved_training_rates(runs, budget)
     sb3 = rates.pop("sb3")  # SB3's SAC, timed in the same rounds
-    scale = 1.0
     if args.escp_rate is not None:
-        scale = args.escp_rate / rates.pop(REFERENCE)
+        scale = args.escp_rate / rates[REFERENCE]
         print(f"rates scaled by {scale:.2f}: escp's idle {args.escp_rate} / measured here")
-    rates = {name: rate * scale for name, rate in rates.items()}
+        rates = scaled_to_idle(rates, REFERENCE, args.escp_rate)
     print(json.dumps({name: round(rate, 1) for name, rate in rates.items()}, indent=1))
     print(f"SB3 SAC (reference, same rounds, unscaled): {sb3:.1f} env steps/s")
     hours = study_core_hours(rates, tuple(tier))

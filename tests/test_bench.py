@@ -59,7 +59,7 @@ def test_every_run_of_the_study_tiers_trains_what_its_name_says():
     """The tiers that benchmarks/study_cost.py costs: each run's config is the paper preset of
     its suite with its changes, and its trainer takes a step."""
     from escp.algos import make_trainer
-    from escp.bench import STUDY_TIERS, _config, study_core_hours
+    from escp.bench import STUDY_TIERS, _config, scaled_to_idle, study_core_hours
 
     assert len(STUDY_TIERS[1]) == 5 and len(STUDY_TIERS[2]) == 6 and len(STUDY_TIERS[3]) == 4
     for tier, runs in STUDY_TIERS.items():
@@ -76,3 +76,6 @@ def test_every_run_of_the_study_tiers_trains_what_its_name_says():
         trainer.train_step()
     # 3 seeds x 300,000 steps at 250 steps/s is 1 core-hour a run
     assert study_core_hours(dict.fromkeys(STUDY_TIERS[3], 250.0), tuple(STUDY_TIERS[3])) == 4.0
+    # measured at a fifth of the idle speed beside busy processes, the reference among them
+    busy = {"escp (tier 1)": 7.0, "sac-rnn": 3.0, "pearl": 8.0}
+    assert scaled_to_idle(busy, "escp (tier 1)", 35.0) == {"sac-rnn": 15.0, "pearl": 40.0}

@@ -235,3 +235,26 @@ def test_a_file_among_the_paths_is_refused_saying_what_is_taken(tmp_path):
     (tmp_path / "sweep.json").write_text("{}")  # what `escp status runs/grid/*` also names
     with pytest.raises(escp.ConfigError, match="is not a folder: give run folders"):
         find_runs([tmp_path / "sweep.json"])
+
+
+def test_learning_curves_keep_the_final_evaluation_at_the_budget_and_skip_broken_rows(
+    sweep_dir, tmp_path
+):
+    import json
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(sweep_dir / "escp-0", run)
+    config = json.loads((run / "config.json").read_text())
+    config.update(total_steps=250, eval_every=100)  # a budget off the evaluations' multiple
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "metrics.csv").write_text(
+        "step,time,key,value\n"
+        "100,1.0,eval/changing/return_mean,1\n"
+        "200,2.0,eval/changing/return_mean,2\n"
+        "200,2.0,eval/stationary/return_mean,5\n"
+        "250,3.0,eval/changing/return_mean,9\n"  # the final evaluation
+        "250,3.0,eval/changing/return_mean,\n"  # cut short while it was written
+    )
+    curves = load_run(run).curves
+    assert curves == {"changing": [(100, 1.0), (200, 2.0), (250, 9.0)], "stationary": [(200, 5.0)]}

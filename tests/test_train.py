@@ -179,7 +179,11 @@ def test_cli_train_resume_and_eval(tmp_path, capsys):
     assert "stationary" in capsys.readouterr().out
     # the re-evaluation keeps the finished run's training time, every process summed
     wall = json.loads((Path(out) / "eval.json").read_text())["wall_seconds"]
-    assert wall == runs.training_seconds(out) and wall > 0
+    assert abs(wall - json.loads((Path(out) / "status.json").read_text())["wall_seconds"]) < 1.0
+    runs.write_status(out, "interrupted", 600, signal="SIGTERM")  # as a stopped run leaves it
+    assert runs.finished_training_seconds(out) is None
+    assert main(["eval", out, "--envs", "2"]) == 0
+    assert "wall_seconds" not in json.loads((Path(out) / "eval.json").read_text())
     assert main(["train", "--suite", "gridworld", "--out", out]) == 2  # already a run
 
 

@@ -286,15 +286,25 @@ PACKS = 3  # seeds per process in `packed3_escp_vs_sb3` and the study's packed r
 # What each run of the study's tiers trains (docs/study-halfcheetah.md), by the name it is
 # costed under: tier 1, the paper's comparison; tier 2, the further baselines, the ablations and
 # Fig. 7's memory lengths; tier 3, Table 2's suite.
+STUDY_TIER2 = ("sac-rnn", "pearl", "escp-no-ce", "escp-curl")  # and escp at H = 2 and 32
+STUDY_TIER3 = ("escp", "sac", "oracle", "osi")  # on halfcheetah-gravity-damping
 STUDY_TIERS: dict[int, dict[str, TimedRun]] = {
-    1: {algo: TimedRun(algo, {}) for algo in STUDY_TIER1},
-    2: {algo: TimedRun(algo, {}) for algo in ("sac-rnn", "pearl", "escp-no-ce", "escp-curl")}
+    1: {name: TimedRun(name, {}) for name in STUDY_TIER1},
+    2: {name: TimedRun(name, {}) for name in STUDY_TIER2}
     | {f"escp-h{h}": TimedRun("escp", {"encoder.history": h}) for h in (2, 32)},
     3: {
-        f"{algo}-damping": TimedRun(algo, {"suite": "halfcheetah-gravity-damping"})
-        for algo in ("escp", "sac", "oracle", "osi")
+        f"{name}-damping": TimedRun(name, {"suite": "halfcheetah-gravity-damping"})
+        for name in STUDY_TIER3
     },
 }
+
+
+def scaled_to_idle(rates: dict[str, float], reference: str, idle_rate: float) -> dict[str, float]:
+    """Rates measured beside busy processes, scaled so that `reference` (timed in the same
+    rounds, then left out) runs at its rate on the idle machine: an estimate of the idle rates,
+    if the slowdown fell on every run alike."""
+    scale = idle_rate / rates[reference]
+    return {name: rate * scale for name, rate in rates.items() if name != reference}
 
 
 def study_core_hours(rates: dict[str, float], runs: tuple[str, ...] = STUDY_TIER1) -> float:

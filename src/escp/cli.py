@@ -147,7 +147,7 @@ def eval_run(
         results = evaluate(agent, config.suite, config.seed, envs, period, paper_ood)
         path = Path(run_dir) / "eval.json"
         # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read;
-        # a finished run's training time is kept beside it, as training writes it.
+        # a finished run's training time (from metrics.csv) is written beside it.
         about = {"period": period, "envs": envs, "paper_ood": paper_ood}
         seconds = finished_training_seconds(run_dir)
         if seconds is not None:

@@ -14,7 +14,6 @@ Whatever is missing (a run without eval.json, a method with one seed) is said in
 from __future__ import annotations
 
 import base64
-import csv
 import hashlib
 import html
 import importlib.util
@@ -36,13 +35,9 @@ from escp.errors import ConfigError
 from escp.evaluate import recovery_against
 from escp.presets import preset
 
-SETTINGS = ("stationary", "changing", "ood_changing")
-# the settings whose return the learning curves show, and their names on the figure
-LEARNING_SETTINGS = {
-    "stationary": "stationary",
-    "changing": "changing",
-    "ood_changing": "OOD changing",
-}
+# the three settings of every evaluation, and their names in tables and figures
+SETTING_NAMES = {"stationary": "stationary", "changing": "changing", "ood_changing": "OOD changing"}
+SETTINGS = tuple(SETTING_NAMES)
 # settings that do not make another method
 IGNORED = ("seed", "threads", "device", "track", "track_project")
 BOOTSTRAP_REPS = 2000
@@ -94,14 +89,12 @@ def load_run(path: Path) -> Run:
     # promp evaluates at the end of the iteration that crosses a multiple of eval_every: its
     # steps are put back on that multiple, so seeds line up
     every = config.eval_every or 1
-    keys = {f"eval/{setting}/return_mean": setting for setting in LEARNING_SETTINGS}
+    keys = {f"eval/{setting}/return_mean": setting for setting in SETTINGS}
     if metrics.is_file():
-        with metrics.open(encoding="utf-8", newline="") as handle:
-            for row in csv.reader(handle):
-                if len(row) == 4 and row[2] in keys:
-                    step = min(int(row[0]), config.total_steps)
-                    point = (step // every * every, float(row[3]))
-                    curves.setdefault(keys[row[2]], []).append(point)
+        for step, _, key, value in runs.metric_rows(metrics):
+            if key in keys:  # the final evaluation stays at the budget, off a multiple or not
+                step = config.total_steps if step >= config.total_steps else step // every * every
+                curves.setdefault(keys[key], []).append((step, value))
     # only a finished run's time is what it cost (one resumed towards a longer budget keeps
     # its earlier eval.json)
     seconds = runs.finished_training_seconds(path)
@@ -233,8 +226,9 @@ def returns_table(groups: dict[str, list[Run]]) -> list[str]:
     runs_results = [r.results for group in groups.values() for r in group if r.results]
     settings = [*SETTINGS, *([PAPER_OOD] if any(PAPER_OOD in r for r in runs_results) else [])]
     paper = " OOD changing (paper's split) |" if PAPER_OOD in settings else ""
+    names = " | ".join(SETTING_NAMES.values())
     lines = [
-        f"| method | seeds | stationary | changing | OOD changing |{paper} IQM changing [95% CI] |",
+        f"| method | seeds | {names} |{paper} IQM changing [95% CI] |",
         "| --- " * (len(settings) + 3) + "|",
     ]
     for name, group in groups.items():
@@ -431,7 +425,7 @@ def _learning_data(
 ) -> dict[str, dict[str, tuple[list[int], list[np.ndarray]]]]:
     """{setting: {method: (the steps every seed evaluated, each seed's returns at them)}}."""
     curves_of: dict[str, dict[str, tuple[list[int], list[np.ndarray]]]] = {}
-    for setting in LEARNING_SETTINGS:
+    for setting in SETTING_NAMES:
         for name, group in groups.items():
             curves = [dict(r.curves[setting]) for r in group if r.curves.get(setting)]
             steps = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
@@ -451,7 +445,7 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
     order = list(groups)
     drawn = {name for by_name in curves_of.values() for name in by_name}
     panels = _budget_panels({n: groups[n] for n in order if n in drawn})
-    settings = [s for s in LEARNING_SETTINGS if s in curves_of]
+    settings = [s for s in SETTING_NAMES if s in curves_of]
     plt = _figure()
     height = 1.0 + 2.8 * len(settings)
     fig, axes = plt.subplots(
@@ -470,15 +464,22 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
                 if name in curves_of[setting]:
                     steps, rows = curves_of[setting][name]
                     _band(ax, steps, rows, name, method_style(order.index(name)))
-            ax.set(ylabel=f"return, {LEARNING_SETTINGS[setting]}")
+            ax.set(ylabel=f"return, {SETTING_NAMES[setting]}")
             ax.xaxis.set_major_formatter(_steps_label)
     for ax in axes[-1]:
         ax.set(xlabel="env steps")
-    for ax in axes[0]:  # one legend per column: the same methods in every row
-        if len(panels) == 1:
-            _legend_outside(ax)
-        else:  # columns side by side: each legend inside its own, where it covers least
-            ax.legend(fontsize=7, loc="best", frameon=False)
+    for column in range(len(panels)):  # one legend per column, of every row's curves
+        labelled: dict[str, object] = {}
+        for ax in axes[:, column]:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                labelled.setdefault(label, handle)
+        top = axes[0, column]
+        place = (
+            {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0)}  # right of a lone column
+            if len(panels) == 1
+            else {"loc": "best"}  # columns side by side: inside, where it covers least
+        )
+        top.legend(list(labelled.values()), list(labelled), fontsize=7, frameon=False, **place)
     fig.suptitle(
         f"{suite}: learning (mean ± standard error over seeds)", fontsize=10, y=1 - 0.2 / height
     )

@@ -25,6 +25,7 @@ import os
 import socket
 import time
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -218,13 +219,20 @@ def _row_step(row: list[str]) -> int | None:
         return None
 
 
-def _row_seconds(path: Path):
-    """The seconds column of metrics.csv's rows, in order."""
+def metric_rows(path: Path) -> Iterator[tuple[int, float, str, float]]:
+    """metrics.csv's rows as (step, seconds, name, value), in order; a row that does not parse
+    (cut short by a kill, read while it is written, edited) is skipped."""
     with path.open(newline="", encoding="utf-8", errors="replace") as file:
         for row in csv.reader(file):
-            if _row_step(row) is not None:
+            step = _row_step(row)
+            if step is not None:
                 with contextlib.suppress(ValueError):
-                    yield float(row[1])
+                    yield step, float(row[1]), row[2], float(row[3])
+
+
+def _row_seconds(path: Path) -> Iterator[float]:
+    """The seconds column of metrics.csv's rows, in order."""
+    return (seconds for _, seconds, _, _ in metric_rows(path))
 
 
 def _last_seconds(path: Path) -> float:
