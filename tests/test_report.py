@@ -137,6 +137,25 @@ def test_provenance_names_the_evaluating_code_where_it_is_not_the_training_code(
     assert len(provenance_lines([Run(tmp_path, config, {}, {}, code("a" * 40), other)])) == 2
 
 
+def test_provenance_names_the_cpus_and_kernel_variables_that_trained_the_runs(tmp_path):
+    config = preset("paper", "gridworld", algo="sac")
+    amd = {"model": "AMD EPYC", "torch_capability": "AVX2", "environment": {}}
+    preloaded = {**amd, "environment": {"LD_PRELOAD": "/s/libmkl_amd.so"}}
+    xeon = {"model": "Intel Xeon", "torch_capability": "AVX512", "environment": {}}
+    runs = [
+        Run(tmp_path, config, None, provenance={"cpu": amd}),
+        Run(tmp_path, config, None, provenance={"cpu": preloaded}),
+        Run(tmp_path, config, None, provenance={"cpu": amd, "resumed": [{"cpu": xeon}]}),
+        Run(tmp_path, config, None, provenance={"versions": {}}),  # from before it was recorded
+    ]
+    cpu = [line for line in provenance_lines(runs) if line.startswith("- trained on:")]
+    assert cpu == [
+        "- trained on: AMD EPYC (torch AVX2): 2 runs",
+        "- trained on: AMD EPYC (torch AVX2; LD_PRELOAD=/s/libmkl_amd.so): 1 run",
+        "- trained on: Intel Xeon (torch AVX512): 1 run",
+    ]
+
+
 def test_a_method_is_the_algorithm_and_the_settings_it_reads_that_differ():
     config = preset("paper", "gridworld", algo="escp", seed=3, **{"encoder.history": 2})
     assert method(config) == "escp --encoder.history 2"

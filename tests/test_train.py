@@ -275,6 +275,19 @@ def test_train_tasks_sets_the_number_of_training_tasks_and_is_checked_before_wri
     assert not (tmp_path / "too-many").exists()
 
 
+def test_the_provenance_records_the_cpu_and_the_variables_that_choose_its_kernels(monkeypatch):
+    from escp.provenance import provenance
+
+    # set here so that the test means the same where the machine sets either
+    monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "SSE4_2")
+    monkeypatch.delenv("LD_PRELOAD", raising=False)
+    cpu = provenance()["cpu"]
+    assert cpu["model"] and cpu["torch_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert cpu["environment"]["MKL_ENABLE_INSTRUCTIONS"] == "SSE4_2"
+    assert "LD_PRELOAD" not in cpu["environment"]
+    json.dumps(cpu)  # config.json holds it
+
+
 def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path):
     from escp.provenance import source_commit
 
@@ -286,6 +299,7 @@ def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path
     assert first["versions"]["torch"] == torch.__version__
     assert set(first["versions"]) == {"escp", "torch", "gymnasium", "mujoco", "numpy"}
     assert first["source"] == source_commit()  # this checkout's commit, or None if installed
+    assert first["cpu"]["torch_capability"] == torch.backends.cpu.get_cpu_capability()
     assert "resumed" not in stored
     assert (
         json.loads((run / "eval.json").read_text())["provenance"]["versions"] == first["versions"]

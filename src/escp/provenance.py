@@ -1,4 +1,5 @@
-"""What produced a run's files: package versions, the source commit, the command line, the host.
+"""What produced a run's files: package versions, the source commit, the command line, the host
+and the CPU kernels.
 
 Written into config.json (when the run starts, and once more for each resume) and eval.json, so
 that a result can be traced to the code and the command that made it.
@@ -7,6 +8,7 @@ that a result can be traced to the code and the command that made it.
 from __future__ import annotations
 
 import functools
+import os
 import platform
 import socket
 import subprocess
@@ -14,7 +16,22 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+import torch
+
 PACKAGES = ("escp", "torch", "gymnasium", "mujoco", "numpy")
+
+# Variables that choose which CPU kernels (so which order of float additions) a process runs, or
+# how many threads: a run's numbers depend on them (docs/speed.md: MKL's AVX2 path on AMD).
+KERNEL_ENVIRONMENT = (
+    "LD_PRELOAD",
+    "ATEN_CPU_CAPABILITY",
+    "MKL_ENABLE_INSTRUCTIONS",
+    "MKL_CBWR",
+    "MKL_DEBUG_CPU_TYPE",
+    "OPENBLAS_CORETYPE",
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+)
 
 
 def version() -> str:
@@ -52,8 +69,31 @@ def source_commit() -> dict[str, object] | None:
     return {"commit": commit, "uncommitted_changes": bool(changes)}
 
 
+@functools.cache
+def cpu_model() -> str:
+    """The CPU's model name as the kernel reports it (platform.processor() is often empty)."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def cpu_kernels() -> dict[str, object]:
+    """The CPU, the instruction set torch's own kernels dispatch to, and the set variables that
+    change which kernels run."""
+    return {
+        "model": cpu_model(),
+        "torch_capability": torch.backends.cpu.get_cpu_capability(),
+        "environment": {n: os.environ[n] for n in KERNEL_ENVIRONMENT if n in os.environ},
+    }
+
+
 def provenance() -> dict[str, object]:
-    """Versions, source commit, command line, Python and host of this process."""
+    """Versions, source commit, command line, Python, host and CPU kernels of this process."""
     versions = {}
     for name in PACKAGES:
         try:
@@ -66,4 +106,5 @@ def provenance() -> dict[str, object]:
         "command": sys.argv,
         "python": platform.python_version(),
         "host": socket.gethostname(),
+        "cpu": cpu_kernels(),
     }

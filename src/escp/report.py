@@ -131,7 +131,24 @@ def provenance_lines(loaded: list[Run]) -> list[str]:
     evaluated = [_code(run.eval_provenance) for run in done]
     if evaluated != [_code(_last_training(run.provenance)) for run in done]:
         lines += _code_lines([run.eval_provenance for run in done], "evaluated (eval.json)")
-    return lines
+    return lines + _cpu_lines(loaded)
+
+
+def _cpu_lines(loaded: list[Run]) -> list[str]:
+    """The CPUs (and kernel-choosing variables) that trained the runs: each distinct one and how
+    many runs it trained, at their start or a resume; nothing for runs that did not record it."""
+    keys = []
+    for run in loaded:
+        processes = [run.provenance or {}, *((run.provenance or {}).get("resumed") or [])]
+        keys += {_cpu(info) for info in processes if isinstance(info, dict) and info.get("cpu")}
+    return _counted_lines(keys, "trained on")
+
+
+def _cpu(info: dict[str, Any]) -> str:
+    cpu = info["cpu"]
+    said = [f"torch {cpu.get('torch_capability')}"]
+    said += [f"{name}={value}" for name, value in sorted((cpu.get("environment") or {}).items())]
+    return f"{cpu.get('model')} ({'; '.join(said)})"
 
 
 def _last_training(info: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -155,9 +172,14 @@ def _code(info: dict[str, Any] | None) -> str:
 
 
 def _code_lines(infos: list[dict[str, Any] | None], what: str) -> list[str]:
+    return _counted_lines([_code(info) for info in infos], what)
+
+
+def _counted_lines(keys: list[str], what: str) -> list[str]:
+    """One line per distinct key, with how many runs have it."""
     counts: dict[str, int] = defaultdict(int)
-    for info in infos:
-        counts[_code(info)] += 1
+    for key in keys:
+        counts[key] += 1
     return [f"- {what}: {key}: {n} run{'s' if n > 1 else ''}" for key, n in sorted(counts.items())]
 
 
