@@ -81,8 +81,11 @@ def test_the_returned_state_resumes_a_stream_that_another_stream_interrupted():
     rng = np.random.default_rng(0)
     stream = [rng.normal(size=(2, agent.obs_dim)) for _ in range(8)]
     other = [rng.normal(size=(2, agent.obs_dim)) for _ in range(3)]
-    alone = new_agent()
-    reference = [alone.predict(obs)[0] for obs in stream]
+    alone, alone_state = new_agent(), None
+    reference = []
+    for obs in stream:
+        action, alone_state = alone.predict(obs, state=alone_state)
+        reference.append(action)
     state = None
     got = []
     for t, obs in enumerate(stream):
@@ -93,6 +96,33 @@ def test_the_returned_state_resumes_a_stream_that_another_stream_interrupted():
             for obs_other in other:
                 _, other_state = agent.predict(obs_other, state=other_state)
     np.testing.assert_allclose(np.array(got), np.array(reference), atol=1e-6)
+
+
+def test_predict_without_a_state_starts_afresh_as_sb3s_recurrent_policies_do():
+    _, new_agent = _agent("escp")
+    agent, rng = new_agent(), np.random.default_rng(1)
+    first, second = rng.normal(size=(2, 2, agent.obs_dim))
+    agent.predict(first)  # a window that holds a transition
+    _, carried = agent.predict(second, state=agent.state)
+    again, fresh = agent.predict(second)  # state=None: an empty window, as a new agent has
+    np.testing.assert_allclose(again, new_agent().predict(second)[0], atol=1e-6)
+    assert int(fresh.filled_E.max()) == 0 and int(carried.filled_E.min()) == 1
+
+
+def test_predict_refuses_observations_starts_and_states_of_the_wrong_shape():
+    _, new_agent = _agent("escp")
+    agent = new_agent()
+    dim = agent.obs_dim
+    for wrong in (np.zeros(dim + 1), np.zeros((2, dim + 3)), np.zeros((1, 2, dim))):
+        with pytest.raises(ValueError, match=rf"expected \({dim},\) for one env"):
+            agent.predict(wrong)
+        with pytest.raises(ValueError, match="expected"):
+            agent.act(wrong)
+    with pytest.raises(ValueError, match="episode_start has 2 entries for 3 env"):
+        agent.predict(np.zeros((3, dim)), episode_start=[True, False])
+    _, state = agent.predict(np.zeros((3, dim)))
+    with pytest.raises(ValueError, match="the state is of 3 env.*observation of 2"):
+        agent.predict(np.zeros((2, dim)), state=state)
 
 
 def test_predict_takes_one_observation_as_act_does():

@@ -87,6 +87,7 @@ class Agent:
     def _observe(self, obs: np.ndarray, starts: np.ndarray | None = None) -> torch.Tensor:
         """Record the transition that led to `obs` in each env's window; `starts` [E] marks
         the envs whose episode begins at `obs` (their history is cleared instead)."""
+        self._num_envs(obs)  # a clear error for a wrong shape, not a reshape's
         # A copy, never a view: callers may write the next observation into the same array
         # (evaluate.rollout does), which would rewrite the window's s_t into s_{t+1}.
         obs_t = torch.tensor(np.asarray(obs), dtype=torch.float32, device=self.device).reshape(
@@ -125,17 +126,42 @@ class Agent:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, AgentState]:
-        """Stable-Baselines3's `predict`: the actions for `observation` ([obs_dim] or [E,
-        obs_dim]) in the action space's dtype, and the state to pass with the next call.
+        """Stable-Baselines3's `predict` (as its recurrent policies define it): the actions for
+        `observation` ([obs_dim] or [E, obs_dim]) in the action space's dtype, and the state to
+        pass back with the next call.
 
-        `episode_start` [E] (SB3's, a vector env's `dones` of the step before) marks the envs
-        whose episode begins at this observation: their history is cleared, the others'
-        goes on. `state`: what the previous call returned (None: the agent's own, as `act`)."""
-        if state is not None:
-            self.state = state
-        starts = None if episode_start is None else np.asarray(episode_start, dtype=bool)
+        `state`: what the previous call returned; None starts every env afresh, with an empty
+        window (SB3's zero state), so pass the state back at each step, as with SB3's
+        RecurrentPPO. `episode_start` [E] (SB3's, a vector env's `dones` of the step before)
+        marks the envs whose episode begins at this observation: their history is cleared, the
+        others' goes on. `deterministic` defaults to True here (SB3's to False): evaluation's
+        actions."""
+        envs = self._num_envs(observation)
+        starts = None
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if len(starts) != envs:
+                raise ValueError(
+                    f"episode_start has {len(starts)} entries for {envs} env(s): one per env"
+                )
+        if state is not None and state.prev_obs is not None and len(state.prev_obs) != envs:
+            raise ValueError(
+                f"the state is of {len(state.prev_obs)} env(s) and the observation of {envs}: "
+                "pass state=None to start the envs afresh"
+            )
+        self.state = AgentState() if state is None else state
         action = self.act(observation, deterministic, starts=starts)
         return action.astype(self.action_dtype), self.state
+
+    def _num_envs(self, obs: np.ndarray) -> int:
+        """How many envs `obs` is of ([obs_dim]: one; [E, obs_dim]: E); ValueError otherwise."""
+        shape = np.shape(obs)
+        if len(shape) not in (1, 2) or shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"an observation of shape {shape}: expected ({self.obs_dim},) for one env or "
+                f"(num_envs, {self.obs_dim})"
+            )
+        return 1 if len(shape) == 1 else shape[0]
 
     @torch.no_grad()
     def act(

@@ -125,6 +125,11 @@ class AlgoSpec:
     learner: Callable[[Config, int, int, np.ndarray, torch.device], Any] | None = None
     trainer: Callable[[Config, Path, bool], TrainingLoop] | None = None
 
+    @property
+    def window_encoder(self) -> bool:
+        """It reads a window through the encoder of `--encoder.*`: what `--precision` reaches."""
+        return "encoder.kind" in self.reads
+
     def __post_init__(self) -> None:
         unknown = sorted(set(self.reads) - set(flatten(to_dict(Config()))))
         if unknown:

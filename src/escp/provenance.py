@@ -18,6 +18,8 @@ from pathlib import Path
 
 import torch
 
+from escp.nets import cpu_bf16_available
+
 PACKAGES = ("escp", "torch", "gymnasium", "mujoco", "numpy")
 
 # Variables that choose which CPU kernels (so which order of float additions) a process runs, or
@@ -83,11 +85,13 @@ def cpu_model() -> str:
 
 
 def cpu_kernels() -> dict[str, object]:
-    """The CPU, the instruction set torch's own kernels dispatch to, and the set variables that
-    change which kernels run."""
+    """The CPU, the instruction set torch's own kernels dispatch to, whether it has the bf16
+    matrix units that `--precision bf16` needs (without them the run trains in fp32), and the
+    set variables that change which kernels run."""
     return {
         "model": cpu_model(),
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
+        "bf16_matrix_units": cpu_bf16_available(),
         "environment": {n: os.environ[n] for n in KERNEL_ENVIRONMENT if n in os.environ},
     }
 

@@ -147,6 +147,8 @@ def _cpu_lines(loaded: list[Run]) -> list[str]:
 def _cpu(info: dict[str, Any]) -> str:
     cpu = info["cpu"]
     said = [f"torch {cpu.get('torch_capability')}"]
+    if cpu.get("bf16_matrix_units") is False:
+        said.append("no bf16 units")
     said += [f"{name}={value}" for name, value in sorted((cpu.get("environment") or {}).items())]
     return f"{cpu.get('model')} ({'; '.join(said)})"
 

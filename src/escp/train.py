@@ -88,7 +88,7 @@ def train(
             for seat, state in zip(trainer.seats, states, strict=True):
                 run_config.check_checkpoint_config(seat.run_dir, state, seat.config)
                 seat.restore(state)
-        if ALGOS[config.algo].sac_based:  # an entry's own learner (promp's): no bf16 products
+        if ALGOS[config.algo].window_encoder:  # the only products that bf16 reaches
             say_precision(config, trainer.device)  # once all checks passed: one-line refusals
         try:
             results = _train_locked(trainer, resume, continuing, stop)
