@@ -288,7 +288,7 @@ def test_the_provenance_records_the_cpu_and_the_variables_that_choose_its_kernel
     json.dumps(cpu)  # config.json holds it
 
 
-def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path):
+def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path, capsys):
     from escp.provenance import source_commit
 
     run = tmp_path / "run"
@@ -306,9 +306,13 @@ def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path
     )
 
     longer = escp.config.replace(config, total_steps=400)
+    capsys.readouterr()
+    escp.train(config, run, resume=True, progress=False)  # finished: evaluated again, said
+    assert "had finished at step 300: nothing to train" in capsys.readouterr().err
     escp.train(longer, run, resume=True, progress=False)
+    assert "had finished" not in capsys.readouterr().err
     stored = json.loads((run / "config.json").read_text())
-    assert stored["provenance"] == first and len(stored["resumed"]) == 1
+    assert stored["provenance"] == first and len(stored["resumed"]) == 2  # one a re-evaluation
     assert run_config.read_config(run) == longer
 
 

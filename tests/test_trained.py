@@ -80,3 +80,16 @@ def test_load_policy_refuses_a_file_that_is_not_an_exported_policy(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not torch")
     with pytest.raises(escp.ConfigError, match="not a policy written by escp export"):
         escp.load_policy(tmp_path / "junk.pt")
+
+
+def test_loading_what_is_not_a_run_folder_says_what_it_is(tmp_path):
+    (tmp_path / "policy.pt").write_bytes(b"not a run")
+    with pytest.raises(escp.ConfigError, match=r"a file: an exported policy .* escp.load_policy"):
+        escp.load(tmp_path / "policy.pt")
+    for name in ("seed-0", "seed-1"):
+        (tmp_path / "packed" / name).mkdir(parents=True)
+        (tmp_path / "packed" / name / "config.json").write_text("{}")
+    with pytest.raises(escp.ConfigError, match=r"holds runs: name one of them \(seed-0, seed-1\)"):
+        escp.load(tmp_path / "packed")
+    with pytest.raises(escp.ConfigError, match=r"is not an escp run \(no config.json\)$"):
+        escp.load(tmp_path / "missing")

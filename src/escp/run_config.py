@@ -24,8 +24,20 @@ def read_config(run_dir: Path) -> Config:
     """The configuration a run was started with."""
     path = Path(run_dir) / "config.json"
     if not path.is_file():
-        raise RunError(f"{run_dir} is not an escp run (no config.json)")
+        raise RunError(f"{run_dir} is not an escp run (no config.json){_what_it_is(run_dir)}")
     return read_config_file(path)
+
+
+def _what_it_is(path: Path) -> str:
+    """A hint for a path that is not a run folder: an exported policy, or a folder of runs."""
+    path = Path(path)
+    if path.is_file():
+        return "; it is a file: an exported policy (escp export) loads with escp.load_policy(PATH)"
+    runs = sorted(p.parent.name for p in path.glob("*/config.json")) if path.is_dir() else []
+    if runs:  # packed seeds' parent (seed-S) or a sweep's folder
+        shown = ", ".join(runs[:4]) + (", ..." if len(runs) > 4 else "")
+        return f"; it holds runs: name one of them ({shown})"
+    return ""
 
 
 def read_config_file(path: Path) -> Config:

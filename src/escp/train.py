@@ -88,6 +88,8 @@ def train(
             for seat, state in zip(trainer.seats, states, strict=True):
                 run_config.check_checkpoint_config(seat.run_dir, state, seat.config)
                 seat.restore(state)
+            for seed_config, seed_dir in zip(configs, run_dirs, strict=True):
+                say_if_finished(seed_dir, seed_config)
         if ALGOS[config.algo].window_encoder:  # the only products that bf16 reaches
             say_precision(config, trainer.device)  # once all checks passed: one-line refusals
         try:
@@ -98,6 +100,19 @@ def train(
     if seeds is None:
         return results[0]
     return dict(zip(seeds, results, strict=True))
+
+
+def say_if_finished(run_dir: Path, config: Config) -> None:
+    """Resuming a finished run at its budget trains nothing: it evaluates the run again and
+    rewrites eval.json and the status (how a damaged record is rebuilt). Say so."""
+    status = runs.read_status(run_dir)
+    if status.get("state") == "finished" and int(status.get("step", 0)) >= config.total_steps:
+        print(
+            f"escp: {run_dir} had finished at step {status.get('step')}: nothing to train at "
+            f"--total-steps {config.total_steps}; evaluating it again (eval.json is rewritten). "
+            "A larger --total-steps trains it further",
+            file=sys.stderr,
+        )
 
 
 def _continuing(run_dirs: list[Path], resume: bool) -> bool:
