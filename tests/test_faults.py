@@ -259,6 +259,10 @@ OTHER_FLAG_CASES = [
     ["train", "--suite", "gridworld", "--algo", "pearl", "--seeds", "0", "1", "--out", "OUT"],
     [*SWEEP_ONE_RUN, "--pack", "0"],
     [*SWEEP_ONE_RUN, "--pack", "x"],
+    [*SWEEP_ONE_RUN, "--workers", "0"],
+    [*SWEEP_ONE_RUN, "--workers"],
+    ["report", "RUN"],
+    ["report", "RUN", "--out"],
     ["export", "RUN"],
     ["export", "OUT", "--out", "OUT"],
     ["envs", "extra"],
@@ -289,6 +293,16 @@ def test_every_other_command_with_a_bad_value_fails_in_one_line(tmp_path, refere
     _one_error_line(capsys.readouterr().err)
     assert not (tmp_path / "out").exists()
     assert _snapshot(run) == before
+
+
+def test_a_bad_value_names_the_flag_the_value_and_what_is_accepted(tmp_path, capsys):
+    assert main(["eval", str(tmp_path), "--envs", "abc"]) == 2
+    assert capsys.readouterr().err == (
+        "escp: error: --envs got 'abc'; expected INT (see `escp eval --help`)\n"
+    )
+    assert main([*SWEEP_ONE_RUN[:-1], str(tmp_path / "sweep"), "--workers", "0"]) == 2
+    said = capsys.readouterr()
+    assert said.out == "" and "--workers must be an integer >= 1, got 0" in said.err
 
 
 def test_a_killed_fresh_folder_is_named_and_resumes_from_zero(tmp_path, capsys):

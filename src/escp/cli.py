@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import io
 import os
+import re
 import sys
 import typing
 from pathlib import Path
@@ -66,11 +67,18 @@ def algos() -> None:
 
 
 def demo(
-    suite: str = "halfcheetah-gravity",
+    suite: Annotated[str, tyro.conf.arg(help=f"one of {', '.join(SUITES)}")] = (
+        "halfcheetah-gravity"
+    ),
     split: Annotated[str, tyro.conf.arg(help="train, test, ood or ood-paper")] = "test",
-    steps: int = 300,
-    period: int | None = None,
-    seed: int = 0,
+    steps: Annotated[int, tyro.conf.arg(help="env steps to roll out")] = 300,
+    period: Annotated[
+        int | None,
+        tyro.conf.arg(
+            metavar="INT", help="steps between changes", help_behavior_hint="(the suite's)"
+        ),
+    ] = None,
+    seed: Annotated[int, tyro.conf.arg(help="seed of the tasks, the env and the actions")] = 0,
 ) -> None:
     """Roll out random actions in a changing env and print each change of its context."""
     from escp.envs.suites import get_suite
@@ -110,23 +118,27 @@ def demo(
 
 
 def eval_run(
-    run_dir: Path,
+    run_dir: Annotated[Path, tyro.conf.arg(metavar="RUN")],
     /,
-    period: int | None = None,
-    envs: int | None = None,
+    period: Annotated[
+        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(the suite's)")
+    ] = None,
+    envs: Annotated[
+        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(every task of the split)")
+    ] = None,
     threads: int = 1,
     paper_ood: bool = False,
 ) -> None:
-    """Evaluate a run's checkpoint in the three settings; writes DIR/eval.json and prints a table.
+    """Evaluate a run's checkpoint in the three settings; writes RUN/eval.json and prints a table.
 
     Args:
         run_dir: the run folder.
-        period: steps between changes (the suite's by default).
-        envs: environments per setting (default: every task of the split).
+        period: steps between changes.
+        envs: environments per setting.
         paper_ood: also evaluate on the paper's OOD split (`ood_paper_changing`): tasks from
             the whole range 33% broader than training, most of them inside it, as in Table 1.
-        threads: torch CPU threads (0: one per core). One, as for training: beside any other
-            busy process two threads on 2 cores evaluated 10x slower (40.9 s against 4.1 s).
+        threads: torch CPU threads (0: one per core). 1 by default, as for training: beside
+            another busy process, two threads on 2 cores evaluated 10x slower.
     """
     from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
@@ -157,11 +169,16 @@ def eval_run(
     print(f"written: {path}")
 
 
-def status(paths: tuple[Path, ...], /) -> None:
+def status(
+    paths: Annotated[
+        tuple[Path, ...], tyro.conf.arg(metavar="RUN...", help_behavior_hint="(required)")
+    ],
+    /,
+) -> None:
     """Say what state each run is in, telling a dead "running" run from a live one.
 
     Args:
-        paths: run folders, or folders of runs (a sweep's output).
+        paths: one or more run folders, or folders of runs (a sweep's output).
     """
     from escp.report import find_runs
     from escp.runs import read_status
@@ -235,14 +252,23 @@ TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--tota
        escp train --config RUN/config.json --out DIR [--<any setting> VALUE ...]
        escp train --suite SUITE --seeds 0 1 2 --out DIR [...]
 
-Train into DIR (config.json, metrics.csv, tb/, checkpoint.pt, eval.json). Every setting of
-`escp.config.Config` is a flag (nested ones as --sac.gamma, --objective.variant, ...); the preset
-gives their defaults. `escp train --suite gridworld --help-settings` lists them. `--config`
-starts a new run from another run's config.json (a re-run, a new seed), the flags on top.
+Train into DIR (config.json, metrics.csv, tb/, checkpoint.pt, status.json, eval.json). Every
+setting of `escp.config.Config` is a flag (nested ones as --sac.gamma, --objective.variant, ...);
+the preset gives their defaults. `escp train --suite gridworld --help-settings` lists them.
+`--config` starts a new run from another run's config.json (a re-run, a new seed), the flags on
+top.
 `--seeds` trains those seeds together in one process, their networks packed (one batched product
 per layer for all of them), each into DIR/seed-S (a single run's folder: evaluate, export or
 resume it alone); `--resume DIR` continues them together.
 """
+
+
+class OneLineErrors(argparse.ArgumentParser):
+    """argparse whose errors are one line (main prints it as `escp: error: ...`), not its usage
+    block and a message of its own."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise ConfigError(f"{self.prog}: {message} (see `{self.prog} --help`)")
 
 
 def _check_same(known: argparse.Namespace, base, flag: str, hint: str) -> None:
@@ -389,7 +415,7 @@ def _parse_train(argv: list[str]):
     Returns (config, run_dir, resume), or None when only help was asked for."""
 
     # no abbreviations: `--seed 3` (a setting) must not be read as `--seeds 3`
-    first = argparse.ArgumentParser(prog="escp train", add_help=False, allow_abbrev=False)
+    first = OneLineErrors(prog="escp train", add_help=False, allow_abbrev=False)
     first.add_argument("--suite")
     first.add_argument("--seeds", nargs="+")
     first.add_argument("--algo")
@@ -492,7 +518,7 @@ def sweep_command(argv: list[str]) -> None:
     from escp.sweep import plan, sweep
 
     # no abbreviations: `--seed 3` (a setting) must not be read as `--seeds 3`
-    parser = argparse.ArgumentParser(prog="escp sweep", add_help=False, allow_abbrev=False)
+    parser = OneLineErrors(prog="escp sweep", add_help=False, allow_abbrev=False)
     parser.add_argument("--suites", nargs="+")
     parser.add_argument("--algos", nargs="+")
     parser.add_argument("--seeds", nargs="+")
@@ -524,7 +550,6 @@ def sweep_command(argv: list[str]) -> None:
         wall = f" in {outcome['wall_seconds']:.0f} s" if "wall_seconds" in outcome else ""
         print(f"{outcome['name']}: {outcome['outcome']}{wall} {detail}".rstrip(), flush=True)
 
-    print(f"{len(planned)} runs into {known.out}", flush=True)
     try:
         outcomes = sweep(
             planned,
@@ -534,6 +559,7 @@ def sweep_command(argv: list[str]) -> None:
             address=known.address,
             pack=pack,
             report=report,
+            on_start=lambda: print(f"{len(planned)} runs into {known.out}", flush=True),
         )
     except Interrupted as stop:
         print(
@@ -553,7 +579,7 @@ def report_command(argv: list[str]) -> None:
     """`escp report DIR... --out OUT`."""
     from escp.report import build
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrors(
         prog="escp report",
         description="Tables and figures of run folders (or folders of runs, such as a "
         "sweep's) in OUT/report.md and a self-contained OUT/report.html.",
@@ -575,15 +601,7 @@ def report_command(argv: list[str]) -> None:
         metavar="METHOD=SHORT",
         help="name a method (its full name as the report shows it) by a short label",
     )
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exit_:
-        if exit_.code in (0, None):
-            raise
-        raise ConfigError(
-            "escp report takes DIR... --out OUT [--format pdf svg] [--dpi N] "
-            "[--label METHOD=SHORT] (see `escp report --help`)"
-        ) from None
+    args = parser.parse_args(argv)
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError(f"--out {args.out} exists and is not a folder")
     labels = {}
@@ -596,7 +614,11 @@ def report_command(argv: list[str]) -> None:
     print(f"written: {', '.join(str(p) for p in written[:2])} and {len(written) - 2} figures")
 
 
-def export(run_dir: Path, /, out: Path) -> None:
+def export(
+    run_dir: Annotated[Path, tyro.conf.arg(metavar="RUN")],
+    /,
+    out: Annotated[Path, tyro.conf.arg(metavar="OUT")],
+) -> None:
     """Write a run's trained policy alone (actor and encoder, no replay or optimizer) to OUT,
     for `escp.load_policy(OUT)`.
 
@@ -649,8 +671,16 @@ def _parse_with_tyro(function, argv: list[str], prog: str):
 
 
 def _first_panel_line(text: str, prog: str) -> str:
-    """The message of tyro's error panel ("Error parsing --envs: ..."), on one line: the first
+    """The message of tyro's error panel on one line: for a value that does not parse, the flag,
+    the value and what it accepts ("--envs got 'abc'; expected INT or None"); else the first
     line after the panel's title and rule."""
+    flat = " ".join(line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines())
+    bad = re.search(r"Error parsing (--[\w.-]+): (.*?)(?: -{3,}| Got errors|$)", flat)
+    accepted = bad and re.search(rf"Argument helptext: {re.escape(bad[1])} (\S+)", flat)
+    if bad and accepted:
+        value = re.search(r" from \[(.*?)\]\.?\s*$", bad[2])
+        said = f"got {value[1]}" if value else bad[2].strip().rstrip(".")
+        return f"{bad[1]} {said}; expected {_accepted(accepted[1])} (see `{prog} --help`)"
     lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
     lines = [line for line in lines if line]
     body = [line for line in lines[1:] if not set(line) <= set("-─ ")]
@@ -658,6 +688,14 @@ def _first_panel_line(text: str, prog: str) -> str:
         message = f"{body[0]} {body[1]}" if body[0].endswith(":") and len(body) > 1 else body[0]
         return f"{message} (see `{prog} --help`)"
     return f"{lines[0] if lines else 'invalid arguments'} (see `{prog} --help`)"
+
+
+def _accepted(metavar: str) -> str:
+    """tyro's metavar in words: "{None}|INT" -> "INT or None", "{a,b}" -> "one of a, b"."""
+    parts = [part.strip("{}") for part in metavar.split("|")]
+    words = [f"one of {part.replace(',', ', ')}" if "," in part else part for part in parts]
+    words.sort(key=lambda word: word == "None")  # None last
+    return " or ".join(words)
 
 
 COMMANDS = {
@@ -677,6 +715,7 @@ COMMANDS = {
 def _usage() -> str:
     lines = ["usage: escp COMMAND [ARGS]", "", "commands:"]
     lines += [f"  {name:7s} {text}" for name, (_, text) in COMMANDS.items()]
+    lines += ["", "escp COMMAND --help: a command's options; escp --version: the version"]
     return "\n".join(lines)
 
 

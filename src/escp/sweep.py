@@ -295,11 +295,13 @@ def sweep(
     address: str | None = None,
     pack: int = 1,
     report: Callable[[dict[str, Any]], None] = lambda outcome: None,
+    on_start: Callable[[], None] = lambda: None,
 ) -> list[dict[str, Any]]:
     """Run every planned run into out/NAME and write out/sweep.json: each run's outcome
     (trained, resumed, skipped, in use by another process, interrupted by a signal, or failed
     with its error), in plan order. `pack` K: up to K seeds of a (suite, algo) train together
-    in one worker (see the module's note)."""
+    in one worker (see the module's note). `on_start` is called once every option has been
+    checked, before anything is written."""
     if executor not in EXECUTORS:
         raise ConfigError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     if executor == "ray" and not address:
@@ -318,6 +320,7 @@ def sweep(
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} exists and is not a folder")
     ray = _connect_ray(address) if executor == "ray" else None  # before anything is written
+    on_start()
     out.mkdir(parents=True, exist_ok=True)
     (out / STOP_MARK).unlink(missing_ok=True)  # of an earlier sweep that was stopped
     tasks = [
