@@ -139,6 +139,9 @@ def test_invalid_settings_name_the_field_before_anything_is_written(tmp_path):
         tiny(**{"sac.gamma": 1.5})
     with pytest.raises(escp.ConfigError, match="unknown setting 'sac.gama'"):
         tiny(**{"sac.gama": 0.9})
+    assert tiny(sac={"gamma": 0.9, "batch_size": 32}).sac.batch_size == 32  # a section's dict
+    with pytest.raises(escp.ConfigError, match="unknown setting 'sac.gama'"):
+        tiny(sac={"gama": 0.9})
     with pytest.raises(escp.ConfigError, match="unknown algo 'dqn'"):
         tiny(algo="dqn")
     assert (

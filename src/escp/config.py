@@ -373,13 +373,18 @@ SECTIONS = {
 
 
 def replace(config: Config, **changes: Any) -> Config:
-    """A copy of `config` with fields changed; nested fields as 'sac.gamma'."""
-    top = {k: v for k, v in changes.items() if "." not in k}
+    """A copy of `config` with fields changed; nested fields as 'sac.gamma' or as a section's
+    dict, sac={"gamma": 0.9}."""
+    top: dict[str, Any] = {}
     nested: dict[str, dict[str, Any]] = {}
     for key, value in changes.items():
         if "." in key:
             section, name = key.split(".", 1)
             nested.setdefault(section, {})[name] = value
+        elif isinstance(value, dict) and is_dataclass(getattr(config, key, None)):
+            nested.setdefault(key, {}).update(value)
+        else:
+            top[key] = value
     for section, values in nested.items():
         current = getattr(config, section, None)
         if not is_dataclass(current):
