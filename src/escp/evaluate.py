@@ -445,11 +445,11 @@ def format_table(results: dict[str, dict[str, object]]) -> str:
         )
     for setting, r in results.items():
         if "reward_recovery_steps" in r:
-            recovery = _steps(r["reward_recovery_steps"])
-            line = f"{setting}: reward back within 10% of the new task's in {recovery}"
+            back = _steps(r["reward_recovery_steps"])
+            line = f"{setting}, after a change: reward back within 10% of the new task's: {back}"
             if "identification_steps" in r:
-                line += f", latent within 10% of its range in {_steps(r['identification_steps'])}"
-            lines.append(line + " after a change")
+                line += f"; latent within 10% of its range: {_steps(r['identification_steps'])}"
+            lines.append(line)
     stationary = results.get("stationary", {})
     if "latent_between" in stationary:
         lines.append(
