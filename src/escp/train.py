@@ -106,9 +106,10 @@ def say_if_finished(run_dir: Path, config: Config) -> None:
     """Resuming a finished run at its budget trains nothing: it evaluates the run again and
     rewrites eval.json and the status (how a damaged record is rebuilt). Say so."""
     status = runs.read_status(run_dir)
-    if status.get("state") == "finished" and int(status.get("step", 0)) >= config.total_steps:
+    step = status.get("step")
+    if status.get("state") == "finished" and isinstance(step, int) and step >= config.total_steps:
         print(
-            f"escp: {run_dir} had finished at step {status.get('step')}: nothing to train at "
+            f"escp: {run_dir} had finished at step {step}: nothing to train at "
             f"--total-steps {config.total_steps}; evaluating it again (eval.json is rewritten). "
             "A larger --total-steps trains it further",
             file=sys.stderr,
