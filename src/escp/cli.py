@@ -674,14 +674,14 @@ def _first_panel_line(text: str, prog: str) -> str:
     """The message of tyro's error panel on one line: for a value that does not parse, the flag,
     the value and what it accepts ("--envs got 'abc'; expected INT or None"); else the first
     line after the panel's title and rule."""
-    flat = " ".join(line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines())
+    lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
+    flat = " ".join(lines)
     bad = re.search(r"Error parsing (--[\w.-]+): (.*?)(?: -{3,}| Got errors|$)", flat)
     accepted = bad and re.search(rf"Argument helptext: {re.escape(bad[1])} (\S+)", flat)
     if bad and accepted:
         value = re.search(r" from \[(.*?)\]\.?\s*$", bad[2])
         said = f"got {value[1]}" if value else bad[2].strip().rstrip(".")
         return f"{bad[1]} {said}; expected {_accepted(accepted[1])} (see `{prog} --help`)"
-    lines = [line.strip().strip("│╭╮╰╯").strip() for line in text.splitlines()]
     lines = [line for line in lines if line]
     body = [line for line in lines[1:] if not set(line) <= set("-─ ")]
     if body:
