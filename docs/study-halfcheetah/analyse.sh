@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The study's results, once tier 1 is complete (docs/study-halfcheetah.md: no result is read
+# before): the decision rules (decide.py, into decisions.md) and the report (escp report, into
+# report/), both from the saved records in runs/. Refuses while a tier-1 record is missing.
+#   docs/study-halfcheetah/analyse.sh            # from the main checkout, with its .venv
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/../.." && pwd)
+py=${PYTHON:-$root/.venv/bin/python}
+escp=${ESCP:-$root/.venv/bin/escp}
+missing=()
+for algo in escp sac oracle osi dm; do
+    for seed in 0 1 2; do
+        [ -f "$here/runs/halfcheetah-gravity-$algo-$seed/eval.json" ] || missing+=("$algo-$seed")
+    done
+done
+if [ ${#missing[@]} -gt 0 ]; then
+    echo "tier 1 is not complete: no record of ${missing[*]}; nothing is read before it is" >&2
+    exit 1
+fi
+export OMP_NUM_THREADS=1
+"$py" "$here/decide.py" "$here/runs" > "$here/decisions.md"
+labels=()
+for algo in escp sac oracle osi dm; do
+    labels+=(--label "$algo --total-steps 300000 --precision fp32=$algo")
+done
+"$escp" report "$here/runs" --out "$here/report" --format png pdf "${labels[@]}"
+echo "written: $here/decisions.md and $here/report/"
