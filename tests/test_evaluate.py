@@ -274,6 +274,10 @@ def test_recovery_against_a_fixed_level_tells_a_poor_policy_from_a_recovered_one
     assert recovery_against(metrics, {"1": 2.1}) == 3  # within 10% of a slightly better level
     # a policy at 2 where the oracle earns 10 has not recovered, though it is at its own level
     assert recovery_against(metrics, {"1": 10.0}) is None
+    # above a bar: recovered when one-sided (the oracle's level), not when settling at a level
+    assert recovery_against(metrics, {"1": 1.5}) is None
+    assert recovery_against(metrics, {"1": 1.5}, one_sided=True) == 3
+    assert recovery_against(metrics, {"1": 10.0}, one_sided=True) is None
     assert recovery_against(metrics, {"7": 2.0}) is None  # no level for the new task
     assert recovery_against({}, {"1": 2.0}) is None  # an eval.json from before these figures
 

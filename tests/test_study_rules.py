@@ -20,6 +20,7 @@ def _record(folder, algo, seed, stationary, changing, ood, ident=None):
     run = folder / f"halfcheetah-gravity-{algo}-{seed}"
     run.mkdir(parents=True)
     config = {"suite": "halfcheetah-gravity", "algo": algo, "seed": seed}
+    config.update(total_steps=300_000, precision="fp32")  # tier 1's
     (run / "config.json").write_text(json.dumps(config))
     results = {
         "stationary": {"return_mean": stationary},
@@ -97,7 +98,19 @@ def test_identification_unknown_is_not_never_and_duplicates_are_refused(tmp_path
     assert "two records of escp seed 0" in capsys.readouterr().err
 
 
-STEPS = (50_000, 100_000, 150_000, 200_000, 250_000, 300_000)
+def test_a_record_trained_otherwise_is_refused_and_a_further_seed_is_not_averaged(tmp_path, capsys):
+    _study(tmp_path)
+    _record(tmp_path, "escp", 3, 9000.0, 9000.0, 9000.0, ident=5)  # not pre-registered
+    rules = decide.Rules(decide.load(tmp_path), seeds=3)
+    assert rules.mean_se("escp", "changing")[0] == 5010.0  # seeds 0-2: 5000, 5010, 5020
+    config = tmp_path / "halfcheetah-gravity-sac-1" / "config.json"
+    config.write_text(json.dumps({**json.loads(config.read_text()), "total_steps": 20_000}))
+    assert decide.main([str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert "halfcheetah-gravity-sac-1 is not a tier-1 record: its total_steps is 20000" in error
+
+
+STEPS = (50_000, 100_000, 150_000, 200_000, 250_000, 300_000)  # 300,000: the final evaluation
 
 
 def _curves(folder, algo, changing, stationary=None, seeds=(0, 1, 2), spread=0.0):
@@ -128,7 +141,7 @@ def test_a_failed_rule_is_extrapolated_from_the_learning_curves(tmp_path):
     rule_1 = _decided(tmp_path)["1"]
     assert rule_1[0] == "fails"
     assert rule_1[2].endswith("zero near 320,000 |")  # 100,000 x 10^0.5 = 316,228
-    assert "margin -4.6 at 300,000, +200.0 a decade" in rule_1[2]
+    assert "margin -20.4 at 250,000, +200.0 a decade" in rule_1[2]  # the last curve point
     assert _decided(tmp_path)["0"][2] == "- |"  # a rule that holds is not extrapolated
 
 
@@ -154,26 +167,28 @@ def test_the_paired_drop_rule_is_extrapolated_seed_by_seed(tmp_path):
         _curves(tmp_path, "escp", changing, stationary=flat, seeds=(seed,))
     rule_2 = _decided(tmp_path)["2"]
     assert rule_2[0] == "fails"
-    assert "seed 0: margin -25.0 at 300,000, +200.0 a decade: zero near 400,000" in rule_2[2]
-    assert "seed 1: margin -52.3 at 300,000, +100.0 a decade: zero near 1,000,000" in rule_2[2]
-    assert "seed 2: margin -123.9 at 300,000, -50.0 a decade: not closing" in rule_2[2]
+    assert "seed 0: margin -40.8 at 250,000, +200.0 a decade: zero near 400,000" in rule_2[2]
+    assert "seed 1: margin -60.2 at 250,000, +100.0 a decade: zero near 1,000,000" in rule_2[2]
+    assert "seed 2: margin -119.9 at 250,000, -50.0 a decade: not closing" in rule_2[2]
     assert rule_2[2].endswith("(2 seeds: by about 1,000,000) |")
 
 
-def test_the_fit_is_least_squares_from_100000_on_with_the_standard_errors_in_the_margin(
+def test_the_fit_is_least_squares_from_100000_to_the_budget_with_the_standard_errors(
     tmp_path,
 ):
     _study(tmp_path, escp_changing=4000.0)
     gaps = {50_000: 5000.0, 100_000: -100.0, 150_000: -60.0, 200_000: -70.0, 250_000: -20.0}
-    gaps[300_000] = -25.0  # noisy; the 50,000 point far off and left out of the fit
+    # the 50,000 point far off and left out of the fit, and the final evaluation (300,000,
+    # over every test task, not the curve's 10 envs) too
+    gaps[300_000] = 900.0
     _curves(tmp_path, "sac", lambda t: 4000.0)
     _curves(tmp_path, "escp", lambda t: 4000.0 + gaps[t], spread=30.0)  # se 17.3
     se = 30.0 / math.sqrt(3)
-    x = np.log10(STEPS[1:])
-    slope, intercept = np.polyfit(x, [gaps[t] - se for t in STEPS[1:]], 1)
+    x = np.log10(STEPS[1:-1])
+    slope, intercept = np.polyfit(x, [gaps[t] - se for t in STEPS[1:-1]], 1)
     zero = 10 ** (-intercept / slope)
     assert 300_000 < zero < 3_000_000
-    expected = f"margin {-25.0 - se:+.1f} at 300,000, {slope:+.1f} a decade: zero near"
+    expected = f"margin {-20.0 - se:+.1f} at 250,000, {slope:+.1f} a decade: zero near"
     rule_1 = _decided(tmp_path)["1"][2]
     assert expected in rule_1
     digits = math.floor(math.log10(zero)) - 1
@@ -185,9 +200,9 @@ def test_noise_a_curve_that_holds_and_a_comparison_that_holds_at_the_end(tmp_pat
     _curves(tmp_path, "sac", lambda t: 4000.0)
     _curves(tmp_path, "osi", lambda t: 4000.0)
     _curves(tmp_path, "dm", lambda t: 4000.0)
-    # rising above sac from 150,000, just below at 300,000: the fit is at zero by 171,000
-    gaps = {50_000: -50.0, 100_000: -40.0, 150_000: 10.0, 200_000: 20.0, 250_000: 30.0}
-    _curves(tmp_path, "escp", lambda t: 4000.0 + gaps.get(t, -1.0))
+    # above sac at 150,000 and 200,000, just below at 250,000: the fit is at zero by 300,000
+    gaps = {50_000: -50.0, 100_000: -40.0, 150_000: 30.0, 200_000: 40.0, 250_000: -1.0}
+    _curves(tmp_path, "escp", lambda t: 4000.0 + gaps.get(t, 500.0))
     assert _decided(tmp_path)["1"][2].endswith("the fit is at zero by 300,000 (noise) |")
     _curves(tmp_path, "escp", lambda t: 4010.0)  # above sac on every curve point
     assert _decided(tmp_path)["1"][2].endswith("holds on the curve (not on the final evaluation) |")
@@ -199,7 +214,7 @@ def test_noise_a_curve_that_holds_and_a_comparison_that_holds_at_the_end(tmp_pat
     # escp's lead over dm: -100 + 200 a decade from 100,000, zero at 316,228
     _curves(tmp_path, "dm", lambda t: 4110.0 - 200 * math.log10(t / 100_000))
     rule_5 = _decided(tmp_path)["5"][2]
-    assert rule_5.startswith("over osi: holds at the end; over dm: margin -4.6 at 300,000")
+    assert rule_5.startswith("over osi: holds at the end; over dm: margin -20.4 at 250,000")
     assert rule_5.endswith("zero near 320,000 (all: by about 320,000) |")  # the later part
 
 
@@ -217,7 +232,7 @@ def test_a_method_above_the_oracle_is_extrapolated_to_fall_under_it(tmp_path):
     rule_4 = _decided(tmp_path)["4"]
     assert rule_4[0] == "fails"  # the oracle's gain of 200 a decade over dm: zero at 316,228
     assert (
-        rule_4[2] == "dm under oracle: margin -4.6 at 300,000, +200.0 a decade: zero near "
+        rule_4[2] == "dm under oracle: margin -20.4 at 250,000, +200.0 a decade: zero near "
         "320,000 (all: by about 320,000) |"
     )
 
@@ -229,7 +244,8 @@ def test_one_seed_or_a_value_that_is_not_a_number_is_no_fit_and_no_crash(tmp_pat
     assert _decided(tmp_path)["1"][2].startswith("a margin is not finite")
     metrics = tmp_path / "halfcheetah-gravity-escp-0" / "metrics.csv"
     metrics.write_text(metrics.read_text() + "300000,2.0,eval/chan")  # a cut-off last line
-    assert decide.load_curves(tmp_path)["escp"][0]["changing"][300_000] == 3900.0
+    curve = decide.load_curves(tmp_path)["escp"][0]["changing"]
+    assert curve[250_000] == 3900.0 and 300_000 not in curve  # the final evaluation is not in it
     assert decide.main([str(tmp_path), "--seeds", "1"]) == 2
     assert "--seeds >= 2" in capsys.readouterr().err
 

@@ -4,15 +4,17 @@ computed from the runs' records: each rule's numbers and its outcome, as a markd
     python docs/study-halfcheetah/decide.py docs/study-halfcheetah/runs [--seeds 3]
 
 A record is a run folder with config.json and eval.json (save_records.sh) of the suite
-halfcheetah-gravity. R(m, s) is method m's mean return over the test tasks in setting s,
-averaged over its seeds, se(m, s) the standard error over seeds; "a beats b" means
-R(a, s) - R(b, s) > se(a, s) + se(b, s). A rule is decided only when each of its methods has
-seeds 0 .. `--seeds`-1 with every figure it reads (else: incomplete); while rule 0 is incomplete
-the others are pending, and if it fails they are shown but not decided (the protocol's "not
+halfcheetah-gravity, trained as tier 1 (300,000 steps, fp32; another is refused). R(m, s) is
+method m's mean return over the test tasks in setting s, averaged over its seeds, se(m, s) the
+standard error over seeds; "a beats b" means R(a, s) - R(b, s) > se(a, s) + se(b, s). A rule
+is decided only when each of its methods has seeds 0 .. `--seeds`-1 with every figure it reads
+(else: incomplete; a further seed is not averaged in); while rule 0 is incomplete the others
+are pending, and if it fails they are shown but not decided (the protocol's "not
 testable at this budget").
 
 For a rule that fails (or would, where rule 0 fails), the last column extrapolates from the
-learning curves, the evaluations every 50,000 steps in each record's metrics.csv, the budget
+learning curves, the evaluations every 50,000 steps before the budget in each record's
+metrics.csv (amendment 7: not the final evaluation, over other tasks), the budget
 at which it might hold (the protocol's amendment 4, fixed before tier 1 was complete): the
 rule's margin at each evaluation, fitted by least squares against log10(steps) over the
 evaluations from FIT_FROM steps on, and solved for the margin's zero. A guide to the next
@@ -26,6 +28,7 @@ import csv
 import json
 import math
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,22 +37,39 @@ TIER_1 = ("escp", "sac", "oracle", "osi", "dm")
 
 
 SUITE = "halfcheetah-gravity"
+BUDGET = 300_000
+STUDY_SETTINGS = {"total_steps": BUDGET, "precision": "fp32"}  # how every tier-1 run trained
 FIT_FROM = 100_000  # the first evaluation (50,000: 30,000 updates in) is left out of the fits
 HORIZON = 10  # a zero beyond 10 x the budget is reported as such, not as a number
 CURVE_SETTINGS = ("stationary", CHANGING, OOD)  # the paper's OOD split is evaluated at the end only
 
 
-def load(folder: Path) -> dict[str, dict[int, dict]]:
-    """{algo: {seed: eval.json's results}} of the study suite's records in `folder`; two
-    records of one (algo, seed) are refused (point it at one tier's records)."""
-    records: dict[str, dict[int, dict]] = {}
+def _records(folder: Path) -> Iterator[tuple[Path, dict, str, int]]:
+    """(run folder, config, algo, seed) of each record of the study's suite in `folder`; a
+    record trained otherwise than tier 1 (STUDY_SETTINGS) or a second record of one (algo,
+    seed) is refused: point decide.py at one tier's records."""
+    seen: set[tuple[str, int]] = set()
     for run in sorted(p for p in folder.iterdir() if (p / "eval.json").is_file()):
         config = json.loads((run / "config.json").read_text(encoding="utf-8"))
         if config.get("suite") != SUITE:
             continue
+        for key, value in STUDY_SETTINGS.items():
+            if config.get(key) != value:
+                raise ValueError(
+                    f"{run.name} is not a tier-1 record: its {key} is {config.get(key)!r}, "
+                    f"tier 1's is {value!r}"
+                )
         algo, seed = config["algo"], int(config["seed"])
-        if seed in records.get(algo, {}):
+        if (algo, seed) in seen:
             raise ValueError(f"two records of {algo} seed {seed} in {folder} (one is {run})")
+        seen.add((algo, seed))
+        yield run, config, algo, seed
+
+
+def load(folder: Path) -> dict[str, dict[int, dict]]:
+    """{algo: {seed: eval.json's results}} of the study's records in `folder` (`_records`)."""
+    records: dict[str, dict[int, dict]] = {}
+    for run, _, algo, seed in _records(folder):
         results = json.loads((run / "eval.json").read_text(encoding="utf-8"))["results"]
         records.setdefault(algo, {})[seed] = results
     return records
@@ -57,18 +77,16 @@ def load(folder: Path) -> dict[str, dict[int, dict]]:
 
 def load_curves(folder: Path) -> dict[str, dict[int, dict[str, dict[int, float]]]]:
     """{algo: {seed: {setting: {step: return}}}}: the learning curves of the records `load`
-    reads, the evaluations during training (`eval/<setting>/return_mean` in metrics.csv; a
-    step logged twice keeps its last value; a row that does not parse, as a cut-off last line,
-    is skipped). A record without metrics.csv has no curve."""
+    reads, the evaluations during training over `eval_envs` envs (`eval/<setting>/return_mean`
+    in metrics.csv; a step logged twice keeps its last value; a row that does not parse, as a
+    cut-off last line, is skipped). The final evaluation, logged at the budget, is not a point
+    of the curve: it covers every test task, the curve's points the first `eval_envs` of them
+    (amendment 7). A record without metrics.csv has no curve."""
     curves: dict[str, dict[int, dict[str, dict[int, float]]]] = {}
-    for run in sorted(p for p in folder.iterdir() if (p / "eval.json").is_file()):
-        config = json.loads((run / "config.json").read_text(encoding="utf-8"))
-        if config.get("suite") != SUITE or not (run / "metrics.csv").is_file():
-            continue
-        algo, seed = config["algo"], int(config["seed"])
-        if seed in curves.get(algo, {}):
-            raise ValueError(f"two records of {algo} seed {seed} in {folder} (one is {run})")
+    for run, _, algo, seed in _records(folder):
         settings: dict[str, dict[int, float]] = {}
+        if not (run / "metrics.csv").is_file():
+            continue
         with open(run / "metrics.csv", encoding="utf-8", newline="") as handle:
             for row in csv.reader(handle):
                 if len(row) != 4 or not row[2].startswith("eval/"):
@@ -77,9 +95,11 @@ def load_curves(folder: Path) -> dict[str, dict[int, dict[str, dict[int, float]]
                 if setting not in CURVE_SETTINGS or not row[2].endswith("/return_mean"):
                     continue
                 try:
-                    settings.setdefault(setting, {})[int(row[0])] = float(row[3])
+                    step, value = int(row[0]), float(row[3])
                 except ValueError:
                     continue
+                if step < BUDGET:
+                    settings.setdefault(setting, {})[step] = value
         curves.setdefault(algo, {})[seed] = settings
     return curves
 
@@ -116,18 +136,18 @@ def _order(e: Extrapolation) -> tuple[bool, float]:
 
 def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
     """Where the least-squares line margin = a + b log10(steps), over the evaluations from
-    FIT_FROM on (`steps` ascending), crosses zero; the last evaluation is the budget."""
+    FIT_FROM on (`steps` ascending, all before the BUDGET), crosses zero."""
     points = [(math.log10(t), m) for t, m in zip(steps, margins, strict=True) if t >= FIT_FROM]
     if not all(math.isfinite(m) for _, m in points):
         return Extrapolation(math.nan, "a margin is not finite (too few seeds?): no fit")
     if len(points) < 3:
         return Extrapolation(math.nan, f"{len(points)} evaluations from {FIT_FROM:,} on: no fit")
-    budget = steps[-1]
+    budget, last = BUDGET, steps[-1]
     mean_x = sum(x for x, _ in points) / len(points)
     mean_y = sum(y for _, y in points) / len(points)
     sxx = sum((x - mean_x) ** 2 for x, _ in points)
     slope = sum((x - mean_x) * (y - mean_y) for x, y in points) / sxx
-    fit = f"margin {points[-1][1]:+.1f} at {budget:,}, {slope:+.1f} a decade"
+    fit = f"margin {points[-1][1]:+.1f} at {last:,}, {slope:+.1f} a decade"
     if points[-1][1] > 0:
         return Extrapolation(0, f"{fit}: holds on the curve (not on the final evaluation)")
     if slope <= 0:
@@ -185,8 +205,13 @@ class Rules:
                     return False
         return True
 
+    def runs(self, method: str) -> dict[int, dict]:
+        """{seed: results} of the pre-registered seeds only: a further seed on disk is not
+        averaged into a rule that `complete` checked over these."""
+        return {s: r for s, r in self.records.get(method, {}).items() if s in self.seeds}
+
     def returns(self, method: str, setting: str) -> list[float]:
-        runs = self.records.get(method, {}).values()
+        runs = self.runs(method).values()
         return [
             r[setting]["return_mean"]
             for r in runs
@@ -204,7 +229,7 @@ class Rules:
     def drops(self, method: str) -> dict[int, float]:
         return {
             seed: r["stationary"]["return_mean"] - r[CHANGING]["return_mean"]
-            for seed, r in self.records.get(method, {}).items()
+            for seed, r in self.runs(method).items()
             if _finite((r.get("stationary") or {}).get("return_mean"))
             and _finite((r.get(CHANGING) or {}).get("return_mean"))
         }
@@ -212,7 +237,7 @@ class Rules:
     def identification(self, method: str) -> dict[int, int | None]:
         return {
             seed: r[CHANGING]["identification_steps"]
-            for seed, r in self.records.get(method, {}).items()
+            for seed, r in self.runs(method).items()
             if "identification_steps" in (r.get(CHANGING) or {})
         }
 

@@ -196,13 +196,16 @@ def change_metrics(
     return out
 
 
-def recovery_against(changing: dict[str, object], levels: dict[str, float]) -> int | None:
+def recovery_against(
+    changing: dict[str, object], levels: dict[str, float], one_sided: bool = False
+) -> int | None:
     """Steps after a change until the reward is back near a reference level of the new task:
     the first offset from which the mean over changes (by `changes_by_new_task`) of
     |m_k(t) - L_k| / |L_k| stays below 0.1, m_k the mean reward at offset t after the changes to
     task k (`reward_by_new_task` of a changing result), L_k = levels[k] (e.g. the oracle's
-    stationary `task_rewards`). Tasks without a level are left out; None when it never does or
-    nothing is known."""
+    stationary `task_rewards`). `one_sided`: only a shortfall counts, max(L_k - m_k(t), 0) /
+    |L_k|, for a bar to reach (another method's level) rather than a level to settle at (its
+    own). Tasks without a level are left out; None when it never does or nothing is known."""
     curves = changing.get("reward_by_new_task") or {}
     counts = changing.get("changes_by_new_task") or {}
     total, weight = None, None
@@ -211,7 +214,8 @@ def recovery_against(changing: dict[str, object], levels: dict[str, float]) -> i
             continue
         level = float(levels[task])
         rewards = np.array([np.nan if v is None else v for v in curve], dtype=float)
-        relative = np.abs(rewards - level) / max(abs(level), 1e-6)
+        gap = np.maximum(level - rewards, 0.0) if one_sided else np.abs(rewards - level)
+        relative = gap / max(abs(level), 1e-6)  # NaN where the reward is unknown
         known = np.isfinite(relative)
         if total is None:
             total, weight = np.zeros(len(curve)), np.zeros(len(curve))

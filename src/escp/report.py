@@ -342,7 +342,8 @@ def reference_levels(groups: dict[str, list[Run]]) -> dict[int, dict[str, float]
 
 def _recovery_cells(run: Run, reference: dict[int, dict[str, float]]) -> tuple[object, object]:
     """A run's reward recovery (report's statistic, evaluate.recovery_against) against its own
-    stationary level and against the oracle's of its seed; "-" where it cannot be measured."""
+    stationary level and against the oracle's of its seed (a bar: a reward above it counts as
+    recovered); "-" where it cannot be measured."""
     results = run.results or {}
     changing = results.get("changing") or {}
     if "reward_by_new_task" not in changing:
@@ -351,7 +352,7 @@ def _recovery_cells(run: Run, reference: dict[int, dict[str, float]]) -> tuple[o
     oracle = reference.get(run.config.seed)
     return (
         recovery_against(changing, own),
-        recovery_against(changing, oracle) if oracle else "-",
+        recovery_against(changing, oracle, one_sided=True) if oracle else "-",
     )
 
 
@@ -588,7 +589,7 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
             z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
         )
     fig.colorbar(drawn, ax=scatter, label="true context, first component")
-    scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}: task latents")
+    scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}, seed {run.config.seed}: task latents")
     scatter.legend(fontsize=7, loc="best")
     latent, context = np.array(trace["latent"]), np.array(trace["context"])
     for d in range(min(latent.shape[1], 3)):
@@ -668,7 +669,10 @@ FORMATS = ("png", "pdf", "svg")
 CAPTIONS = {
     "learning": "Return at each evaluation during training, a row per setting (stationary, "
     "changing, OOD changing); mean over seeds with a standard-error band. Methods whose "
-    "budgets differ more than 4x get columns of their own.",
+    "budgets differ more than 4x get columns of their own. The last point is the final "
+    "evaluation, over every test task (final_eval_envs 0); the ones before it, over the "
+    "run's eval_envs envs, start on the first test tasks only, so part of the last step can "
+    "be that change of tasks rather than learning.",
     "adaptation": "Action difference to the optimal move on seen tasks: per episode step when "
     "stationary (left), and aligned on the wind changes when changing (right); mean over seeds "
     "with a standard-error band. The dotted line is the 0.1 threshold of the recovery steps.",
@@ -676,7 +680,8 @@ CAPTIONS = {
     "setting; mean over seeds with a standard-error band.",
     "recovery": "Steps after a change until the action difference on seen tasks stays below "
     "0.1, one bar per seed; a hatched bar never got there within the segment.",
-    "latents": "Left: the latent of each task segment (its mean), coloured by the true "
+    "latents": "One seed's run (its title says which). Left: the latent of each task "
+    "segment (its mean), coloured by the true "
     "context; dots in distribution, crosses out of distribution. Right: the latent through "
     "one changing episode beside the true context (dashed).",
 }
