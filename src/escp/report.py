@@ -788,10 +788,10 @@ def _suite_section(
         md += [
             "",
             "After a change: steps until the mean reward after the changes to a task stays "
-            "within 10% of that task's stationary level, the method's own and, where an oracle "
-            "ran, the oracle's of the same seed (the same for every method: a method poor on "
-            "every task is not 'recovered' at once); and until the latent stays within 10% of "
-            "its range of the new task's:",
+            "within 10% of that task's stationary level, the method's own, and, where an "
+            "oracle ran, no more than 10% below the oracle's of the same seed (the same bar "
+            "for every method: a method poor on every task is not 'recovered' at once); and "
+            "until the latent stays within 10% of its range of the new task's:",
             "",
         ]
         md += changes
