@@ -44,8 +44,8 @@ HORIZON = 10  # a zero beyond 10 x the budget is reported as such, not as a numb
 CURVE_SETTINGS = ("stationary", CHANGING, OOD)  # the paper's OOD split is evaluated at the end only
 
 
-def _records(folder: Path) -> Iterator[tuple[Path, dict, str, int]]:
-    """(run folder, config, algo, seed) of each record of the study's suite in `folder`; a
+def _records(folder: Path) -> Iterator[tuple[Path, str, int]]:
+    """(run folder, algo, seed) of each record of the study's suite in `folder`; a
     record trained otherwise than tier 1 (STUDY_SETTINGS) or a second record of one (algo,
     seed) is refused: point decide.py at one tier's records."""
     seen: set[tuple[str, int]] = set()
@@ -63,13 +63,13 @@ def _records(folder: Path) -> Iterator[tuple[Path, dict, str, int]]:
         if (algo, seed) in seen:
             raise ValueError(f"two records of {algo} seed {seed} in {folder} (one is {run})")
         seen.add((algo, seed))
-        yield run, config, algo, seed
+        yield run, algo, seed
 
 
 def load(folder: Path) -> dict[str, dict[int, dict]]:
     """{algo: {seed: eval.json's results}} of the study's records in `folder` (`_records`)."""
     records: dict[str, dict[int, dict]] = {}
-    for run, _, algo, seed in _records(folder):
+    for run, algo, seed in _records(folder):
         results = json.loads((run / "eval.json").read_text(encoding="utf-8"))["results"]
         records.setdefault(algo, {})[seed] = results
     return records
@@ -83,10 +83,10 @@ def load_curves(folder: Path) -> dict[str, dict[int, dict[str, dict[int, float]]
     of the curve: it covers every test task, the curve's points the first `eval_envs` of them
     (amendment 7). A record without metrics.csv has no curve."""
     curves: dict[str, dict[int, dict[str, dict[int, float]]]] = {}
-    for run, _, algo, seed in _records(folder):
-        settings: dict[str, dict[int, float]] = {}
+    for run, algo, seed in _records(folder):
         if not (run / "metrics.csv").is_file():
             continue
+        settings: dict[str, dict[int, float]] = {}
         with open(run / "metrics.csv", encoding="utf-8", newline="") as handle:
             for row in csv.reader(handle):
                 if len(row) != 4 or not row[2].startswith("eval/"):
@@ -142,12 +142,12 @@ def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
         return Extrapolation(math.nan, "a margin is not finite (too few seeds?): no fit")
     if len(points) < 3:
         return Extrapolation(math.nan, f"{len(points)} evaluations from {FIT_FROM:,} on: no fit")
-    budget, last = BUDGET, steps[-1]
+    budget = BUDGET
     mean_x = sum(x for x, _ in points) / len(points)
     mean_y = sum(y for _, y in points) / len(points)
     sxx = sum((x - mean_x) ** 2 for x, _ in points)
     slope = sum((x - mean_x) * (y - mean_y) for x, y in points) / sxx
-    fit = f"margin {points[-1][1]:+.1f} at {last:,}, {slope:+.1f} a decade"
+    fit = f"margin {points[-1][1]:+.1f} at {steps[-1]:,}, {slope:+.1f} a decade"
     if points[-1][1] > 0:
         return Extrapolation(0, f"{fit}: holds on the curve (not on the final evaluation)")
     if slope <= 0:
