@@ -277,3 +277,30 @@ def test_learning_curves_keep_the_final_evaluation_at_the_budget_and_skip_broken
     )
     curves = load_run(run).curves
     assert curves == {"changing": [(100, 1.0), (200, 2.0), (250, 9.0)], "stationary": [(200, 5.0)]}
+
+
+def test_the_studys_report_on_halfcheetah_runs_evaluated_as_its_watcher_does(tmp_path):
+    """docs/study-halfcheetah/analyse.sh's report, on tiny runs of the study's suite and three
+    of its entries, each evaluated as finish_one.sh does (`escp eval --paper-ood`) and labelled
+    by its algorithm: Table 1's paper-split column, Fig. 6's latents for escp and osi (gravity,
+    a one-component context), recovery against the oracle's level, PDFs beside the PNGs."""
+    root, labels = tmp_path / "runs", []
+    for algo in ("escp", "osi", "oracle"):
+        settings = {k: v for k, v in TINY.items() if algo != "oracle" or "encoder" not in k}
+        config = preset("paper", "halfcheetah-gravity", algo=algo, seed=0, **settings)
+        run = root / f"halfcheetah-gravity-{algo}-0"
+        escp.train(config, run, progress=False)
+        assert main(["eval", str(run), "--paper-ood", "--envs", "1"]) == 0
+        labels += ["--label", f"{method(config)}={algo}"]
+    out = tmp_path / "report"
+    argv = ["report", str(root), "--out", str(out), "--format", "png", "pdf", *labels]
+    assert main(argv) == 0
+    md = (out / "report.md").read_text()
+    assert "| OOD changing | OOD changing (paper's split) |" in md
+    assert "| `escp` | 1 |" in md and "| `oracle` | 1 |" in md
+    assert "vs the oracle's level (per seed)" in md
+    latents = sorted(p.name for p in out.glob("latents-*.png"))  # none for the oracle, given it
+    assert latents == [f"latents-halfcheetah-gravity-{algo}.png" for algo in ("escp", "osi")]
+    for png in out.glob("*.png"):
+        assert png.with_suffix(".pdf").read_bytes().startswith(b"%PDF"), png
+        assert matplotlib.image.imread(png)[..., :3].std() > 0.01, png  # not blank

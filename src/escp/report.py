@@ -7,7 +7,8 @@ from its preset (the seed, threads and device aside), so `escp --encoder.history
 of its own. Per suite: returns in the three settings as mean ± standard error over seeds and the
 IQM with a 95% stratified-bootstrap interval (rliable); in the grid worlds the action-difference
 figures and the recovery steps; learning curves; the adaptation curve aligned on changes; the
-latent scatter coloured by the true context and a latent trace through a changing episode.
+latent scatter coloured by the true context and a latent trace through a changing episode, for
+every method that infers its context (an upper bound, given it, has none).
 Whatever is missing (a run without eval.json, a method with one seed) is said in the report.
 """
 
@@ -314,16 +315,21 @@ def _per_seed(values: list[object]) -> str:
     return ", ".join("never" if v is None else str(v) for v in values) or "-"
 
 
+def sees_true_context(group: list[Run]) -> bool:
+    """The method is an upper-bound entry (AlgoSpec): given the true context, it infers none."""
+    from escp.algos import ALGOS
+
+    return ALGOS[group[0].config.algo].upper_bound
+
+
 def reference_levels(groups: dict[str, list[Run]]) -> dict[int, dict[str, float]]:
     """Per seed, the oracle's stationary reward on each test task (an upper-bound entry's:
     AlgoSpec; the first such method's runs): the level a method's reward should come back to
     after a change, the same for every method. By seed, because the test tasks are drawn from
     the run's seed: task k of seed 0 is not task k of seed 1. Empty where no such run stored
     them."""
-    from escp.algos import ALGOS
-
     for group in groups.values():
-        if not ALGOS[group[0].config.algo].upper_bound:
+        if not sees_true_context(group):
             continue
         levels = {
             run.config.seed: {
@@ -819,7 +825,12 @@ def _suite_section(
         reward_figure(suite, groups, out),
         recovery_figure(suite, groups, out),
     ]
-    made += [latent_figure(suite, name, group[0], out) for name, group in groups.items()]
+    # an upper bound's latent is the true context it is given: no inference to draw
+    made += [
+        latent_figure(suite, name, group[0], out)
+        for name, group in groups.items()
+        if not sees_true_context(group)
+    ]
     figures = [path for path in made if path is not None]
     for path in figures:
         md += ["", f"![{path.stem}]({path.name})", "", f"*{CAPTIONS[path.stem.split('-')[0]]}*"]
