@@ -594,7 +594,7 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
         drawn = scatter.scatter(
             z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
         )
-    fig.colorbar(drawn, ax=scatter, label="true context, first component")
+    fig.colorbar(drawn, ax=scatter, label="true context[0] (±1 bounds training)")
     scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}, seed {run.config.seed}: task latents")
     scatter.legend(fontsize=7, loc="best")
     latent, context = np.array(trace["latent"]), np.array(trace["context"])
@@ -603,7 +603,7 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     twin = lines.twinx()
     twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
     lines.set(xlabel="step of a changing episode", ylabel="latent", title="latent trace")
-    twin.set_ylabel("true context, first component")
+    twin.set_ylabel("true context[0]")
     handles = lines.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
     # below the axes, on the twin (drawn above its line): it covers no trace
     twin.legend(
@@ -689,7 +689,9 @@ CAPTIONS = {
     "latents": "One seed's run (its title says which). Left: the latent of each task "
     "segment (its mean), coloured by the true "
     "context; dots in distribution, crosses out of distribution. Right: the latent through "
-    "one changing episode beside the true context (dashed).",
+    "one changing episode beside the true context (dashed). The context is the suite's "
+    "parameter normalised so that ±1 bounds the training range: the wind over 2 in the grid "
+    "worlds, the log-1.5 scale of gravity (or damping) over 3 on MuJoCo.",
 }
 
 
