@@ -46,6 +46,9 @@ from escp import runs
 from escp.cli import main
 from escp.collect import Collector
 from escp.config_io import to_dict
+# SIGINT as a terminal's foreground process has it, however pytest was started (a background
+# job inherits it ignored, and a run then stays deaf to it: test_an_ignored_sigint_...)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 {patch}
 sys.exit(main(["train", "--resume", sys.argv[1]]))
 """
@@ -138,6 +141,16 @@ def test_sigint_ends_the_same_way_with_its_own_exit_code(tmp_path):
     assert child.returncode == 128 + signal.SIGINT, child.stderr[-2000:]
     assert "interrupted by SIGINT" in child.stderr
     assert _status(run)["state"] == "interrupted" and runs.load_checkpoint(run)["step"] == 450
+
+
+def test_an_ignored_sigint_leaves_the_run_to_finish(tmp_path):
+    """A background job (`cmd &` without job control, nohup) inherits SIGINT ignored: a
+    terminal's Ctrl-C is not meant for it, and the run trains on; SIGTERM still stops it."""
+    run = _fresh_folder(tmp_path / "run")
+    deaf = "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+    child = _child(run, deaf + SIGNAL_POINTS["mid-episode, between checkpoints"], signal.SIGINT)
+    assert child.returncode == 0, child.stderr[-2000:]
+    assert "interrupted" not in child.stderr and _status(run)["state"] == "finished"
 
 
 def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, reference, capsys):

@@ -1,6 +1,7 @@
 """`escp sweep`: runs every (suite, algo, seed), skips finished runs, resumes killed ones and
 records a failure without stopping the others."""
 
+import functools
 import json
 import os
 import shutil
@@ -159,7 +160,10 @@ def ray_head(monkeypatch):
     start += ["--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"]
     temp = tempfile.mkdtemp(prefix="ray")  # short: Ray's socket paths must fit 107 characters
     start += [f"--temp-dir={temp}"]
-    subprocess.run(start, check=True, capture_output=True, timeout=120)
+    # started as `nohup ray start --head &` starts it, SIGINT ignored, as its workers inherit:
+    # Ray's cancel (SIGINT) must reach the runs all the same
+    deaf = functools.partial(signal.signal, signal.SIGINT, signal.SIG_IGN)
+    subprocess.run(start, check=True, capture_output=True, timeout=120, preexec_fn=deaf)
     try:
         yield f"127.0.0.1:{port}"
     finally:

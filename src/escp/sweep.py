@@ -16,6 +16,7 @@ import contextlib
 import json
 import os
 import signal
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -260,8 +261,17 @@ def _connect_ray(address: str):
     return ray
 
 
+def _run_pack_on_ray(*task: Any) -> list[dict[str, Any]]:
+    """run_pack in a Ray worker, listening to SIGINT: Ray's cancel arrives as SIGINT, which
+    Python drops where it is ignored, as in every worker of a cluster started in the background
+    (`nohup ray start --head &`); the run would then train on to its end."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    return run_pack(*task)
+
+
 def _ray(ray, tasks: list[Task], report, stop: StopOnSignal):
-    remote = ray.remote(num_cpus=1)(run_pack)
+    remote = ray.remote(num_cpus=1)(_run_pack_on_ray)
     pending = {remote.remote(*task): task[0] for task in tasks}
 
     stop.on_first = lambda signum: _mark_stopping(tasks)  # queued runs return at once
