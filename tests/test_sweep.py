@@ -1,6 +1,7 @@
 """`escp sweep`: runs every (suite, algo, seed), skips finished runs, resumes killed ones and
 records a failure without stopping the others."""
 
+import fcntl
 import functools
 import json
 import os
@@ -154,6 +155,14 @@ def ray_head(monkeypatch):
     # Ray's workers run at nice 15: beside other work on this machine they would all but stop
     monkeypatch.setenv("RAY_worker_niceness", "0")
     pytest.importorskip("ray")  # the dev extra installs it
+    # `ray stop --force` ends every Ray process of the machine: one head at a time, across
+    # pytest-xdist's workers too, or one test's teardown kills the other's cluster
+    with open(Path(tempfile.gettempdir()) / "escp-tests-ray.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield from _ray_head()
+
+
+def _ray_head():
     port = _free_port()
     ray_bin = Path(sys.executable).parent / "ray"
     start = [str(ray_bin), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}"]
