@@ -251,10 +251,16 @@ def test_one_seed_or_a_value_that_is_not_a_number_is_no_fit_and_no_crash(tmp_pat
 
 
 def test_the_studys_own_records_go_through(capsys):
-    records = Path(__file__).parents[1] / "docs" / "study-halfcheetah" / "runs"
-    assert decide.main([str(records)]) == 0
-    assert decide.main([str(records), "--seeds", "2"]) == 0
-    assert capsys.readouterr().out.count("| incomplete") >= 7
+    """decide.py reads every saved record of the study and makes its table of rules 0-6; their
+    outcomes are neither asserted nor shown (none is read before tier 1 is complete), and the
+    test holds as records are added, up to the last."""
+    folder = Path(__file__).parents[1] / "docs" / "study-halfcheetah" / "runs"
+    records, curves = decide.load(folder), decide.load_curves(folder)
+    loaded = {f"halfcheetah-gravity-{a}-{s}" for a, seeds in records.items() for s in seeds}
+    assert loaded == {p.name for p in folder.iterdir()} and set(curves) == set(records)
+    assert decide.main([str(folder)]) == 0
+    rows = [row for row in capsys.readouterr().out.splitlines() if row.startswith("| ")]
+    assert [row.split(" | ")[0][2:] for row in rows[2:]] == [str(r) for r in range(7)]
 
 
 def test_rule_6_failing_on_the_papers_split_alone_is_not_said_to_hold(tmp_path):
