@@ -142,7 +142,6 @@ def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
         return Extrapolation(math.nan, "a margin is not finite (too few seeds?): no fit")
     if len(points) < 3:
         return Extrapolation(math.nan, f"{len(points)} evaluations from {FIT_FROM:,} on: no fit")
-    budget = BUDGET
     mean_x = sum(x for x, _ in points) / len(points)
     mean_y = sum(y for _, y in points) / len(points)
     sxx = sum((x - mean_x) ** 2 for x, _ in points)
@@ -153,10 +152,10 @@ def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
     if slope <= 0:
         return Extrapolation(math.inf, f"{fit}: not closing")
     zero = 10 ** (mean_x - mean_y / slope)
-    if zero <= budget:
-        return Extrapolation(budget, f"{fit}: the fit is at zero by {budget:,} (noise)")
-    if zero > HORIZON * budget:
-        return Extrapolation(math.inf, f"{fit}: zero beyond {HORIZON * budget:,}")
+    if zero <= BUDGET:
+        return Extrapolation(BUDGET, f"{fit}: the fit is at zero by {BUDGET:,} (noise)")
+    if zero > HORIZON * BUDGET:
+        return Extrapolation(math.inf, f"{fit}: zero beyond {HORIZON * BUDGET:,}")
     return Extrapolation(zero, f"{fit}: zero near {_round_steps(zero):,}")
 
 
