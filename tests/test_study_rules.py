@@ -152,6 +152,9 @@ def test_a_gap_that_widens_or_closes_too_late_predicts_no_budget(tmp_path):
     assert _decided(tmp_path)["1"][2].endswith("not closing |")
     _curves(tmp_path, "escp", lambda t: 3000.0 + 100 * math.log10(t / 100_000))
     assert _decided(tmp_path)["1"][2].endswith("zero beyond 3,000,000 |")  # 10^10 x 100,000
+    # a gap of 1,000 closing by a hundredth a decade: a zero at 10^100,005 steps, past any float
+    _curves(tmp_path, "escp", lambda t: 3000.0 + 0.01 * math.log10(t / 100_000))
+    assert _decided(tmp_path)["1"][2].endswith("zero beyond 3,000,000 |")
     (tmp_path / "halfcheetah-gravity-escp-1" / "metrics.csv").unlink()
     assert _decided(tmp_path)["1"][2] == "no learning curve for every seed |"
 
@@ -171,6 +174,13 @@ def test_the_paired_drop_rule_is_extrapolated_seed_by_seed(tmp_path):
     assert "seed 1: margin -60.2 at 250,000, +100.0 a decade: zero near 1,000,000" in rule_2[2]
     assert "seed 2: margin -119.9 at 250,000, -50.0 a decade: not closing" in rule_2[2]
     assert rule_2[2].endswith("(2 seeds: by about 1,000,000) |")
+    metrics = tmp_path / "halfcheetah-gravity-escp-2" / "metrics.csv"  # a NaN return: seed
+    with metrics.open("a") as handle:  # 2 alone cannot be fitted
+        handle.write("200000,3.0,eval/changing/return_mean,nan\n")
+    rule_2 = _decided(tmp_path)["2"]
+    assert "seed 1: margin -60.2 at 250,000, +100.0 a decade: zero near 1,000,000" in rule_2[2]
+    assert "seed 2: a margin is not finite (too few seeds?): no fit" in rule_2[2]
+    assert rule_2[2].endswith("(2 seeds: unknown) |")  # amendment 4: unknown, not 1,000,000
 
 
 def test_the_fit_is_least_squares_from_100000_to_the_budget_with_the_standard_errors(
@@ -261,6 +271,10 @@ def test_the_studys_own_records_go_through(capsys):
     assert decide.main([str(folder)]) == 0
     rows = [row for row in capsys.readouterr().out.splitlines() if row.startswith("| ")]
     assert [row.split(" | ")[0][2:] for row in rows[2:]] == [str(r) for r in range(7)]
+    if all(set(records.get(algo, {})) >= {0, 1, 2} for algo in decide.TIER_1):
+        # tier 1 complete: every rule is decided (a key eval.json lacks would leave one open)
+        outcomes = [row.split(" | ")[1] for row in rows[2:]]
+        assert not [o for o in outcomes if o.startswith(("incomplete", "pending"))]
 
 
 def test_rule_6_failing_on_the_papers_split_alone_is_not_said_to_hold(tmp_path):

@@ -134,6 +134,14 @@ def _order(e: Extrapolation) -> tuple[bool, float]:
     return math.isnan(e.steps), e.steps
 
 
+def _second_earliest(seeds: list[Extrapolation]) -> Extrapolation:
+    """When 2 seeds hold (rule 2): the second earliest, or unknown where any seed cannot be
+    fitted (amendment 4: an unknown part makes its rule's budget unknown)."""
+    if any(math.isnan(e.steps) for e in seeds):
+        return Extrapolation(math.nan, "a seed cannot be fitted")
+    return sorted(seeds, key=_order)[1]
+
+
 def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
     """Where the least-squares line margin = a + b log10(steps), over the evaluations from
     FIT_FROM on (`steps` ascending, all before the BUDGET), crosses zero."""
@@ -151,11 +159,12 @@ def fit_zero(steps: list[int], margins: list[float]) -> Extrapolation:
         return Extrapolation(0, f"{fit}: holds on the curve (not on the final evaluation)")
     if slope <= 0:
         return Extrapolation(math.inf, f"{fit}: not closing")
-    zero = 10 ** (mean_x - mean_y / slope)
-    if zero <= BUDGET:
+    log_zero = mean_x - mean_y / slope  # compared in logs: 10 ** it overflows for a flat fit
+    if log_zero <= math.log10(BUDGET):
         return Extrapolation(BUDGET, f"{fit}: the fit is at zero by {BUDGET:,} (noise)")
-    if zero > HORIZON * BUDGET:
+    if log_zero > math.log10(HORIZON * BUDGET):
         return Extrapolation(math.inf, f"{fit}: zero beyond {HORIZON * BUDGET:,}")
+    zero = 10**log_zero
     return Extrapolation(zero, f"{fit}: zero near {_round_steps(zero):,}")
 
 
@@ -310,7 +319,7 @@ class Rules:
             seeds = self.drop_curves()
             if len(seeds) < 2:
                 return "the rule needs 2 seeds: not extrapolated"
-            second = sorted(seeds.values(), key=_order)[1]  # 2 seeds hold from here on
+            second = _second_earliest(list(seeds.values()))
             listed = "; ".join(f"seed {s}: {e.text}" for s, e in seeds.items())
             return f"{listed} (2 seeds: {second.when})"
         if rule == "3":
