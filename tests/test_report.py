@@ -7,10 +7,12 @@ import escp
 from escp.cli import main
 from escp.presets import preset
 from escp.report import (
+    Figures,
     Run,
     change_table,
     file_slug,
     find_runs,
+    latent_figure,
     load_run,
     method,
     provenance_lines,
@@ -304,3 +306,46 @@ def test_the_studys_report_on_halfcheetah_runs_evaluated_as_its_watcher_does(tmp
     for png in out.glob("*.png"):
         assert png.with_suffix(".pdf").read_bytes().startswith(b"%PDF"), png
         assert matplotlib.image.imread(png)[..., :3].std() > 0.01, png  # not blank
+
+
+class _KeptFigures(Figures):
+    """Figures that keep each figure open for the test to read, as well as saving it."""
+
+    def save(self, fig, plt, stem):
+        self.kept = fig
+        fig.savefig(self.folder / f"{stem}.png")
+        return self.folder / f"{stem}.png"
+
+
+def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
+    """osi's latent estimates the context (one number on gravity): its task latents are drawn
+    against the true context, not along a flat row, and its trace shares the context's axis
+    (two autoscaled axes would make a poor estimate look like tracking); a latent of its own
+    (escp's, 2-D) keeps z[1] and an axis apart from the context."""
+
+    def results(latents):
+        contexts = (-0.5, 0.0, 0.5)
+        points = [{"context": [c], "latent": z} for c, z in zip(contexts, latents, strict=True)]
+        trace = {
+            "latent": [z for z in latents for _ in range(3)],
+            "context": [[c] for c in contexts for _ in range(3)],
+        }
+        return {
+            "stationary": {"latent_points": points},
+            "changing": {"latent_points": [], "latent_trace": trace},
+        }
+
+    for algo, latents in (("osi", [[-0.1], [0.0], [0.1]]), ("escp", [[1, 2], [3, 4], [5, 6]])):
+        run = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo=algo), results(latents))
+        out = _KeptFigures(tmp_path)
+        assert latent_figure("halfcheetah-gravity", algo, run, out).is_file()
+        scatter, *_ = out.kept.axes
+        y = scatter.collections[0].get_offsets()[:, 1].tolist()
+        if algo == "osi":
+            assert y == [-0.5, 0.0, 0.5] and scatter.get_ylabel() == "true context[0]"
+            assert len(out.kept.axes) == 3  # the scatter, its colour bar, one trace axis
+            trace_axis = next(a for a in out.kept.axes if a.get_title() == "latent trace")
+            assert [line.get_label() for line in trace_axis.lines] == ["z[0]", "context[0]"]
+        else:
+            assert y == [2, 4, 6] and scatter.get_ylabel() == "z[1]"
+            assert len(out.kept.axes) == 4  # the context on a twin axis of its own

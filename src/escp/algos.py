@@ -116,6 +116,9 @@ class AlgoSpec:
     # it sees the true context: its stationary reward per task is the level every method's
     # reward recovery is also measured against (report.reference_levels)
     upper_bound: bool = False
+    # its latent estimates the true context, in the context's units (osi): the report draws
+    # the two on one scale, where a latent of its own gets an axis of its own
+    latent_is_context: bool = False
     # (preset base, preset name, suite) -> its own budget, where it trains by other units
     budget: Callable[[Config, str, Suite], Config] | None = None
     # An entry without a context model brings its own learner and trainer, both (promp's):
@@ -386,6 +389,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 "sac.stop_policy_gradient",
                 *(n for n in WINDOW_ENCODER if n != "encoder.latent_dim"),
             ),  # the context's size
+            latent_is_context=True,
         ),
         AlgoSpec(
             "dm",

@@ -234,7 +234,10 @@ def iqm_interval(values: list[float]) -> str:
 
     scores = {"m": np.asarray(values, dtype=float)[:, None]}  # [seeds, 1 task]
     point, interval = rly.get_interval_estimates(
-        scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=BOOTSTRAP_REPS
+        scores,
+        lambda x: np.array([metrics.aggregate_iqm(x)]),
+        reps=BOOTSTRAP_REPS,
+        random_state=np.random.RandomState(0),  # the same report from the same runs
     )
     low, high = interval["m"][:, 0]
     return f"{point['m'][0]:.0f} [{low:.0f}, {high:.0f}]"
@@ -570,7 +573,10 @@ def reward_figure(suite: str, groups: dict[str, list[Run]], out: Figures) -> Pat
 
 def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     """One run's latents: segment means coloured by the true context (in-distribution dots,
-    OOD crosses), and the latent through one changing episode beside the true context."""
+    OOD crosses; a 1-D latent against the true context), and the latent through one changing
+    episode beside the true context (on one axis where the latent estimates the context)."""
+    from escp.algos import ALGOS
+
     results = run.results or {}
     inside = (results.get("stationary") or {}).get("latent_points", [])
     inside = inside + (results.get("changing") or {}).get("latent_points", [])
@@ -585,26 +591,41 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     fig, (scatter, lines) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
     colours = [p["context"][0] for p in inside + ood]
     scale = Normalize(min(colours), max(colours))  # one scale for both sets of points
+    # osi's latent is its estimate of the context: drawn on the context's own scale, so that
+    # a poor estimate looks poor (two autoscaled axes would stretch it to fit)
+    same_units = ALGOS[run.config.algo].latent_is_context
+    one_dim = False
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
         if not points:
             continue
         z = np.array([p["latent"] for p in points])
         colour = np.array([p["context"][0] for p in points])
-        y = z[:, 1] if z.shape[1] > 1 else np.zeros(len(z))
+        one_dim = z.shape[1] == 1  # then against the true context: a flat row says nothing
+        y = colour if one_dim else z[:, 1]
         drawn = scatter.scatter(
             z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
         )
+    if one_dim and same_units:
+        low, high = scale.vmin, scale.vmax
+        scatter.plot([low, high], [low, high], color="grey", linewidth=0.8, label="z = context")
     fig.colorbar(drawn, ax=scatter, label="true context[0] (±1 bounds training)")
-    scatter.set(xlabel="z[0]", ylabel="z[1]", title=f"{name}, seed {run.config.seed}: task latents")
+    scatter.set(
+        xlabel="z[0]",
+        ylabel="true context[0]" if one_dim else "z[1]",
+        title=f"{name}, seed {run.config.seed}: task latents",
+    )
     scatter.legend(fontsize=7, loc="best")
     latent, context = np.array(trace["latent"]), np.array(trace["context"])
     for d in range(min(latent.shape[1], 3)):
         lines.plot(latent[:, d], label=f"z[{d}]")
-    twin = lines.twinx()
+    ylabel = "latent, true context[0]" if same_units else "latent"
+    lines.set(xlabel="step of a changing episode", ylabel=ylabel, title="latent trace")
+    twin = lines if same_units else lines.twinx()
     twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
-    lines.set(xlabel="step of a changing episode", ylabel="latent", title="latent trace")
-    twin.set_ylabel("true context[0]")
-    handles = lines.get_legend_handles_labels()[0] + twin.get_legend_handles_labels()[0]
+    handles = lines.get_legend_handles_labels()[0]
+    if twin is not lines:
+        twin.set_ylabel("true context[0]")
+        handles += twin.get_legend_handles_labels()[0]
     # below the axes, on the twin (drawn above its line): it covers no trace
     twin.legend(
         handles=handles,
