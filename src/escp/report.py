@@ -594,13 +594,12 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     # osi's latent is its estimate of the context: drawn on the context's own scale, so that
     # a poor estimate looks poor (two autoscaled axes would stretch it to fit)
     same_units = ALGOS[run.config.algo].latent_is_context
-    one_dim = False
+    one_dim = len(inside[0]["latent"]) == 1  # then against the true context, not a flat row
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
         if not points:
             continue
         z = np.array([p["latent"] for p in points])
         colour = np.array([p["context"][0] for p in points])
-        one_dim = z.shape[1] == 1  # then against the true context: a flat row says nothing
         y = colour if one_dim else z[:, 1]
         drawn = scatter.scatter(
             z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
