@@ -1,5 +1,7 @@
 """`escp export`: a run's policy alone, acting exactly as `escp.load` does."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -93,3 +95,41 @@ def test_loading_what_is_not_a_run_folder_says_what_it_is(tmp_path):
         escp.load(tmp_path / "packed")
     with pytest.raises(escp.ConfigError, match=r"is not an escp run \(no config.json\)$"):
         escp.load(tmp_path / "missing")
+
+
+def test_eval_of_an_exported_policy_gives_the_runs_results_and_writes_only_to_out(tmp_path, capsys):
+    run = _run(tmp_path, "escp")
+    policy = tmp_path / "record" / "policy.pt"  # a study's record: the policy, no checkpoint
+    policy.parent.mkdir()
+    escp.export_policy(run, policy)
+    assert main(["eval", str(run), "--envs", "2", "--period", "20"]) == 0
+    from_run = json.loads((run / "eval.json").read_text())
+    out = tmp_path / "again.json"
+    assert main(["eval", str(policy), "--envs", "2", "--period", "20", "--out", str(out)]) == 0
+    from_policy = json.loads(out.read_text())
+    assert from_policy["results"] == from_run["results"]
+    assert from_policy["step"] == from_run["step"] and from_policy["policy"] == str(policy)
+    assert sorted(p.name for p in policy.parent.iterdir()) == ["policy.pt"]  # nothing beside it
+
+    other = tmp_path / "seed-5.json"
+    assert main(["eval", str(policy), "--envs", "2", "--seed", "5", "--out", str(other)]) == 0
+    assert json.loads(other.read_text())["seed"] == 5
+    assert json.loads(other.read_text())["results"] != from_run["results"]  # other tasks
+    capsys.readouterr()
+
+    before = (run / "eval.json").read_bytes()
+    assert main(["eval", str(run), "--seed", "5"]) == 2  # eval.json keeps the run's seed
+    assert "needs --out" in capsys.readouterr().err
+    assert main(["eval", str(policy), "--out", str(out)]) == 2  # nothing is overwritten
+    assert "exists" in capsys.readouterr().err
+    assert main(["eval", str(policy), "--seed", "-1"]) == 2
+    assert (run / "eval.json").read_bytes() == before
+    assert json.loads(out.read_text()) == from_policy
+
+
+def test_a_record_without_its_checkpoint_points_at_its_policy(tmp_path, capsys):
+    run = _run(tmp_path, "sac")
+    escp.export_policy(run, run / "policy.pt")
+    (run / "checkpoint.pt").unlink()
+    assert main(["eval", str(run), "--envs", "1"]) == 2
+    assert f"escp eval {run / 'policy.pt'}" in capsys.readouterr().err

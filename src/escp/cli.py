@@ -118,7 +118,7 @@ def demo(
 
 
 def eval_run(
-    run_dir: Annotated[Path, tyro.conf.arg(metavar="RUN")],
+    path: Annotated[Path, tyro.conf.arg(metavar="RUN|POLICY")],
     /,
     period: Annotated[
         int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(the suite's)")
@@ -126,47 +126,93 @@ def eval_run(
     envs: Annotated[
         int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(every task of the split)")
     ] = None,
+    seed: Annotated[
+        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(the run's)")
+    ] = None,
     threads: int = 1,
     paper_ood: bool = False,
+    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None,
 ) -> None:
-    """Evaluate a run's checkpoint in the three settings; writes RUN/eval.json and prints a table.
+    """Evaluate a run's checkpoint, or a policy written by `escp export`, in the three settings
+    and print a table. A run's results go to RUN/eval.json (or to --out); a policy file's are
+    written only to --out.
 
     Args:
-        run_dir: the run folder.
+        path: the run folder, or an exported policy file (a study's runs/NAME/policy.pt).
         period: steps between changes.
         envs: environments per setting.
+        seed: the seed that draws the test tasks and the episodes; another than the run's
+            evaluates on other tasks, so with a run folder it needs --out (RUN/eval.json keeps
+            the run's own seed, which the report pairs with the oracle's).
         paper_ood: also evaluate on the paper's OOD split (`ood_paper_changing`): tasks from
             the whole range 33% broader than training, most of them inside it, as in Table 1.
         threads: torch CPU threads (0: one per core). 1 by default, as for training: beside
             another busy process, two threads on 2 cores evaluated 10x slower.
+        out: a JSON file for the results, eval.json's layout (it must not exist).
     """
-    from escp.envs.schedule import check_period
     from escp.evaluate import evaluate, format_table
     from escp.run_config import read_config
-    from escp.runs import finished_training_seconds, write_eval
-    from escp.trained import load_with_step
+    from escp.runs import eval_record, finished_training_seconds, write_eval, write_json
+    from escp.trained import load_policy_with_config, load_with_step
+
+    is_policy = path.is_file()
+    _check_eval_options(is_policy, period, envs, seed, threads, out)
+    torch.set_num_threads(threads or os.cpu_count() or 1)
+    about = {"period": period, "envs": envs, "paper_ood": paper_ood}
+    if seed is not None:
+        about["seed"] = seed
+    if is_policy:  # nothing of a run to lock or to write into
+        agent, config, step = load_policy_with_config(path)
+        about["policy"] = str(path)
+        seed = config.seed if seed is None else seed
+        results = evaluate(agent, config.suite, seed, envs, period, paper_ood)
+    else:
+        config = read_config(path)
+        seed = config.seed if seed is None else seed
+        with RunLock(path, "escp eval"):  # no training or other evaluation writes meanwhile
+            agent, step = load_with_step(path)
+            results = evaluate(agent, config.suite, seed, envs, period, paper_ood)
+            # Written whole from this evaluation: an earlier eval.json, damaged or not, is
+            # never read; a finished run's training time (from metrics.csv) is written beside it.
+            seconds = finished_training_seconds(path)
+            if seconds is not None:
+                about["wall_seconds"] = seconds
+            if out is None:
+                write_eval(path, step, results, **about)
+    if out is not None:
+        write_json(out, eval_record(step, results, **about))
+    print(format_table(results))
+    if out is not None or not is_policy:
+        print(f"written: {out or path / 'eval.json'}")
+
+
+def _check_eval_options(
+    is_policy: bool,
+    period: int | None,
+    envs: int | None,
+    seed: int | None,
+    threads: int,
+    out: Path | None,
+) -> None:
+    """`escp eval`'s options, refused before anything is loaded or written."""
+    from escp.envs.schedule import check_period
 
     if period is not None:
         check_period(period)
     if envs is not None and envs < 1:
         raise ConfigError(f"--envs must be an integer >= 1, got {envs}")
+    if seed is not None and seed < 0:
+        raise ConfigError(f"--seed must be an integer >= 0, got {seed}")
     if threads < 0:
         raise ConfigError(f"--threads must be an integer >= 0, got {threads}")
-    torch.set_num_threads(threads or os.cpu_count() or 1)
-    config = read_config(run_dir)
-    with RunLock(run_dir, "escp eval"):  # no training or other evaluation writes meanwhile
-        agent, step = load_with_step(run_dir)
-        results = evaluate(agent, config.suite, config.seed, envs, period, paper_ood)
-        path = Path(run_dir) / "eval.json"
-        # Written whole from this evaluation: an earlier eval.json, damaged or not, is never read;
-        # a finished run's training time (from metrics.csv) is written beside it.
-        about = {"period": period, "envs": envs, "paper_ood": paper_ood}
-        seconds = finished_training_seconds(run_dir)
-        if seconds is not None:
-            about["wall_seconds"] = seconds
-        write_eval(run_dir, step, results, **about)
-    print(format_table(results))
-    print(f"written: {path}")
+    if out is not None and out.exists():
+        raise ConfigError(f"{out} exists; give a new file for --out (nothing is overwritten)")
+    if out is not None and not out.parent.is_dir():
+        raise ConfigError(f"the folder of --out {out} does not exist")
+    if not is_policy and seed is not None and out is None:
+        raise ConfigError(
+            "--seed with a run folder needs --out FILE: the run's eval.json keeps its own seed"
+        )
 
 
 def status(
@@ -703,7 +749,7 @@ COMMANDS = {
     "algos": (_tyro_command(algos), "list the algorithms"),
     "demo": (_tyro_command(demo), "roll out a changing env with random actions"),
     "train": (train_command, "train an algorithm into a run folder"),
-    "eval": (_tyro_command(eval_run), "evaluate a run in the three settings"),
+    "eval": (_tyro_command(eval_run), "evaluate a run or an exported policy in the three settings"),
     "status": (_tyro_command(status), "say what state runs are in (running, dead, ...)"),
     "sweep": (sweep_command, "train suites x algorithms x seeds, locally or on Ray"),
     "report": (report_command, "tables and figures of runs in report.md and report.html"),

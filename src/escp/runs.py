@@ -112,11 +112,15 @@ def write_json(path: Path, data: Any) -> None:
     atomic_write_text(Path(path), json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
 
 
+def eval_record(step: int, results: dict, **about: Any) -> dict[str, Any]:
+    """What eval.json holds: the training step of the evaluated networks, what describes the
+    evaluation (wall time, period, ...), the evaluating code's provenance and the results."""
+    return {"step": step, **about, "provenance": provenance(), "results": results}
+
+
 def write_eval(run_dir: Path, step: int, results: dict, **about: Any) -> None:
-    """eval.json: the training step of the evaluated checkpoint, what describes the evaluation
-    (wall time, period, ...) and the results, written whole."""
-    record = {"step": step, **about, "provenance": provenance(), "results": results}
-    write_json(Path(run_dir) / "eval.json", record)
+    """A run's eval.json (`eval_record`), written whole."""
+    write_json(Path(run_dir) / "eval.json", eval_record(step, results, **about))
 
 
 def write_status(run_dir: Path, state: str, step: int, **extra: Any) -> None:
@@ -189,6 +193,12 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
     states must stay CPU tensors, and load_state_dict moves the rest to the model's device."""
     path = Path(run_dir) / "checkpoint.pt"
     if not path.is_file():
+        policy = Path(run_dir) / "policy.pt"
+        if policy.is_file():  # a saved record (a study's runs/): the policy without the training
+            raise RunError(
+                f"{run_dir} has no checkpoint, only its exported policy: evaluate that with "
+                f"`escp eval {policy}`, load it with escp.load_policy"
+            )
         raise RunError(
             f"{run_dir} is a fresh run: it has no checkpoint yet; continue it with "
             f"`escp train --resume {run_dir}`"

@@ -16,6 +16,7 @@ import torch
 from escp import run_config, runs
 from escp.agent import Agent
 from escp.algos import ALGOS, make_learner, stored_config
+from escp.config import Config
 from escp.config_io import to_dict
 from escp.errors import ConfigError
 from escp.nets import Actor
@@ -89,6 +90,12 @@ def _acting(agent: Agent) -> list[torch.nn.Module]:
 
 def load_policy(path: str | Path, device: str = "cpu") -> Agent:
     """The Agent of an exported policy: `act`, `predict`, `reset`, `latent` as `escp.load`'s."""
+    return load_policy_with_config(path, device)[0]
+
+
+def load_policy_with_config(path: str | Path, device: str = "cpu") -> tuple[Agent, Config, int]:
+    """An exported policy's Agent, the configuration of the run it came from and the training
+    step it was exported at (what evaluating it needs: the suite, the seed)."""
     path = Path(path)
     try:
         record = torch.load(path, map_location=device, weights_only=True)
@@ -119,4 +126,4 @@ def load_policy(path: str | Path, device: str = "cpu") -> Agent:
     for module, state in zip(modules, record["networks"], strict=True):
         module.load_state_dict(state)
         module.eval()
-    return agent
+    return agent, config, int(record["step"])
