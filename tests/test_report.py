@@ -1,5 +1,7 @@
 """`escp report`: every table and figure from run folders, and what is missing said plainly."""
 
+import os
+
 import matplotlib.image
 import pytest
 
@@ -53,6 +55,8 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     escp_label = method(escp.run_config.read_config(sweep_dir / "escp-0"))
     assert f"| `{escp_label}` | 2 |" in md  # seeds 0 and 1; seed 2 has no eval.json
     assert "escp-2: no eval.json" in md
+    # the runs named as seen from the report's folder, so its links work and name no machine
+    assert f"4 runs from {os.path.relpath(sweep_dir, out)}." in md and str(sweep_dir) not in md
     assert "## Provenance" in md and "torch 2.13.0" in md and "4 runs" in md
     assert "one seed, no standard error" in md  # sac
     assert "| reward recovery, own level (per seed) | latent identification (per seed) |" in md

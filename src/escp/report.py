@@ -19,10 +19,12 @@ import hashlib
 import html
 import importlib.util
 import json
+import os
 import re
 import shutil
 import tempfile
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -763,7 +765,11 @@ def build(
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
-        written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels)
+        # Paths as seen from the report's folder: its links work, and it names no machine's root.
+        def shown(path: Path) -> str:
+            return os.path.relpath(path.resolve(), out.resolve())
+
+        written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels, shown)
         out.mkdir(exist_ok=True)
         for path in written:
             path.replace(out / path.name)
@@ -772,17 +778,23 @@ def build(
     return [out / path.name for path in written]
 
 
-def _write(paths: list[Path], loaded: list[Run], figures_to: Figures, labels) -> list[Path]:
+def _write(
+    paths: list[Path], loaded: list[Run], figures_to: Figures, labels, shown: Callable[[Path], str]
+) -> list[Path]:
     out = figures_to.folder
     by_suite: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
     for run in loaded:
         if run.results:  # the others are listed under Missing
             name = method(run.config)
             by_suite[run.config.suite][labels.get(name, name)].append(run)
-    notes = [f"- {r.path}: no eval.json (not finished?); left out" for r in loaded if not r.results]
+    notes = [
+        f"- {shown(r.path)}: no eval.json (not finished?); left out"
+        for r in loaded
+        if not r.results
+    ]
     if not has_rliable():
         notes.append('- IQM intervals need rliable (pip install -e ".[report]"); left out')
-    md = ["# escp report", "", f"{len(loaded)} runs from {', '.join(map(str, paths))}.", ""]
+    md = ["# escp report", "", f"{len(loaded)} runs from {', '.join(map(shown, paths))}.", ""]
     figures: list[Path] = []
     for suite, groups in sorted(by_suite.items()):
         lines, made, missing = _suite_section(suite, groups, figures_to)
