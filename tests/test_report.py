@@ -353,3 +353,43 @@ def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
         else:
             assert y == [2, 4, 6] and scatter.get_ylabel() == "z[1]"
             assert len(out.kept.axes) == 4  # the context on a twin axis of its own
+
+
+def test_eleven_methods_with_mixed_budgets_keep_apart_and_no_legend_covers_a_panel(
+    sweep_dir, tmp_path, monkeypatch
+):
+    import dataclasses
+
+    from escp import report
+
+    styles = [report.method_style(i) for i in range(11)]
+    for i, a in enumerate(styles):
+        for b in styles[i + 1 :]:  # a colour shared only with a hollow marker beside a filled one
+            assert a["color"] != b["color"] or a["markerfacecolor"] != b["markerfacecolor"]
+    base = load_run(sweep_dir / "escp-0")
+    groups = {}
+    for i in range(11):
+        budget = 5_000_000 if i == 8 else 25_000  # ProMP's budget beside the others'
+        steps = [budget // 5 * k for k in range(1, 6)]
+        curves = {s: [(t, float(i * 100 + k)) for k, t in enumerate(steps)] for s in base.curves}
+        config = dataclasses.replace(base.config, total_steps=budget)
+        groups[f"method-{i}"] = [dataclasses.replace(base, config=config, curves=curves)]
+    overlaps = []
+    save = report.Figures.save
+
+    def check_then_save(self, fig, plt, stem):
+        fig.canvas.draw()
+        panels = [ax.get_window_extent() for ax in fig.axes]
+        legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
+        assert legends
+        for legend in legends:
+            box = legend.get_window_extent()
+            overlaps.extend(p for p in panels if box.overlaps(p))
+        return save(self, fig, plt, stem)
+
+    monkeypatch.setattr(report.Figures, "save", check_then_save)
+    png = report.learning_curves("gridworld", groups, Figures(tmp_path))
+    assert png is not None and png.exists()
+    assert overlaps == []
+    image = matplotlib.image.imread(png)
+    assert image.shape[1] > image.shape[0] * 0.8  # two columns of panels and the legend

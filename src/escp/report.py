@@ -395,18 +395,22 @@ def change_table(groups: dict[str, list[Run]]) -> list[str]:
 
 
 # Okabe & Ito's colour-blind-safe palette, with a line style and a marker of its own for each
-# method, so that ten methods stay apart in print and in grey.
+# method, so that ten methods stay apart in print and in grey. Past eight methods the colours
+# come round again, with hollow markers: the ninth is told from the first at a glance.
 PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#000000", "#F0E442")
 LINES = ("-", "--", "-.", ":")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
 
 
 def method_style(index: int) -> dict[str, object]:
-    """The colour, line style and marker of the index-th method of a figure."""
+    """The colour, line style and marker (filled, or hollow in the palette's second round) of
+    the index-th method of a figure."""
+    colour = PALETTE[index % len(PALETTE)]
     return {
-        "color": PALETTE[index % len(PALETTE)],
+        "color": colour,
         "linestyle": LINES[(index // len(PALETTE) + index) % len(LINES)],
         "marker": MARKERS[index % len(MARKERS)],
+        "markerfacecolor": colour if index < len(PALETTE) else "white",
     }
 
 
@@ -504,18 +508,20 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
             ax.xaxis.set_major_formatter(_steps_label)
     for ax in axes[-1]:
         ax.set(xlabel="env steps")
-    for column in range(len(panels)):  # one legend per column, of every row's curves
-        labelled: dict[str, object] = {}
-        for ax in axes[:, column]:
-            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-                labelled.setdefault(label, handle)
-        top = axes[0, column]
-        place = (
-            {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0)}  # right of a lone column
-            if len(panels) == 1
-            else {"loc": "best"}  # columns side by side: inside, where it covers least
-        )
-        top.legend(list(labelled.values()), list(labelled), fontsize=7, frameon=False, **place)
+    # One legend of every panel's curves, right of the top right panel: inside a panel, ten
+    # methods' entries cover some of its curves wherever they go.
+    labelled: dict[str, object] = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            labelled.setdefault(label, handle)
+    axes[0, -1].legend(
+        list(labelled.values()),
+        list(labelled),
+        fontsize=7,
+        frameon=False,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+    )
     fig.suptitle(
         f"{suite}: learning (mean ± standard error over seeds)", fontsize=10, y=1 - 0.2 / height
     )
