@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # The README's report example: every entry on gridworld, seeds 0-2, the paper preset (33 runs,
-# about 4 core-hours on 2 cores), trained from a clone of this repository at one commit, in a
+# 4.8 core-hours, measured), trained from a clone of this repository at one commit, in a
 # folder outside git. As each run finishes, its record (config.json, status.json, metrics.csv,
 # eval.json: what `escp report` reads; never the checkpoint) is copied into runs/ beside this
 # script, to be committed, so a lost machine costs only the runs in progress: on a new one the
 # records are copied back and the sweep skips them as finished.
 #
 #   docs/report-example/sweep.sh WORK [COMMIT] [WORKERS]   # from the checkout's root; resumable
-#   escp report docs/report-example/runs --out docs/report-example   # once all 33 are saved
+#   escp report docs/report-example/runs --out docs/report-example --format png pdf  # all 33 saved
 #
 # WORK (e.g. /work/studies/report-example) gets code/ (the clone, with its .venv), grid/ (the
 # sweep) and COMMIT; COMMIT defaults to the one WORK/COMMIT names, else this checkout's HEAD.
