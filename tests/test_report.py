@@ -1,11 +1,13 @@
 """`escp report`: every table and figure from run folders, and what is missing said plainly."""
 
+import dataclasses
 import os
 
 import matplotlib.image
 import pytest
 
 import escp
+from escp import report
 from escp.cli import main
 from escp.presets import preset
 from escp.report import (
@@ -55,7 +57,7 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     escp_label = method(escp.run_config.read_config(sweep_dir / "escp-0"))
     assert f"| `{escp_label}` | 2 |" in md  # seeds 0 and 1; seed 2 has no eval.json
     assert "escp-2: no eval.json" in md
-    # the runs named as seen from the report's folder, so its links work and name no machine
+    # the runs named as seen from the report's folder: right wherever the two move together
     assert f"4 runs from {os.path.relpath(sweep_dir, out)}." in md and str(sweep_dir) not in md
     assert "## Provenance" in md and "torch 2.13.0" in md and "4 runs" in md
     assert "one seed, no standard error" in md  # sac
@@ -148,16 +150,22 @@ def test_provenance_names_the_cpus_and_kernel_variables_that_trained_the_runs(tm
     amd = {"model": "AMD EPYC", "torch_capability": "AVX2", "environment": {}}
     preloaded = {**amd, "environment": {"LD_PRELOAD": "/s/libmkl_amd.so"}}
     xeon = {"model": "Intel Xeon", "torch_capability": "AVX512", "environment": {}}
+    zen4 = {"model": "AMD EPYC", "torch_capability": "AVX512", "bf16_matrix_units": True}
+    zen3 = {"model": "AMD EPYC", "torch_capability": "AVX2", "bf16_matrix_units": False}
     runs = [
         Run(tmp_path, config, None, provenance={"cpu": amd}),
         Run(tmp_path, config, None, provenance={"cpu": preloaded}),
         Run(tmp_path, config, None, provenance={"cpu": amd, "resumed": [{"cpu": xeon}]}),
         Run(tmp_path, config, None, provenance={"versions": {}}),  # from before it was recorded
+        Run(tmp_path, config, None, provenance={"cpu": zen4}),
+        Run(tmp_path, config, None, provenance={"cpu": zen3}),
     ]
     cpu = [line for line in provenance_lines(runs) if line.startswith("- trained on:")]
     assert cpu == [
         "- trained on: AMD EPYC (torch AVX2): 2 runs",
         "- trained on: AMD EPYC (torch AVX2; LD_PRELOAD=/s/libmkl_amd.so): 1 run",
+        "- trained on: AMD EPYC (torch AVX2; no bf16 units): 1 run",
+        "- trained on: AMD EPYC (torch AVX512; bf16 units): 1 run",
         "- trained on: Intel Xeon (torch AVX512): 1 run",
     ]
 
@@ -358,10 +366,6 @@ def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
 def test_eleven_methods_with_mixed_budgets_keep_apart_and_no_legend_covers_a_panel(
     sweep_dir, tmp_path, monkeypatch
 ):
-    import dataclasses
-
-    from escp import report
-
     styles = [report.method_style(i) for i in range(11)]
     for i, a in enumerate(styles):
         for b in styles[i + 1 :]:  # a colour shared only with a hollow marker beside a filled one
@@ -374,22 +378,21 @@ def test_eleven_methods_with_mixed_budgets_keep_apart_and_no_legend_covers_a_pan
         curves = {s: [(t, float(i * 100 + k)) for k, t in enumerate(steps)] for s in base.curves}
         config = dataclasses.replace(base.config, total_steps=budget)
         groups[f"method-{i}"] = [dataclasses.replace(base, config=config, curves=curves)]
-    overlaps = []
-    save = report.Figures.save
+    drawn = {}
+    save = Figures.save
 
     def check_then_save(self, fig, plt, stem):
         fig.canvas.draw()
-        panels = [ax.get_window_extent() for ax in fig.axes]
-        legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
-        assert legends
-        for legend in legends:
-            box = legend.get_window_extent()
-            overlaps.extend(p for p in panels if box.overlaps(p))
+        drawn["panels"] = [ax.get_window_extent() for ax in fig.axes]
+        drawn["legends"] = [*fig.legends, *(a.get_legend() for a in fig.axes if a.get_legend())]
+        drawn["boxes"] = [legend.get_window_extent() for legend in drawn["legends"]]
         return save(self, fig, plt, stem)
 
-    monkeypatch.setattr(report.Figures, "save", check_then_save)
+    monkeypatch.setattr(Figures, "save", check_then_save)
     png = report.learning_curves("gridworld", groups, Figures(tmp_path))
     assert png is not None and png.exists()
-    assert overlaps == []
-    image = matplotlib.image.imread(png)
-    assert image.shape[1] > image.shape[0] * 0.8  # two columns of panels and the legend
+    settings = len(base.curves)
+    assert len(drawn["panels"]) == 2 * settings  # promp's budget in a column of its own
+    assert len(drawn["legends"]) == 1  # one legend, of every method in either column
+    assert len(drawn["legends"][0].get_texts()) == 11
+    assert not [p for p in drawn["panels"] if drawn["boxes"][0].overlaps(p)]

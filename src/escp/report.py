@@ -15,6 +15,7 @@ Whatever is missing (a run without eval.json, a method with one seed) is said in
 from __future__ import annotations
 
 import base64
+import functools
 import hashlib
 import html
 import importlib.util
@@ -150,8 +151,10 @@ def _cpu_lines(loaded: list[Run]) -> list[str]:
 def _cpu(info: dict[str, Any]) -> str:
     cpu = info["cpu"]
     said = [f"torch {cpu.get('torch_capability')}"]
-    if cpu.get("bf16_matrix_units") is False:
-        said.append("no bf16 units")
+    # said either way: where the units are, the default --precision bf16 trains in bf16
+    units = cpu.get("bf16_matrix_units")
+    if units is not None:
+        said.append("bf16 units" if units else "no bf16 units")
     said += [f"{name}={value}" for name, value in sorted((cpu.get("environment") or {}).items())]
     return f"{cpu.get('model')} ({'; '.join(said)})"
 
@@ -395,8 +398,8 @@ def change_table(groups: dict[str, list[Run]]) -> list[str]:
 
 
 # Okabe & Ito's colour-blind-safe palette, with a line style and a marker of its own for each
-# method, so that ten methods stay apart in print and in grey. Past eight methods the colours
-# come round again, with hollow markers: the ninth is told from the first at a glance.
+# method, so that methods stay apart in print and in grey. Past eight methods the colours come
+# round again with hollow markers, so the ninth is told from the first at a glance.
 PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#000000", "#F0E442")
 LINES = ("-", "--", "-.", ":")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
@@ -508,8 +511,9 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
             ax.xaxis.set_major_formatter(_steps_label)
     for ax in axes[-1]:
         ax.set(xlabel="env steps")
-    # One legend of every panel's curves, right of the top right panel: inside a panel, ten
-    # methods' entries cover some of its curves wherever they go.
+    # One legend of every panel's curves (column by column: a longer budget's methods last),
+    # right of the top right panel: inside a panel, ten methods' entries cover some curves
+    # wherever they go.
     labelled: dict[str, object] = {}
     for ax in axes.flat:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -770,11 +774,8 @@ def build(
         raise ConfigError(f"--label names {unknown[0]!r}, which no run is; the methods: {known}")
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    shown = functools.partial(_as_seen_from, out)
     try:
-        # Paths as seen from the report's folder: its links work, and it names no machine's root.
-        def shown(path: Path) -> str:
-            return os.path.relpath(path.resolve(), out.resolve())
-
         written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels, shown)
         out.mkdir(exist_ok=True)
         for path in written:
@@ -782,6 +783,15 @@ def build(
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return [out / path.name for path in written]
+
+
+def _as_seen_from(folder: Path, path: Path) -> str:
+    """`path` relative to `folder`: a report names its runs so, and they stay right when the two
+    are moved together; absolute where no relative path joins them (two Windows drives)."""
+    try:
+        return os.path.relpath(os.path.abspath(path), os.path.abspath(folder))
+    except ValueError:
+        return os.path.abspath(path)
 
 
 def _write(
