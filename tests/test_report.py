@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import warnings
 
 import matplotlib.image
 import pytest
@@ -16,6 +17,7 @@ from escp.report import (
     change_table,
     file_slug,
     find_runs,
+    iqm_interval,
     latent_figure,
     load_run,
     method,
@@ -396,3 +398,13 @@ def test_eleven_methods_with_mixed_budgets_keep_apart_and_no_legend_covers_a_pan
     assert len(drawn["legends"]) == 1  # one legend, of every method in either column
     assert len(drawn["legends"][0].get_texts()) == 11
     assert not [p for p in drawn["panels"] if drawn["boxes"][0].overlaps(p)]
+
+
+def test_an_iqm_interval_is_the_same_each_time_and_warns_of_nothing():
+    pytest.importorskip("rliable")
+    values = [4766.298330014704, 4657.752795144358, 4815.546250660733]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        first = iqm_interval(values)
+    assert first == "4747 [4658, 4816]" == iqm_interval(list(reversed(values)))
+    assert [str(w.message) for w in caught] == []  # arch's deprecation of rliable's call

@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import tempfile
+import warnings
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -238,12 +239,16 @@ def iqm_interval(values: list[float]) -> str:
     from rliable import metrics
 
     scores = {"m": np.asarray(values, dtype=float)[:, None]}  # [seeds, 1 task]
-    point, interval = rly.get_interval_estimates(
-        scores,
-        lambda x: np.array([metrics.aggregate_iqm(x)]),
-        reps=BOOTSTRAP_REPS,
-        random_state=np.random.RandomState(0),  # the same report from the same runs
-    )
+    with warnings.catch_warnings():
+        # rliable hands arch the RandomState as `random_state`, which arch deprecates with a
+        # warning on every interval; arch still draws from it, so the interval is the same
+        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        point, interval = rly.get_interval_estimates(
+            scores,
+            lambda x: np.array([metrics.aggregate_iqm(x)]),
+            reps=BOOTSTRAP_REPS,
+            random_state=np.random.RandomState(0),  # the same report from the same runs
+        )
     low, high = interval["m"][:, 0]
     return f"{point['m'][0]:.0f} [{low:.0f}, {high:.0f}]"
 
