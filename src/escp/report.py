@@ -15,7 +15,6 @@ Whatever is missing (a run without eval.json, a method with one seed) is said in
 from __future__ import annotations
 
 import base64
-import functools
 import hashlib
 import html
 import importlib.util
@@ -26,7 +25,6 @@ import shutil
 import tempfile
 import warnings
 from collections import defaultdict
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -429,9 +427,13 @@ def _steps_label(steps: float, _position=None) -> str:
     return f"{steps / 1e3:g}k" if abs(steps) >= 1e3 else f"{steps:g}"
 
 
-def _legend_outside(ax) -> None:
-    """The legend right of the axes: it never covers a curve."""
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+def _legend_outside(ax, entries: dict[str, object] | None = None) -> None:
+    """The legend right of the axes: it never covers a curve. Of `entries` ({label: handle})
+    where given, else of the axes' own curves."""
+    handles_labels = (list(entries.values()), list(entries)) if entries is not None else ()
+    ax.legend(
+        *handles_labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False
+    )
 
 
 def _figure():
@@ -523,14 +525,7 @@ def learning_curves(suite: str, groups: dict[str, list[Run]], out: Figures) -> P
     for ax in axes.flat:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             labelled.setdefault(label, handle)
-    axes[0, -1].legend(
-        list(labelled.values()),
-        list(labelled),
-        fontsize=7,
-        frameon=False,
-        loc="upper left",
-        bbox_to_anchor=(1.01, 1.0),
-    )
+    _legend_outside(axes[0, -1], labelled)
     fig.suptitle(
         f"{suite}: learning (mean ± standard error over seeds)", fontsize=10, y=1 - 0.2 / height
     )
@@ -779,9 +774,8 @@ def build(
         raise ConfigError(f"--label names {unknown[0]!r}, which no run is; the methods: {known}")
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    shown = functools.partial(_as_seen_from, out)
     try:
-        written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels, shown)
+        written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels, out)
         out.mkdir(exist_ok=True)
         for path in written:
             path.replace(out / path.name)
@@ -800,22 +794,26 @@ def _as_seen_from(folder: Path, path: Path) -> str:
 
 
 def _write(
-    paths: list[Path], loaded: list[Run], figures_to: Figures, labels, shown: Callable[[Path], str]
+    paths: list[Path], loaded: list[Run], figures_to: Figures, labels, final: Path
 ) -> list[Path]:
+    """The report into figures_to's (scratch) folder; it names the runs as seen from `final`,
+    the folder it is moved to."""
     out = figures_to.folder
     by_suite: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
     for run in loaded:
         if run.results:  # the others are listed under Missing
             name = method(run.config)
             by_suite[run.config.suite][labels.get(name, name)].append(run)
-    notes = [
-        f"- {shown(r.path)}: no eval.json (not finished?); left out"
-        for r in loaded
-        if not r.results
-    ]
+    unfinished = [_as_seen_from(final, r.path) for r in loaded if not r.results]
+    notes = [f"- {path}: no eval.json (not finished?); left out" for path in unfinished]
     if not has_rliable():
         notes.append('- IQM intervals need rliable (pip install -e ".[report]"); left out')
-    md = ["# escp report", "", f"{len(loaded)} runs from {', '.join(map(shown, paths))}.", ""]
+    md = [
+        "# escp report",
+        "",
+        f"{len(loaded)} runs from {', '.join(_as_seen_from(final, p) for p in paths)}.",
+        "",
+    ]
     figures: list[Path] = []
     for suite, groups in sorted(by_suite.items()):
         lines, made, missing = _suite_section(suite, groups, figures_to)
