@@ -133,3 +133,66 @@ def test_a_run_folder_of_escp_from_before_escp_dyn_loads_resumes_and_reports_by_
     assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
     assert main(["eval", str(run), "--envs", "1"]) == 0
     assert run_config.read_config(run).algo == today
+
+
+def _as_stored_before_target_latent(config_data: dict) -> dict:
+    """A config as versions before `sac.target_latent` wrote it."""
+    sac = {k: v for k, v in config_data["sac"].items() if k != "target_latent"}
+    return {**config_data, "sac": sac}
+
+
+@pytest.mark.parametrize(
+    ("algo", "settings", "loaded_as"),
+    [
+        ("osi", {}, "reused"),
+        ("dm", {}, "reused"),
+        ("escp", {"sac.critic_context": "latent"}, "reused"),
+        ("escp", {}, "next"),  # its critic read z_bar: nothing read the setting
+        ("sac-rnn", {}, "next"),
+    ],
+)
+def test_a_config_from_before_target_latent_loads_as_what_its_td_target_read(
+    algo, settings, loaded_as
+):
+    from escp.algos import stored_config, upgrade_stored_config
+    from escp.config_io import to_dict
+
+    new = preset("paper", "gridworld", algo=algo, **settings)
+    assert new.sac.target_latent == "next"  # today's default: the next window's latent
+    old = _as_stored_before_target_latent(to_dict(new))
+    assert stored_config(old).sac.target_latent == loaded_as
+    assert upgrade_stored_config(to_dict(new)) == to_dict(new)  # today's: as it is
+
+
+def test_an_osi_run_folder_from_before_target_latent_resumes_evaluates_and_reports_as_trained(
+    tmp_path,
+):
+    import json
+
+    from escp import run_config
+    from escp.cli import main
+    from escp.report import method
+
+    config = preset(
+        "quick",
+        "gridworld",
+        algo="osi",
+        total_steps=200,
+        threads=1,
+        **{**SMALL, "sac.target_latent": "reused"},
+    )
+    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
+    run = tmp_path / "run"
+    escp.train(config, run, progress=False)
+    stored = json.loads((run / "config.json").read_text())
+    old = _as_stored_before_target_latent(stored)
+    (run / "config.json").write_text(json.dumps(old))
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["config"] = _as_stored_before_target_latent(state["config"])
+    torch.save(state, run / "checkpoint.pt")
+
+    loaded = run_config.read_config(run)
+    assert loaded == config and "--sac.target-latent reused" in method(loaded)
+    assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
+    assert main(["eval", str(run), "--envs", "1"]) == 0
+    assert run_config.read_config(run).sac.target_latent == "reused"

@@ -9,6 +9,7 @@ from escp.config_io import diff
 from escp.objectives import ESCP_LOSSES
 from escp.presets import preset
 from escp.replay import ReplayBuffer
+from escp.sac import td_target
 
 SMALL = {
     "encoder.pre_hidden": 16,
@@ -189,3 +190,56 @@ def test_the_encoder_loss_trains_the_mlp_encoder():
     before = _params(learner.context.encoder)
     learner.update(replay.sample(32, learner.generator), len(replay))
     assert _changed(before, learner.context.encoder)
+
+
+@pytest.mark.parametrize(
+    ("algo", "settings"),
+    [("osi", {}), ("dm", {}), ("escp", {"sac.critic_context": "latent"})],
+)
+def test_a_critic_that_reads_the_latent_gets_z_of_the_window_ending_at_s_prime_in_its_target(
+    algo, settings
+):
+    # fp32 and the exact second pass: z' is then the encoder over the last H rows, by hand
+    learner, replay = _setup(
+        algo=algo, precision="fp32", **{"encoder.exact_next_latent": True}, **settings
+    )
+    batch = replay.sample(32, learner.generator)
+    ctx = learner.context.for_batch(batch, len(replay), torch.zeros_like)
+    encoder, windows = learner.context.encoder, batch.windows_BTD
+    z, next_z = encoder.last(windows[:, :-1]), encoder.last(windows[:, 1:])
+    assert not torch.allclose(z, next_z)  # else the test could not tell them apart
+    torch.testing.assert_close(ctx.critic, z.detach())
+    torch.testing.assert_close(ctx.next_critic, next_z)
+
+    alpha = learner.log_alpha.detach().exp().unsqueeze(-1)
+    gamma = learner.config.sac.gamma
+    with torch.no_grad():  # r + gamma (1 - d) (min Q'(s', a', z') - alpha log pi(a' | s', z'))
+        next_action, next_logp = learner.actor.sample(batch.next_obs, next_z, torch.zeros_like)
+        q1, q2 = learner.critic_target(batch.next_obs, next_z, next_action)
+        by_hand = batch.reward + gamma * (1 - batch.terminated) * (
+            torch.min(q1, q2) - alpha * next_logp
+        )
+    target = td_target(
+        learner.actor,
+        learner.critic_target,
+        batch,
+        ctx.next_policy,
+        ctx.next_critic,
+        alpha,
+        gamma,
+        torch.zeros_like,
+    )
+    torch.testing.assert_close(target, by_hand)
+
+    reused, _ = _setup(algo=algo, precision="fp32", **{"sac.target_latent": "reused"}, **settings)
+    reused.context.encoder.load_state_dict(encoder.state_dict())
+    old = reused.context.for_batch(batch, len(replay), torch.zeros_like)
+    torch.testing.assert_close(old.next_critic, old.critic)  # the runs before: z of s at s'
+
+
+def test_a_critic_that_reads_the_task_mean_reads_it_at_s_prime_too():
+    learner, replay = _setup()
+    batch = replay.sample(32, learner.generator)
+    ctx = learner.context.for_batch(batch, len(replay), torch.zeros_like)
+    torch.testing.assert_close(ctx.next_critic, learner.context.zbar[batch.task_id])
+    torch.testing.assert_close(ctx.next_critic, ctx.critic)

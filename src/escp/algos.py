@@ -80,7 +80,7 @@ RUN = tuple(f.name for f in fields(Config) if f.name not in SECTIONS and f.name 
 SAC_CORE = tuple(
     name
     for name in settings(SACConfig, "sac")
-    if name not in ("sac.stop_policy_gradient", "sac.critic_context")
+    if name not in ("sac.stop_policy_gradient", "sac.critic_context", "sac.target_latent")
 )
 OFF_POLICY = (*RUN, *REPLAY, *SAC_CORE)  # what every replay-based SAC entry reads
 WINDOW_ENCODER = settings(
@@ -355,6 +355,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *OFF_POLICY,
                 "sac.stop_policy_gradient",
                 "sac.critic_context",
+                "sac.target_latent",
                 *WINDOW_ENCODER,
                 *ESCP_LOSS,
             ),
@@ -367,6 +368,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *OFF_POLICY,
                 "sac.stop_policy_gradient",
                 "sac.critic_context",
+                "sac.target_latent",
                 *WINDOW_ENCODER,
                 *ESCP_LOSS,
                 *DYNAMICS,
@@ -387,6 +389,7 @@ ALGOS: dict[str, AlgoSpec] = {
             (
                 *OFF_POLICY,
                 "sac.stop_policy_gradient",
+                "sac.target_latent",
                 *(n for n in WINDOW_ENCODER if n != "encoder.latent_dim"),
             ),  # the context's size
             latent_is_context=True,
@@ -395,7 +398,13 @@ ALGOS: dict[str, AlgoSpec] = {
             "dm",
             _dm,
             "DM: the encoder and a model f(s, a, z) predict s' - s; policy and critic see z",
-            (*OFF_POLICY, "sac.stop_policy_gradient", *WINDOW_ENCODER, *DYNAMICS_MODEL),
+            (
+                *OFF_POLICY,
+                "sac.stop_policy_gradient",
+                "sac.target_latent",
+                *WINDOW_ENCODER,
+                *DYNAMICS_MODEL,
+            ),
         ),
         AlgoSpec(
             "sac-rnn",
@@ -415,7 +424,13 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp-no-ce",
             _escp_no_ce,
             "ESCP without its encoder loss: the policy gradient trains the encoder",
-            (*OFF_POLICY, "sac.critic_context", *WINDOW_ENCODER, "objective.ema"),
+            (
+                *OFF_POLICY,
+                "sac.critic_context",
+                "sac.target_latent",
+                *WINDOW_ENCODER,
+                "objective.ema",
+            ),
         ),
         AlgoSpec(
             "escp-curl",
@@ -425,6 +440,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 *OFF_POLICY,
                 "sac.stop_policy_gradient",
                 "sac.critic_context",
+                "sac.target_latent",
                 *WINDOW_ENCODER,
                 *settings(ObjectiveConfig, "objective", "ema contrastive_momentum"),
             ),
@@ -521,10 +537,27 @@ def upgrade_stored_config(data: dict) -> dict:
 
     Written before `--precision`: it trained in fp32, whatever today's default. Written before
     the `escp-dyn` entry (it has no `objective.authors_rbf_alpha`, added in the same change):
-    see `_upgrade_before_escp_dyn`."""
+    see `_upgrade_before_escp_dyn`. Written before `sac.target_latent`: a critic that read the
+    latent was given z of s in the TD target too (`reused`)."""
     if isinstance(data, dict) and "precision" not in data:
         data = {**data, "precision": "fp32"}
-    return _upgrade_before_escp_dyn(data)
+    return _upgrade_before_target_latent(_upgrade_before_escp_dyn(data))
+
+
+# The entries whose critic reads the sample's latent whatever `sac.critic_context` (_osi, _dm)
+CRITIC_READS_LATENT = ("osi", "dm")
+
+
+def _upgrade_before_target_latent(data: dict) -> dict:
+    """A config without `sac.target_latent`: `reused` where the critic read the latent (the TD
+    target then reused z of s at s'), today's default elsewhere (nothing read it)."""
+    sac = data.get("sac", {}) if isinstance(data, dict) else None
+    if not isinstance(sac, dict) or "target_latent" in sac:
+        return data
+    reads_latent = data.get("algo") in CRITIC_READS_LATENT or sac.get("critic_context") == "latent"
+    if not reads_latent:
+        return data
+    return {**data, "sac": {**sac, "target_latent": "reused"}}
 
 
 def _upgrade_before_escp_dyn(data: dict) -> dict:

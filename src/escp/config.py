@@ -23,6 +23,7 @@ from escp.errors import ConfigError, check_choice
 OBJECTIVE_VARIANTS = ("paper", "authors")
 DYNAMICS_MODELS = ("affine", "mlp")
 CRITIC_CONTEXTS = ("task_mean", "latent")
+TARGET_LATENTS = ("next", "reused")
 ENCODER_KINDS = ("gru", "mlp")
 PRECISIONS = ("fp32", "bf16")
 TRACKERS = ("none", "wandb")
@@ -141,6 +142,11 @@ class SACConfig:
     critic_context: str = setting("task_mean", one_of(CRITIC_CONTEXTS))
     """escp and its ablations: the critic is given task_mean (z_bar of the transition's training
     task, Eq. 5) or latent (the sample's own z, detached, as osi and dm)"""
+    target_latent: str = setting("next", one_of(TARGET_LATENTS))
+    """where the critic reads the latent (osi, dm, --sac.critic-context latent): the TD target's
+    context at s' is next (z' of the window ending at s', as the policy's there and as the
+    authors' code) or reused (z of s, from the window before: what such runs trained before
+    2026-12-21, which stored configs without this setting load as)"""
 
 
 @dataclass(frozen=True)

@@ -217,6 +217,7 @@ class EncoderContext(ContextModel):
         self.config, self.device = config, device
         self.encoder, self.objective = encoder.to(device), objective.to(device)
         self.actor_gradient, self.critic_reads_task_mean = actor_gradient, critic_reads_task_mean
+        self.reuse_latent_in_target = config.sac.target_latent == "reused"
         trained = [*self.encoder.parameters()]
         trained += [p for p in self.objective.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(trained, lr=config.encoder.lr, fused=True)
@@ -238,12 +239,16 @@ class EncoderContext(ContextModel):
         self.zbar, self.seen = out.zbar, out.seen
         noise = self.config.encoder.latent_std
         policy = z + noise * normal(z)
-        critic = per_task(self.zbar, batch.task_id) if self.critic_reads_task_mean else z.detach()
+        if self.critic_reads_task_mean:  # the transition's task: the same at s'
+            critic = next_critic = per_task(self.zbar, batch.task_id)
+        else:  # the sample's own latent: at s', that of the window ending there
+            critic = z.detach()
+            next_critic = critic if self.reuse_latent_in_target else next_z
         return BatchContext(
             policy=policy if self.actor_gradient else policy.detach(),
             next_policy=next_z + noise * normal(next_z),
             critic=critic,
-            next_critic=critic,  # the transition's task, or its own latent: the same for s'
+            next_critic=next_critic,
             loss=out.loss,
             stats=out.stats,
         )
