@@ -4,9 +4,10 @@
 # evaluation and the policy; never the checkpoint (its replay is 100+ MB). Copying runs/NAME back
 # into the study's tier1/ makes the sweep skip it as finished.
 #   docs/study-halfcheetah/save_records.sh /work/studies/halfcheetah/tier1
+#   docs/study-halfcheetah/save_records.sh /work/studies/halfcheetah/tier1b runs-tier1b
 set -euo pipefail
-study=${1:?usage: save_records.sh STUDY_TIER_FOLDER}
-into="$(dirname "$0")/runs"
+study=${1:?usage: save_records.sh STUDY_TIER_FOLDER [RECORDS_FOLDER beside this script]}
+into="$(dirname "$0")/${2:-runs}"
 for run in "$study"/*/; do
     run=${run%/}
     name=$(basename "$run")
