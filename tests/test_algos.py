@@ -196,3 +196,42 @@ def test_an_osi_run_folder_from_before_target_latent_resumes_evaluates_and_repor
     assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
     assert main(["eval", str(run), "--envs", "1"]) == 0
     assert run_config.read_config(run).sac.target_latent == "reused"
+
+
+def _as_stored_before_paper_baselines(config_data: dict) -> dict:
+    """A config as versions before the paper's forms of osi and dm wrote it."""
+    objective = {k: v for k, v in config_data["objective"].items() if k != "osi_target"}
+    encoder = {**config_data["encoder"], "full_history": True}  # then sac-rnn's alone
+    return {**config_data, "objective": objective, "encoder": encoder}
+
+
+@pytest.mark.parametrize("algo", ["osi", "dm"])
+def test_an_osi_or_dm_run_from_before_the_papers_forms_resumes_evaluates_and_reports_windowed(
+    tmp_path, algo
+):
+    import json
+
+    from escp import run_config
+    from escp.cli import main
+    from escp.report import method
+
+    window = {"encoder.full_history": False, "objective.osi_target": "context"}
+    config = preset(
+        "quick", "gridworld", algo=algo, total_steps=200, threads=1, **{**SMALL, **window}
+    )
+    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
+    run = tmp_path / "run"
+    escp.train(config, run, progress=False)
+    old = _as_stored_before_paper_baselines(json.loads((run / "config.json").read_text()))
+    (run / "config.json").write_text(json.dumps(old))
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["config"] = _as_stored_before_paper_baselines(state["config"])
+    torch.save(state, run / "checkpoint.pt")
+
+    loaded = run_config.read_config(run)
+    assert loaded == config and "--encoder.full-history False" in method(loaded)
+    assert ("--objective.osi-target context" in method(loaded)) == (algo == "osi")
+    assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
+    assert main(["eval", str(run), "--envs", "1"]) == 0
+    assert not run_config.read_config(run).encoder.full_history
+    assert escp.load(run).act(np.zeros(2, dtype=np.float32)).shape == (2,)

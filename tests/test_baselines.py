@@ -11,6 +11,7 @@ import pytest
 import torch
 from test_learner import SMALL as LEARNER_SMALL
 
+import escp
 from escp import run_config, runs
 from escp.algos import ALGOS, make_trainer
 from escp.cli import main
@@ -62,10 +63,15 @@ def test_every_algorithm_trains_resumes_and_evaluates_from_the_cli(tmp_path, alg
 
 
 @pytest.mark.parametrize("algo", ["escp", "osi"])
-def test_the_fast_encoder_trains_resumes_and_evaluates_from_the_cli(tmp_path, algo):
+def test_the_fast_encoder_trains_resumes_and_evaluates_from_the_cli(tmp_path, capsys, algo):
     out = str(tmp_path / "run")
     args = ["train", "--suite", "gridworld", "--algo", algo, "--out", out, *CLI_SMALL]
     args += ["--encoder.kind", "mlp", "--encoder.history", "4", "--encoder.pre-hidden", "8"]
+    if algo == "osi":  # the paper's osi carries a GRU over the episode; the MLP reads a window
+        assert main([*args, "--total-steps", "200"]) == 2
+        assert "pass --encoder.full-history False" in capsys.readouterr().err
+        assert not (tmp_path / "run").exists()
+        args += ["--encoder.full-history", "False"]
     assert main([*args, "--total-steps", "200"]) == 0
     assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
     assert runs.load_checkpoint(out)["step"] == 300
@@ -224,14 +230,20 @@ def test_sac_rnn_trains_the_actors_gru_by_the_actor_loss_and_the_critics_by_the_
 
 
 def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean_unless_told(tmp_path):
-    cases = [("osi", {}, False), ("dm", {}, False), ("escp", {}, True)]
-    cases.append(("escp", {"sac.critic_context": "latent"}, False))
-    for algo, settings, reads_task_mean in cases:
-        trainer, batch = _trainer(tmp_path / str(len(settings)), algo, steps=200, **settings)
+    window = {"encoder.full_history": False}  # ESCP's window; the paper's form below
+    cases = [("osi", window, False), ("dm", window, False), ("escp", {}, True)]
+    cases += [("escp", {"sac.critic_context": "latent"}, False), ("osi", {}, False)]
+    cases.append(("dm", {}, False))
+    for i, (algo, settings, reads_task_mean) in enumerate(cases):
+        trainer, batch = _trainer(tmp_path / str(i), algo, steps=200, **settings)
         context = trainer.learner.context
         ctx = context.for_batch(batch, len(trainer.replay))
         if reads_task_mean:
             torch.testing.assert_close(ctx.critic, context.zbar[batch.task_id])
+        elif context.episode_memory:
+            start = batch.memory_start_BM
+            z, _ = context.encoder.pair_from(batch.windows_BTD, batch.window_valid_BT, start)
+            torch.testing.assert_close(ctx.critic, z.detach())
         else:
             z = context.encoder.last(batch.windows_BTD[:, :-1])
             torch.testing.assert_close(ctx.critic, z.detach())
@@ -344,3 +356,53 @@ def test_sac_rnn_trains_on_the_latent_it_acted_with(tmp_path, full_history):
             windowed = encoder.latent(encoder.run(batch.windows_BTD, batch.window_valid_BT, zero))
         late = slice(20, 150)  # beyond the first H = 4 steps of the episode
         assert not torch.allclose(windowed[late, -2], ctx.policy[late], atol=1e-4)
+
+
+@pytest.mark.parametrize("algo", ["osi", "dm"])
+def test_the_papers_osi_and_dm_act_on_the_whole_episode_and_train_on_what_they_acted_with(
+    tmp_path, algo
+):
+    trainer, _ = _trainer(tmp_path, algo, steps=0, **{"encoder.latent_std": 0.0})
+    acted = []
+    for _ in range(150):  # the policy acting (not random actions), so z is what it chose with
+        trainer.collector.step(random_action=False)
+        acted.append(torch.as_tensor(trainer.collector.agent.latent))
+    context = trainer.learner.context
+    assert context.memory_dim == 16  # the GRU's state, stored with each transition
+    batch = trainer.replay.batch(torch.arange(150), torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        ctx = context.for_batch(batch, len(trainer.replay))
+    torch.testing.assert_close(ctx.policy, torch.stack(acted), atol=1e-5, rtol=0)
+    torch.testing.assert_close(ctx.next_policy[:-1], torch.stack(acted)[1:], atol=1e-5, rtol=0)
+    with torch.no_grad():  # it reads more than the window: ESCP's window gives another z
+        windowed = context.encoder.last(batch.windows_BTD[:, :-1])
+    late = slice(20, 150)  # beyond the first H = 4 steps of the episode
+    assert not torch.allclose(windowed[late], ctx.policy[late], atol=1e-4)
+    assert type(context).pack([context, context]) is None  # one seed's GRU state per run
+
+
+def test_the_papers_osi_regresses_the_parameters_normalised_as_the_authors_through_a_tanh():
+    contexts = np.array([[-1.0], [0.0], [1.0], [-4 / 3], [4 / 3]])  # u / 3: u = -3, 0, 3, -4, 4
+    g = -9.81 * 1.5 ** (3 * contexts)  # gravity's z, min-max normalised over the training range
+    low, high = -9.81 * 1.5**3, -9.81 * 1.5**-3
+    by_hand = (g - low) / (high - low)  # strongest gravity 0, weakest 1; OOD -0.55 and 1.03
+    from escp.envs import get_suite
+
+    got = get_suite("halfcheetah-gravity").normalised_parameters(contexts)
+    np.testing.assert_allclose(got, by_hand)
+    np.testing.assert_allclose(got[[3, 4], 0], [1.032, -0.548], atol=1e-3)
+    winds = np.array([[-1.0, -0.5], [0.0, 1.0]])  # the grid world's context: wind / 2
+    grid = get_suite("gridworld").normalised_parameters(winds)
+    np.testing.assert_allclose(grid, (2 * winds + 2) / 4)
+
+    config = preset("quick", "halfcheetah-gravity", algo="osi", **SMALL)
+    from escp.algos import make_learner
+
+    learner = make_learner(config, 17, 6, contexts[:3], torch.device("cpu"))
+    targets = learner.context.objective.targets
+    torch.testing.assert_close(targets, torch.tensor(by_hand[:3], dtype=torch.float32))
+    assert learner.context.encoder.bounded  # through the tanh
+    context = escp.config.replace(config, **{"objective.osi_target": "context"})
+    plain = make_learner(context, 17, 6, contexts[:3], torch.device("cpu"))
+    torch.testing.assert_close(plain.context.objective.targets, torch.tensor(contexts[:3]).float())
+    assert not plain.context.encoder.bounded

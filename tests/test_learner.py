@@ -26,7 +26,8 @@ def _setup(**overrides):
     config = preset("quick", "gridworld", **{**SMALL, **overrides})
     contexts = np.zeros((4, 2))  # only the number of tasks matters to escp
     learner = make_learner(config, 2, 2, contexts, torch.device("cpu"))
-    replay = ReplayBuffer(500, 2, 2, 4)
+    memory_dim = learner.context.memory_dim  # a recurrent state stored with each transition
+    replay = ReplayBuffer(500, 2, 2, 4, memory_dim=memory_dim)
     rng = np.random.default_rng(0)
     for i in range(400):
         replay.add(
@@ -37,6 +38,7 @@ def _setup(**overrides):
             False,
             task_id=(i // 50) % 4,
             first=i % 50 == 0,
+            memory=rng.normal(size=memory_dim) if memory_dim else None,
         )
     return learner, replay
 
@@ -200,9 +202,8 @@ def test_a_critic_that_reads_the_latent_gets_z_of_the_window_ending_at_s_prime_i
     algo, settings
 ):
     # fp32 and the exact second pass: z' is then the encoder over the last H rows, by hand
-    learner, replay = _setup(
-        algo=algo, precision="fp32", **{"encoder.exact_next_latent": True}, **settings
-    )
+    window = {"encoder.exact_next_latent": True, "encoder.full_history": algo == "escp"}
+    learner, replay = _setup(algo=algo, precision="fp32", **window, **settings)
     batch = replay.sample(32, learner.generator)
     ctx = learner.context.for_batch(batch, len(replay), torch.zeros_like)
     encoder, windows = learner.context.encoder, batch.windows_BTD
@@ -231,7 +232,8 @@ def test_a_critic_that_reads_the_latent_gets_z_of_the_window_ending_at_s_prime_i
     )
     torch.testing.assert_close(target, by_hand)
 
-    reused, _ = _setup(algo=algo, precision="fp32", **{"sac.target_latent": "reused"}, **settings)
+    reuse = {"sac.target_latent": "reused", "encoder.full_history": algo == "escp"}
+    reused, _ = _setup(algo=algo, precision="fp32", **reuse, **settings)
     reused.context.encoder.load_state_dict(encoder.state_dict())
     old = reused.context.for_batch(batch, len(replay), torch.zeros_like)
     torch.testing.assert_close(old.next_critic, old.critic)  # the runs before: z of s at s'
@@ -243,3 +245,33 @@ def test_a_critic_that_reads_the_task_mean_reads_it_at_s_prime_too():
     ctx = learner.context.for_batch(batch, len(replay), torch.zeros_like)
     torch.testing.assert_close(ctx.next_critic, learner.context.zbar[batch.task_id])
     torch.testing.assert_close(ctx.next_critic, ctx.critic)
+
+
+@pytest.mark.parametrize("algo", ["osi", "dm"])
+def test_the_papers_osi_and_dm_run_their_gru_from_the_stored_state_over_the_episodes_rows(algo):
+    learner, replay = _setup(algo=algo, precision="fp32")  # full_history: the paper's form
+    context = learner.context
+    assert context.episode_memory and context.memory_dim == 16
+    index = torch.tensor([0, 1, 2, 3, 4, 5, 49, 50, 51, 53, 120, 399])  # episodes start at 0, 50
+    batch = replay.batch(index, learner.generator)
+    ctx = context.for_batch(batch, len(replay), torch.zeros_like)
+    encoder = context.encoder
+    with torch.no_grad():  # by hand: one GRU step per row of the transition's episode
+        z, next_z = [], []
+        for b in range(len(index)):
+            state = batch.memory_start_BM[b]
+            states = [state]
+            for t in range(batch.windows_BTD.shape[1]):
+                if batch.window_valid_BT[b, t]:
+                    state = encoder.step(batch.windows_BTD[b, t : t + 1], state[None])[0]
+                    states.append(state)
+            z.append(encoder.latent(states[-2]))
+            next_z.append(encoder.latent(states[-1]))
+    torch.testing.assert_close(ctx.policy, torch.stack(z))
+    torch.testing.assert_close(ctx.next_policy, torch.stack(next_z))
+    torch.testing.assert_close(ctx.next_critic, torch.stack(next_z))  # z' of s' in the target
+    assert int(batch.window_valid_BT[0].sum()) == 1  # an episode's first transition: z of 0
+    torch.testing.assert_close(ctx.policy[0], encoder.latent(torch.zeros(16)))
+    assert not ctx.next_policy.requires_grad
+    ctx.loss.backward()  # the objective trains the GRU through the window's steps
+    assert all(p.grad is not None for p in encoder.gru.parameters())

@@ -335,7 +335,8 @@ def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
     """osi's latent estimates the context (one number on gravity): its task latents are drawn
     against the true context, not along a flat row, and its trace shares the context's axis
     (two autoscaled axes would make a poor estimate look like tracking); a latent of its own
-    (escp's, 2-D) keeps z[1] and an axis apart from the context."""
+    (escp's, 2-D) keeps z[1] and an axis apart from the context, and so does the paper's osi,
+    whose latent estimates the normalised parameters (its units are not the context's)."""
 
     def results(latents):
         contexts = (-0.5, 0.0, 0.5)
@@ -349,17 +350,27 @@ def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
             "changing": {"latent_points": [], "latent_trace": trace},
         }
 
-    for algo, latents in (("osi", [[-0.1], [0.0], [0.1]]), ("escp", [[1, 2], [3, 4], [5, 6]])):
-        run = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo=algo), results(latents))
+    context_target = {"objective.osi_target": "context"}
+    cases = (
+        ("osi", context_target, [[-0.1], [0.0], [0.1]]),
+        ("osi", {}, [[0.9], [0.8], [0.7]]),
+        ("escp", {}, [[1, 2], [3, 4], [5, 6]]),
+    )
+    for algo, settings, latents in cases:
+        config = preset("paper", "halfcheetah-gravity", algo=algo, **settings)
+        run = Run(tmp_path, config, results(latents))
         out = _KeptFigures(tmp_path)
         assert latent_figure("halfcheetah-gravity", algo, run, out).is_file()
         scatter, *_ = out.kept.axes
         y = scatter.collections[0].get_offsets()[:, 1].tolist()
-        if algo == "osi":
+        if algo == "osi":  # one component: drawn against the true context
             assert y == [-0.5, 0.0, 0.5] and scatter.get_ylabel() == "true context[0]"
+        if settings:  # on the context's scale
             assert len(out.kept.axes) == 3  # the scatter, its colour bar, one trace axis
             trace_axis = next(a for a in out.kept.axes if a.get_title() == "latent trace")
             assert [line.get_label() for line in trace_axis.lines] == ["z[0]", "context[0]"]
+        elif algo == "osi":
+            assert len(out.kept.axes) == 4  # the context on a twin axis of its own
         else:
             assert y == [2, 4, 6] and scatter.get_ylabel() == "z[1]"
             assert len(out.kept.axes) == 4  # the context on a twin axis of its own

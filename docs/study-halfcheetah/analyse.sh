@@ -21,8 +21,13 @@ fi
 export OMP_NUM_THREADS=1
 "$py" "$here/decide.py" "$here/runs" > "$here/decisions.md"
 labels=()
-for algo in escp sac oracle osi dm; do
+for algo in escp sac oracle; do
     labels+=(--label "$algo --total-steps 300000 --precision fp32=$algo")
 done
+# tier 1's osi and dm read ESCP's window (their records load as that form since the paper's
+# form became the default, 2026-12-21: docs/algorithms/osi.md)
+window="--total-steps 300000 --precision fp32 --encoder.full-history False --sac.target-latent reused"
+labels+=(--label "osi $window --objective.osi-target context=osi (ESCP's window)")
+labels+=(--label "dm $window=dm (ESCP's window)")
 "$escp" report "$here/runs" --out "$here/report" --format png pdf "${labels[@]}"
 echo "written: $here/decisions.md and $here/report/"

@@ -248,6 +248,7 @@ def _encoder_context(
     *,
     actor_gradient: bool | None = None,
     critic_reads_task_mean: bool | None = None,
+    episode_memory: bool = False,
 ) -> EncoderContext:
     """Where an entry leaves a choice (None), the run's settings decide it."""
     if actor_gradient is None:
@@ -262,6 +263,7 @@ def _encoder_context(
         device,
         actor_gradient=actor_gradient,
         critic_reads_task_mean=critic_reads_task_mean,
+        episode_memory=episode_memory,
     )
 
 
@@ -303,23 +305,53 @@ def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return _encoder_context(config, encoder, objective, task_contexts, device)
 
 
+def _baseline_encoder(
+    config: Config, obs_dim: int, act_dim: int, latent_dim: int | None = None, bounded=True
+) -> WindowEncoder:
+    """osi's and dm's encoder: the windowed one, or with `encoder.full_history` (the paper's
+    form) the same GRU carried over the whole episode."""
+    if config.encoder.full_history and config.encoder.kind != "gru":
+        raise ConfigError(
+            f"--encoder.kind {config.encoder.kind} reads a window of the last H transitions and "
+            "cannot carry a state over the episode: with it, pass --encoder.full-history False "
+            f"(--algo {config.algo} then reads ESCP's window)"
+        )
+    return _encoder(config, obs_dim, act_dim, latent_dim, bounded)
+
+
 def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    contexts = torch.tensor(np.array(task_contexts), dtype=torch.float32)
-    encoder = _encoder(config, obs_dim, act_dim, latent_dim=contexts.shape[1], bounded=False)
-    objective = ContextRegression(contexts, config.objective.ema)
+    contexts = np.array(task_contexts)
+    authors = config.objective.osi_target == "authors"
+    if authors:  # the parameters min-max normalised, through the encoder's tanh
+        contexts = get_suite(config.suite).normalised_parameters(contexts)
+    targets = torch.tensor(contexts, dtype=torch.float32)
+    encoder = _baseline_encoder(config, obs_dim, act_dim, targets.shape[1], bounded=authors)
+    objective = ContextRegression(targets, config.objective.ema)
     return _encoder_context(
-        config, encoder, objective, task_contexts, device, critic_reads_task_mean=False
+        config,
+        encoder,
+        objective,
+        task_contexts,
+        device,
+        critic_reads_task_mean=False,
+        episode_memory=config.encoder.full_history,
     )
 
 
 def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     latent_dim = config.encoder.latent_dim
-    encoder = _encoder(config, obs_dim, act_dim)
+    encoder = _baseline_encoder(config, obs_dim, act_dim)
     objective = DynamicsObjective(
         obs_dim, act_dim, latent_dim, config.objective.dynamics_hidden, config.objective.ema
     )
     return _encoder_context(
-        config, encoder, objective, task_contexts, device, critic_reads_task_mean=False
+        config,
+        encoder,
+        objective,
+        task_contexts,
+        device,
+        critic_reads_task_mean=False,
+        episode_memory=config.encoder.full_history,
     )
 
 
@@ -385,24 +417,29 @@ ALGOS: dict[str, AlgoSpec] = {
         AlgoSpec(
             "osi",
             _osi,
-            "OSI: the encoder regresses the true context; policy and critic see the prediction",
+            "OSI (the paper's: a GRU over the whole episode regresses the normalised parameters; "
+            "--encoder.full-history False: ESCP's window); policy and critic see the prediction",
             (
                 *OFF_POLICY,
                 "sac.stop_policy_gradient",
                 "sac.target_latent",
-                *(n for n in WINDOW_ENCODER if n != "encoder.latent_dim"),
-            ),  # the context's size
+                *(n for n in WINDOW_ENCODER if n != "encoder.latent_dim"),  # the context's size
+                "encoder.full_history",
+                "objective.osi_target",
+            ),
             latent_is_context=True,
         ),
         AlgoSpec(
             "dm",
             _dm,
-            "DM: the encoder and a model f(s, a, z) predict s' - s; policy and critic see z",
+            "DM (the paper's: a GRU over the whole episode; --encoder.full-history False: ESCP's "
+            "window) and a model f(s, a, z) predict s' - s; policy and critic see z",
             (
                 *OFF_POLICY,
                 "sac.stop_policy_gradient",
                 "sac.target_latent",
                 *WINDOW_ENCODER,
+                "encoder.full_history",
                 *DYNAMICS_MODEL,
             ),
         ),
@@ -538,10 +575,31 @@ def upgrade_stored_config(data: dict) -> dict:
     Written before `--precision`: it trained in fp32, whatever today's default. Written before
     the `escp-dyn` entry (it has no `objective.authors_rbf_alpha`, added in the same change):
     see `_upgrade_before_escp_dyn`. Written before `sac.target_latent`: a critic that read the
-    latent was given z of s in the TD target too (`reused`)."""
+    latent was given z of s in the TD target too (`reused`). Written before the paper's forms
+    of osi and dm (no `objective.osi_target`, added in the same change): see
+    `_upgrade_before_paper_baselines`."""
     if isinstance(data, dict) and "precision" not in data:
         data = {**data, "precision": "fp32"}
-    return _upgrade_before_target_latent(_upgrade_before_escp_dyn(data))
+    data = _upgrade_before_target_latent(_upgrade_before_escp_dyn(data))
+    return _upgrade_before_paper_baselines(data)
+
+
+def _upgrade_before_paper_baselines(data: dict) -> dict:
+    """A config without `objective.osi_target`: osi and dm then read ESCP's window whatever
+    `encoder.full_history` said (sac-rnn's setting alone), and osi regressed the context."""
+    objective = data.get("objective", {}) if isinstance(data, dict) else None
+    if not isinstance(objective, dict) or "osi_target" in objective:
+        return data
+    if data.get("algo") not in ("osi", "dm"):
+        return data
+    encoder = data.get("encoder", {})
+    if not isinstance(encoder, dict):
+        return data  # from_dict names what is wrong with it
+    return {
+        **data,
+        "encoder": {**encoder, "full_history": False},
+        "objective": {**objective, "osi_target": "context"},
+    }
 
 
 # The entries whose critic reads the sample's latent whatever `sac.critic_context` (_osi, _dm)

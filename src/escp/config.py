@@ -24,6 +24,7 @@ OBJECTIVE_VARIANTS = ("paper", "authors")
 DYNAMICS_MODELS = ("affine", "mlp")
 CRITIC_CONTEXTS = ("task_mean", "latent")
 TARGET_LATENTS = ("next", "reused")
+OSI_TARGETS = ("authors", "context")
 ENCODER_KINDS = ("gru", "mlp")
 PRECISIONS = ("fp32", "bf16")
 TRACKERS = ("none", "wandb")
@@ -98,8 +99,10 @@ class EncoderConfig:
     when acting); off: the GRU's z' continues z's pass by one step, the state after H+1
     transitions (the MLP reads the last H either way)"""
     full_history: bool = True
-    """sac-rnn: carry the GRU state over the whole episode (stored in the replay; updates
-    back-propagate through the last H transitions); False: read only the last H"""
+    """sac-rnn, osi, dm: carry the GRU state over the whole episode (stored in the replay;
+    updates start from it and back-propagate through the last H transitions), as the paper's
+    baselines (the authors' rnn_fix_length 0); False: read only the last H from a zero state,
+    ESCP's truncated history"""
     set_hidden: tuple[int, ...] = setting((128, 128), WIDTHS)
     """pearl: hidden widths of the MLP that maps one transition to its Gaussian factor"""
     set_history: int = setting(0, AT_LEAST_0)
@@ -189,6 +192,11 @@ class ObjectiveConfig:
     """hidden widths of the dynamics model f (escp-dyn's and the dm baseline's)"""
     contrastive_momentum: float = setting(0.05, Check(lambda v: 0 < v <= 1, "in (0, 1]"))
     """escp-curl: step of the momentum key encoder toward the online one (CURL's 0.05)"""
+    osi_target: str = setting("authors", one_of(OSI_TARGETS))
+    """osi: what the encoder regresses. authors: each varying parameter's value min-max
+    normalised over the training range to [0, 1], linear in the parameter (a multiplier 1.5**u
+    for MuJoCo, the wind for the grid world), through the encoder's tanh, as the authors'
+    code; context: info["context"] itself (u / L, [-1, 1] in training), no tanh"""
     kl_weight: float = setting(0.1, NON_NEGATIVE)
     """pearl: weight of KL(posterior || N(0, I)) in the encoder's loss"""
 

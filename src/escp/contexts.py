@@ -197,10 +197,14 @@ def window_latents(
 class EncoderContext(ContextModel):
     """A windowed encoder's latent z for the policy, trained by an encoder objective.
 
-    The entries differ in three choices (algos.py): the objective (ESCP's loss, OSI's regression,
-    DM's dynamics model, a contrastive loss, or none), whether the actor's loss reaches z, and
-    what the critic is given: the moving-average latent z_bar of the transition's training task
-    (ESCP, Eq. 5) or the sample's own z, detached.
+    The entries differ in four choices (algos.py): the objective (ESCP's loss, OSI's regression,
+    DM's dynamics model, a contrastive loss, or none), whether the actor's loss reaches z, what
+    the critic is given (the moving-average latent z_bar of the transition's training task, as
+    ESCP's Eq. 5, or the sample's own z, detached), and what the encoder reads: the last H
+    transitions from a zero state (ESCP's truncated history), or with `episode_memory` the
+    whole episode (the paper's OSI and DM): acting carries the GRU's state over the episode and
+    the replay stores it with each transition; an update starts from the state stored with its
+    window's first row and back-propagates through the window.
     """
 
     def __init__(
@@ -213,8 +217,10 @@ class EncoderContext(ContextModel):
         *,
         actor_gradient: bool,
         critic_reads_task_mean: bool,
+        episode_memory: bool = False,
     ):
         self.config, self.device = config, device
+        self.episode_memory = episode_memory
         self.encoder, self.objective = encoder.to(device), objective.to(device)
         self.actor_gradient, self.critic_reads_task_mean = actor_gradient, critic_reads_task_mean
         self.reuse_latent_in_target = config.sac.target_latent == "reused"
@@ -223,18 +229,29 @@ class EncoderContext(ContextModel):
         self.optimizer = torch.optim.Adam(trained, lr=config.encoder.lr, fused=True)
         self.policy_dim = self.critic_dim = encoder.latent_dim
         self.history = config.encoder.history
+        self.memory_dim = encoder.state_dim if episode_memory else 0
         self.zbar = torch.zeros(num_tasks, encoder.latent_dim, device=device)
         self.seen = torch.zeros(num_tasks, dtype=torch.bool, device=device)
 
+    def advance_memory(self, memory_EM, transition_ED):
+        if not self.episode_memory:
+            return memory_EM
+        return self.encoder.step(transition_ED, memory_EM)
+
     def for_acting(self, obs_EO, windows_ETD, true_context, *, filled, sample, memory):
-        z = self.encoder.last(windows_ETD)
+        # with episode memory: the state after every transition of the episode so far
+        z = self.encoder.latent(memory) if self.episode_memory else self.encoder.last(windows_ETD)
         return z + self.config.encoder.latent_std * torch.randn_like(z) if sample else z
 
     def _latents(self, windows_BTD: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return window_latents(self.encoder, windows_BTD, self.config.encoder.exact_next_latent)
 
     def for_batch(self, batch, replay_size, normal=torch.randn_like):
-        z, next_z = self._latents(batch.windows_BTD)
+        if self.episode_memory:
+            start = batch.memory_start_BM
+            z, next_z = self.encoder.pair_from(batch.windows_BTD, batch.window_valid_BT, start)
+        else:
+            z, next_z = self._latents(batch.windows_BTD)
         out = self.objective(z, batch, self.zbar, self.seen, replay_size)
         self.zbar, self.seen = out.zbar, out.seen
         noise = self.config.encoder.latent_std
@@ -263,7 +280,7 @@ class EncoderContext(ContextModel):
     @classmethod
     def pack(cls, models):
         first = models[0]
-        if not first.objective.packable:
+        if not first.objective.packable or first.episode_memory:  # its GRU runs one seed's
             return None
         packed = cls(
             first.config,

@@ -96,6 +96,43 @@ class ContextEncoder(nn.Module):
             next_z = self._latent(next_1BH[0])
         return self._latent(state_BH), next_z
 
+    # The same network over a whole episode (osi's and dm's paper form, `encoder.full_history`):
+    # acting carries its state from step to step; an update starts from the state stored with
+    # a window's first row and back-propagates through the window (R2D2's stored state).
+
+    @property
+    def state_dim(self) -> int:
+        return self.gru.hidden_size
+
+    def step(self, transition_BD: torch.Tensor, state_BH: torch.Tensor) -> torch.Tensor:
+        """The state after one more transition."""
+        return self.gru(self.pre(transition_BD).unsqueeze(-2), state_BH.unsqueeze(0))[1][0]
+
+    def latent(self, state_BH: torch.Tensor) -> torch.Tensor:
+        """z of a state."""
+        return self._latent(state_BH)
+
+    def pair_from(
+        self, windows_BTD: torch.Tensor, valid_BT: torch.Tensor, start_BH: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`pair` from the state `start` before the window's first row, over its valid rows
+        only (those of the transition's episode, a suffix of the window): the latent after all
+        but the last (with gradient) and after all (without). The valid rows are moved to the
+        front so that one batched pass reads them; the states after them are left unread."""
+        steps = windows_BTD.shape[-2]
+        count_B = valid_BT.sum(-1)  # >= 1: the sampled transition is its episode's
+        shift_B = steps - count_B
+        rows_BT = torch.arange(steps, device=windows_BTD.device) + shift_B[:, None]
+        rows_BT = rows_BT.clamp(max=steps - 1)
+        front = windows_BTD.gather(-2, rows_BT.unsqueeze(-1).expand_as(windows_BTD))
+        outputs_BTH = self.gru(self.pre(front), start_BH.unsqueeze(0))[0]
+        states_BTH = torch.cat([start_BH.unsqueeze(-2), outputs_BTH], dim=-2)  # after 0..T rows
+        pick = (count_B - 1).view(-1, 1, 1).expand(-1, 1, states_BTH.shape[-1])
+        z = self._latent(states_BTH.gather(-2, pick).squeeze(-2))
+        with torch.no_grad():
+            next_z = self._latent(states_BTH.gather(-2, pick + 1).squeeze(-2))
+        return z, next_z
+
 
 class WindowMLPEncoder(nn.Module):
     """The fast encoder: an MLP over the flattened window of the last H transitions ->

@@ -604,8 +604,11 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     colours = [p["context"][0] for p in inside + ood]
     scale = Normalize(min(colours), max(colours))  # one scale for both sets of points
     # osi's latent is its estimate of the context: drawn on the context's own scale, so that
-    # a poor estimate looks poor (two autoscaled axes would stretch it to fit)
-    same_units = ALGOS[run.config.algo].latent_is_context
+    # a poor estimate looks poor (two autoscaled axes would stretch it to fit); regressing the
+    # normalised parameters instead (the authors' target), it has an axis of its own
+    same_units = (
+        ALGOS[run.config.algo].latent_is_context and run.config.objective.osi_target == "context"
+    )
     one_dim = len(inside[0]["latent"]) == 1  # then against the true context, not a flat row
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
         if not points:

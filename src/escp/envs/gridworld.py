@@ -165,6 +165,10 @@ class WindSpace(TaskSpace):
     def context(self, tasks: np.ndarray) -> np.ndarray:
         return np.asarray(tasks, dtype=np.float64) / WIND_LIMIT
 
+    def normalised_parameters(self, contexts: np.ndarray) -> np.ndarray:
+        wind = np.asarray(contexts, dtype=np.float64) * WIND_LIMIT
+        return (wind + self.train_limit) / (2 * self.train_limit)
+
     def apply(self, task: np.ndarray) -> None:
         self._env.set_wind(np.asarray(task).astype(np.int64))
 

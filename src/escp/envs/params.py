@@ -52,6 +52,12 @@ class TaskSpace(ABC):
         """The context vectors [..., dim] of tasks [..., dim]."""
 
     @abstractmethod
+    def normalised_parameters(self, contexts: np.ndarray) -> np.ndarray:
+        """Each varying parameter's value at these contexts [..., dim], min-max normalised over
+        the training range to [0, 1] linearly in the value, as the authors' code gives OSI its
+        target; tasks outside the training range fall outside [0, 1]."""
+
+    @abstractmethod
     def apply(self, task: np.ndarray) -> None:
         """Make `task` the dynamics in force from the next step on."""
 
@@ -207,6 +213,11 @@ class _Field:
         factors = np.power(BASE, u)
         self.view[self.rows] = self.default[self.rows] * factors[:, None]
 
+    def signs(self) -> np.ndarray:
+        """[dim] the sign of each component's default value (gravity's: negative)."""
+        signs = np.sign(self.default[self.rows].sum(axis=1))
+        return signs[:1] if self.dim == 1 else signs
+
 
 class MujocoParams(TaskSpace):
     """Multipliers 1.5**u on the defaults of a live MuJoCo model, u ~ U(-L, L) per component."""
@@ -248,6 +259,16 @@ class MujocoParams(TaskSpace):
 
     def context(self, tasks: np.ndarray) -> np.ndarray:
         return np.asarray(tasks, dtype=np.float64) / self.train_limit
+
+    def normalised_parameters(self, contexts: np.ndarray) -> np.ndarray:
+        """Each component's value (its default times 1.5**u) min-max normalised over the
+        training range, linear in the value: for a negative default (gravity's z) the
+        strongest multiplier is 0, as the authors' code has it."""
+        low, high = BASE**-self.train_limit, BASE**self.train_limit
+        u = np.asarray(contexts, dtype=np.float64) * self.train_limit
+        rising = (np.power(BASE, u) - low) / (high - low)
+        signs = np.concatenate([f.signs() for f in self._fields])
+        return np.where(signs < 0, 1.0 - rising, rising)
 
     def apply(self, task: np.ndarray) -> None:
         for field, part in zip(self._fields, self._slices, strict=True):

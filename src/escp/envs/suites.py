@@ -65,6 +65,18 @@ class Suite:
         counts = {"train": self.num_train, "test": self.num_test, "ood": self.num_ood}
         return counts.get(split, self.num_ood)  # ood-paper: as many as ood
 
+    def normalised_parameters(self, contexts: np.ndarray) -> np.ndarray:
+        """Each varying parameter's value at these contexts [..., C], min-max normalised over
+        the training range to [0, 1] linearly in the value, as the authors' code gives OSI its
+        target (TaskSpace.normalised_parameters): the wind for the grid worlds, a default times
+        1.5**u for MuJoCo (for gravity, whose tasks with u < 0 then crowd into 23% of the
+        range)."""
+        env = gym.make(self.env_id)
+        try:
+            return self.space(env).normalised_parameters(contexts)
+        finally:
+            env.close()
+
     def space(self, env: gym.Env) -> TaskSpace:
         """The task space of this suite bound to a built base env."""
         if self.is_gridworld:
