@@ -275,3 +275,20 @@ def test_the_papers_osi_and_dm_run_their_gru_from_the_stored_state_over_the_epis
     assert not ctx.next_policy.requires_grad
     ctx.loss.backward()  # the objective trains the GRU through the window's steps
     assert all(p.grad is not None for p in encoder.gru.parameters())
+
+
+@pytest.mark.parametrize("kind", ["gru", "mlp"])
+def test_the_authors_step_input_reads_the_state_reached_and_the_action_not_the_state_left(kind):
+    learner, replay = _setup(
+        precision="fp32", **{"encoder.step_input": "authors", "encoder.kind": kind}
+    )
+    batch = replay.sample(32, learner.generator)
+    encoder, windows = learner.context.encoder, batch.windows_BTD[:, :-1]
+    left, reached = windows.clone(), windows.clone()
+    left[..., :2] += 1.0  # s of each (s, a, s'): obs_dim 2
+    reached[..., -2:] += 1.0  # s'
+    with torch.no_grad():
+        z = encoder.last(windows)
+        torch.testing.assert_close(encoder.last(left), z)
+        assert not torch.allclose(encoder.last(reached), z)
+    learner.update(batch, len(replay))  # and it trains

@@ -86,7 +86,7 @@ OFF_POLICY = (*RUN, *REPLAY, *SAC_CORE)  # what every replay-based SAC entry rea
 WINDOW_ENCODER = settings(
     EncoderConfig,
     "encoder",
-    "pre_hidden gru_hidden latent_dim history latent_std lr kind exact_next_latent",
+    "pre_hidden gru_hidden latent_dim history latent_std lr kind exact_next_latent step_input",
 )
 ESCP_LOSS = settings(
     ObjectiveConfig,
@@ -233,10 +233,11 @@ def _encoder(
     features = transition_features(obs_dim, act_dim)
     latent_dim = enc.latent_dim if latent_dim is None else latent_dim
     bf16 = uses_bf16(config)
+    skip = obs_dim if enc.step_input == "authors" else 0  # (a, s') of each (s, a, s')
     if enc.kind == "mlp":
         hidden = (enc.pre_hidden, enc.gru_hidden)
-        return WindowMLPEncoder(features, enc.history, hidden, latent_dim, bounded, bf16)
-    return ContextEncoder(features, enc.pre_hidden, enc.gru_hidden, latent_dim, bounded, bf16)
+        return WindowMLPEncoder(features, enc.history, hidden, latent_dim, bounded, bf16, skip)
+    return ContextEncoder(features, enc.pre_hidden, enc.gru_hidden, latent_dim, bounded, bf16, skip)
 
 
 def _encoder_context(

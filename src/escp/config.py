@@ -25,6 +25,7 @@ DYNAMICS_MODELS = ("affine", "mlp")
 CRITIC_CONTEXTS = ("task_mean", "latent")
 TARGET_LATENTS = ("next", "reused")
 OSI_TARGETS = ("authors", "context")
+STEP_INPUTS = ("transition", "authors")
 ENCODER_KINDS = ("gru", "mlp")
 PRECISIONS = ("fp32", "bf16")
 TRACKERS = ("none", "wandb")
@@ -98,6 +99,11 @@ class EncoderConfig:
     """give the target policy z' from a second, gradient-free pass over exactly H transitions (as
     when acting); off: the GRU's z' continues z's pass by one step, the state after H+1
     transitions (the MLP reads the last H either way)"""
+    step_input: str = setting("transition", one_of(STEP_INPUTS))
+    """what one step of the encoder reads: transition, (s_k, a_k, s_k+1); or authors, (s_k,
+    a_k-1), the state reached and the action that led to it, as the authors' encoder (the
+    last H of them end at the current state; at an episode's first steps theirs also reads
+    (s_0, 0), here the window's zero rows stand before the first transition)"""
     full_history: bool = True
     """sac-rnn, osi, dm: carry the GRU state over the whole episode (stored in the replay;
     updates start from it and back-propagate through the last H transitions), as the paper's

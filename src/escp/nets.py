@@ -43,6 +43,24 @@ def transition_features(obs_dim: int, act_dim: int) -> int:
     return 2 * obs_dim + act_dim
 
 
+class DropLeading(nn.Module):
+    """The features after the first `count` of each row: (a, s') of a transition (s, a, s'),
+    which is the authors' encoder step (s_k, a_{k-1}) read off our windows."""
+
+    def __init__(self, count: int):
+        super().__init__()
+        self.count = count
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., self.count :]
+
+
+def _input_layer(features: int, skip: int, width: int) -> nn.Sequential:
+    """Linear -> LeakyReLU over each row's features, the first `skip` of them dropped."""
+    layers = [nn.Linear(features - skip, width), nn.LeakyReLU()]
+    return nn.Sequential(*([DropLeading(skip)] if skip else []), *layers)
+
+
 class ContextEncoder(nn.Module):
     """z from transitions: Linear -> LeakyReLU -> GRU (zero initial state) -> Linear -> tanh.
 
@@ -57,12 +75,15 @@ class ContextEncoder(nn.Module):
         latent_dim: int,
         bounded: bool = True,
         bf16: bool = False,
+        skip: int = 0,
     ):
         """`bf16`: the products over all steps of a window (the input layer and the GRU's input
-        gates) in bfloat16 while training; the recurrence and everything else in float32."""
+        gates) in bfloat16 while training; the recurrence and everything else in float32.
+        `skip`: each row's first features not read (`encoder.step_input` authors: the s of
+        each (s, a, s'))."""
         super().__init__()
         self.latent_dim, self.bounded, self.bf16 = latent_dim, bounded, bf16
-        self.pre = nn.Sequential(nn.Linear(features, pre_hidden), nn.LeakyReLU())
+        self.pre = _input_layer(features, skip, pre_hidden)
         self.gru = nn.GRU(pre_hidden, gru_hidden, batch_first=True)
         self.head = nn.Linear(gru_hidden, latent_dim)
 
@@ -147,17 +168,20 @@ class WindowMLPEncoder(nn.Module):
         latent_dim: int,
         bounded: bool = True,
         bf16: bool = False,
+        skip: int = 0,
     ):
-        """`bf16`: the MLP's products in bfloat16 while training (its output in float32)."""
+        """`bf16`: the MLP's products in bfloat16 while training (its output in float32).
+        `skip`: each row's first features not read (the authors' step input)."""
         super().__init__()
         self.history, self.latent_dim, self.bounded, self.bf16 = history, latent_dim, bounded, bf16
-        self.net = mlp(history * features, hidden, latent_dim)
+        self.skip = skip
+        self.net = mlp(history * (features - skip), hidden, latent_dim)
 
     def last(self, windows_BTD: torch.Tensor) -> torch.Tensor:
         """The latent of a window of exactly H transitions: [B, Z]."""
         low = self.bf16 and torch.is_grad_enabled() and windows_BTD.device.type == "cpu"
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=low):
-            out = self.net(windows_BTD.flatten(-2))
+            out = self.net(windows_BTD[..., self.skip :].flatten(-2))
         out = out.float()
         return torch.tanh(out) if self.bounded else out
 
