@@ -291,3 +291,28 @@ def test_rule_6_failing_on_the_papers_split_alone_is_not_said_to_hold(tmp_path):
     assert "over sac, true OOD: holds at the end" in rule_6[2]
     assert "over osi, paper's OOD: no curve (evaluated at the end only)" in rule_6[2]
     assert rule_6[2].endswith("(all: unknown) |")
+
+
+def test_tier_1b_decides_its_rows_against_tier_1s_bounds_part_by_part(tmp_path, capsys):
+    """Amendment 8: --rows takes escp, osi and dm from another folder, tier 1's sac and oracle
+    stay the bounds; with only escp's seeds in, the parts that name escp alone are decided and
+    the rest wait, never filled in from tier 1's rows."""
+    tier1, tier1b = tmp_path / "tier1", tmp_path / "tier1b"
+    _study(tier1)
+    for seed in (0, 1, 2):  # escp again, its changing return now below sac's
+        _record(tier1b, "escp", seed, 5200 + seed, 3900 + seed, 1000, ident=12)
+    records = decide.with_rows(decide.load(tier1), decide.load(tier1b))
+    assert records["escp"][0]["changing"]["return_mean"] == 3900 and "osi" not in records
+    rows = decide.Rules(records, seeds=3).table()[2:]
+    outcomes = [row.split(" | ")[1] for row in rows]
+    assert outcomes[0] == "holds" and outcomes[1] == "fails"  # rule 0: tier 1's bounds
+    assert outcomes[3].endswith("(decided so far: escp's half fails)")  # 12 steps
+    assert outcomes[4].startswith("incomplete") and "escp not above holds" in outcomes[4]
+    assert "sac not above holds" in outcomes[4] and "osi not above" not in outcomes[4]
+    assert outcomes[5].startswith("incomplete") and "so far" not in outcomes[5]  # osi, dm: none
+    assert "over sac (ood_changing) fails" in outcomes[6]
+    assert decide.main([str(tier1), "--rows", str(tier1b)]) == 0
+    assert "decided so far" in capsys.readouterr().out
+    _record(tier1b, "sac", 0, 1, 1, 1)  # a bound in the rows' folder: refused
+    assert decide.main([str(tier1), "--rows", str(tier1b)]) == 2
+    assert "its methods are ('escp', 'osi', 'dm')" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 computed from the runs' records: each rule's numbers and its outcome, as a markdown table.
 
     python docs/study-halfcheetah/decide.py docs/study-halfcheetah/runs [--seeds 3]
+    python docs/study-halfcheetah/decide.py docs/study-halfcheetah/runs \
+        --rows docs/study-halfcheetah/runs-tier1b       # tier 1b (amendment 8)
 
 A record is a run folder with config.json and eval.json (save_records.sh) of the suite
 halfcheetah-gravity, trained as tier 1 (300,000 steps, fp32; another is refused). R(m, s) is
@@ -34,6 +36,7 @@ from pathlib import Path
 
 CHANGING, OOD, OOD_PAPER = "changing", "ood_changing", "ood_paper_changing"
 TIER_1 = ("escp", "sac", "oracle", "osi", "dm")
+ROWS = ("escp", "osi", "dm")  # what tier 1b measures again (amendment 8); sac, oracle stay
 
 
 SUITE = "halfcheetah-gravity"
@@ -338,40 +341,48 @@ class Rules:
             parts[f"over {b}, paper's OOD"] = HOLDS if at_end else no_curve
         return every(parts)
 
-    def rows(self) -> list[tuple[str, bool, bool, str]]:
-        """(rule, complete, holds, the numbers) for rules 0-6."""
+    def rows(self) -> list[tuple[str, bool, bool, str, str]]:
+        """(rule, complete, holds, the numbers, the parts decided so far) for rules 0-6. A rule
+        of several parts (3: each method's half; 4: each method against the oracle; 5 and 6:
+        each comparison) that is incomplete names the parts whose seeds are all in, and how
+        they came out (amendment 8: tier 1b decides `escp`'s parts before osi's and dm's)."""
         out = []
         complete = self.complete
         holds, text = self.beats("oracle", "sac", CHANGING)
-        out.append(("0", complete(["oracle", "sac"], (CHANGING,)), holds, text))
+        out.append(("0", complete(["oracle", "sac"], (CHANGING,)), holds, text, ""))
         holds, text = self.beats("escp", "sac", CHANGING)
-        out.append(("1", complete(["escp", "sac"], (CHANGING,)), holds, text))
+        out.append(("1", complete(["escp", "sac"], (CHANGING,)), holds, text, ""))
         escp, osi = self.drops("escp"), self.drops("osi")
         paired = sorted(set(escp) & set(osi) & set(self.seeds))
         wins = sum(escp[s] < osi[s] for s in paired)
         text = ", ".join(f"seed {s}: {escp[s]:.1f} vs {osi[s]:.1f}" for s in paired)
         both = complete(["escp", "osi"], ("stationary", CHANGING))
-        out.append(("2", both, wins >= 2, f"drop escp vs osi: {text or '-'}"))
+        out.append(("2", both, wins >= 2, f"drop escp vs osi: {text or '-'}", ""))
         fast, slow = self.identification("escp"), self.identification("osi")
         quick = sum(v is not None and v <= 10 for v in fast.values())
         not_quick = sum(v is None or v > 10 for v in slow.values())
         steps = f"escp {_steps(fast)}; osi {_steps(slow)}"
-        known = complete(["escp", "osi"], (CHANGING,), key="identification_steps")
-        out.append(("3", known, quick >= 2 and not_quick >= 2, steps))
-        above = [
-            text
-            for m in TIER_1
-            if m != "oracle"
-            for holds, text in [self.beats(m, "oracle", CHANGING)]
-            if holds
+        ident = (CHANGING,)
+        halves = [
+            ("escp's half", complete(["escp"], ident, key="identification_steps"), quick >= 2),
+            ("osi's half", complete(["osi"], ident, key="identification_steps"), not_quick >= 2),
         ]
-        all_in = complete(list(TIER_1), (CHANGING,))
-        out.append(("4", all_in, not above, "; ".join(above) or "none above"))
-        (h1, t1), (h2, t2) = self.beats("escp", "osi", CHANGING), self.beats("escp", "dm", CHANGING)
-        out.append(("5", complete(["escp", "osi", "dm"], (CHANGING,)), h1 and h2, f"{t1}; {t2}"))
-        tests = [self.beats("escp", b, s) for s in (OOD, OOD_PAPER) for b in ("sac", "osi")]
-        ood = complete(["escp", "sac", "osi"], (OOD, OOD_PAPER))
-        out.append(("6", ood, all(h for h, _ in tests), "; ".join(t for _, t in tests)))
+        out.append(("3", *_parts(halves), steps, _decided(halves)))
+        against = [(m, *self.beats(m, "oracle", CHANGING)) for m in TIER_1 if m != "oracle"]
+        above = [text for _, holds, text in against if holds]
+        below = [
+            (f"{m} not above", complete([m, "oracle"], (CHANGING,)), not holds)
+            for m, holds, _ in against
+        ]
+        out.append(("4", *_parts(below), "; ".join(above) or "none above", _decided(below)))
+        beats = [(b, *self.beats("escp", b, CHANGING)) for b in ("osi", "dm")]
+        over = [(f"over {b}", complete(["escp", b], (CHANGING,)), h) for b, h, _ in beats]
+        out.append(("5", *_parts(over), "; ".join(t for *_, t in beats), _decided(over)))
+        tests = [
+            (b, s, *self.beats("escp", b, s)) for s in (OOD, OOD_PAPER) for b in ("sac", "osi")
+        ]
+        ood = [(f"over {b} ({s})", complete(["escp", b], (s,)), h) for b, s, h, _ in tests]
+        out.append(("6", *_parts(ood), "; ".join(t for *_, t in tests), _decided(ood)))
         return out
 
     def table(self) -> list[str]:
@@ -380,11 +391,13 @@ class Rules:
             "| --- | --- | --- | --- |",
         ]
         rows = self.rows()
-        _, rule0_complete, rule0_holds, _ = rows[0]
-        for rule, complete, holds, numbers in rows:
+        _, rule0_complete, rule0_holds, _, _ = rows[0]
+        for rule, complete, holds, numbers, decided_parts in rows:
             would = "hold" if holds else "fail"
             if not complete:
                 outcome = f"incomplete: not every seed {list(self.seeds)} has what it needs"
+                if decided_parts and rule0_complete and rule0_holds:
+                    outcome += f" (decided so far: {decided_parts})"
             elif rule != "0" and not rule0_complete:
                 outcome = f"pending rule 0 (would {would})"
             elif rule != "0" and not rule0_holds:
@@ -397,6 +410,25 @@ class Rules:
         return lines
 
 
+def _parts(parts: list[tuple[str, bool, bool]]) -> tuple[bool, bool]:
+    """(complete, holds) of a rule whose parts [(name, complete, holds)] must all hold."""
+    return all(c for _, c, _ in parts), all(h for _, _, h in parts)
+
+
+def _decided(parts: list[tuple[str, bool, bool]]) -> str:
+    """The parts whose seeds are all in, and how each came out."""
+    return "; ".join(f"{name} {'holds' if h else 'fails'}" for name, c, h in parts if c)
+
+
+def with_rows(bounds: dict, rows: dict) -> dict:
+    """Tier 1b (amendment 8): `rows`' escp, osi and dm in place of tier 1's, tier 1's sac and
+    oracle as the bounds. A row missing from `rows` is missing, never tier 1's."""
+    extra = sorted(set(rows) - set(ROWS))
+    if extra:
+        raise ValueError(f"the rows folder holds {', '.join(extra)}: its methods are {ROWS}")
+    return {**{m: v for m, v in bounds.items() if m not in ROWS}, **rows}
+
+
 def _steps(values: dict[int, int | None]) -> str:
     return ", ".join(f"{'never' if v is None else v}" for _, v in sorted(values.items())) or "-"
 
@@ -405,6 +437,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("records", type=Path, help="a folder of run records")
     parser.add_argument("--seeds", type=int, default=3, help="seeds a method needs (3)")
+    parser.add_argument(
+        "--rows",
+        type=Path,
+        help="tier 1b: a folder of records of escp, osi and dm, decided in place of those in "
+        "`records`, whose sac and oracle are the bounds (amendment 8)",
+    )
     args = parser.parse_args(argv)
     if args.seeds < 2:
         print(
@@ -414,8 +452,14 @@ def main(argv: list[str] | None = None) -> int:
     if not args.records.is_dir():
         print(f"decide.py: {args.records} is not a folder of run records", file=sys.stderr)
         return 2
+    if args.rows is not None and not args.rows.is_dir():
+        print(f"decide.py: --rows {args.rows} is not a folder of run records", file=sys.stderr)
+        return 2
     try:
         records, curves = load(args.records), load_curves(args.records)
+        if args.rows is not None:
+            records = with_rows(records, load(args.rows))
+            curves = with_rows(curves, load_curves(args.rows))
     except ValueError as error:
         print(f"decide.py: {error}", file=sys.stderr)
         return 2
