@@ -379,3 +379,47 @@ def test_a_config_json_of_the_wrong_shape_names_the_problem(tmp_path, capsys, te
     err = capsys.readouterr().err
     _one_error_line(err)
     assert problem in err
+
+
+@pytest.mark.parametrize("name", ["config.json", "eval.json"])
+def test_one_damaged_run_is_left_out_of_a_report_and_status_says_it_is_damaged(
+    tmp_path, reference, other_run, capsys, name
+):
+    runs_dir = tmp_path / "runs"
+    for run in ("good", "bad"):
+        shutil.copytree(reference, runs_dir / run)
+    _damage(runs_dir / "bad" / name, "truncated", other_run)
+    capsys.readouterr()
+    assert main(["status", str(runs_dir)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "bad: finished at step" in lines[0] and ", but damaged: " in lines[0]
+    assert name in lines[0].split(", but damaged: ")[1]
+    assert "good: finished at step" in lines[1] and "but damaged" not in lines[1]
+    assert main(["report", str(runs_dir), "--out", str(tmp_path / "report")]) == 0
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "runs/bad: damaged (" in md and "left out" in md
+    assert "left out" in capsys.readouterr().err
+    _damage(runs_dir / "good" / name, "truncated", other_run)  # none readable: one clear error
+    assert main(["report", str(runs_dir), "--out", str(tmp_path / "report2")]) == 2
+    _one_error_line(capsys.readouterr().err)
+
+
+def test_a_newcomers_slips_each_get_one_line_that_says_what_is_wrong(tmp_path, reference, capsys):
+    (tmp_path / "afile").write_text("")
+    cases = {
+        (
+            "train",
+            "--suit",
+            "gridworld",
+            "--out",
+            str(tmp_path / "x"),
+        ): "--suit: did you mean --suite?",
+        ("eval", str(tmp_path / "nowhere")): "nowhere does not exist: give a run folder",
+        ("eval", str(reference), "--out", str(tmp_path / "afile" / "e.json")): "afile is a file",
+    }
+    for argv, message in cases.items():
+        assert main(list(argv)) == 2
+        err = capsys.readouterr().err
+        _one_error_line(err)
+        assert message in err
+    assert not (tmp_path / "x").exists()

@@ -412,3 +412,11 @@ def test_track_wandb_without_the_package_is_refused_before_anything_is_written(
     with pytest.raises(escp.ConfigError, match="pip install"):
         escp.train(tiny(track="wandb"), tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_a_budget_that_ends_before_the_first_update_is_said(tmp_path, capsys):
+    escp.train(tiny(total_steps=300, learning_starts=300), tmp_path / "run", progress=False)
+    err = capsys.readouterr().err
+    assert "learning_starts 300 >= total_steps 300: this run makes no gradient update" in err
+    escp.train(tiny(total_steps=400, learning_starts=300), tmp_path / "run2", progress=False)
+    assert "no gradient update" not in capsys.readouterr().err

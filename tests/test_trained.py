@@ -1,6 +1,7 @@
 """`escp export`: a run's policy alone, acting exactly as `escp.load` does."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -82,6 +83,11 @@ def test_load_policy_refuses_a_file_that_is_not_an_exported_policy(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not torch")
     with pytest.raises(escp.ConfigError, match="not a policy written by escp export"):
         escp.load_policy(tmp_path / "junk.pt")
+    torch.save({"format": Path("code")}, tmp_path / "pickled.pt")  # an object, not tensors
+    with pytest.raises(escp.ConfigError) as refused:
+        escp.load_policy(tmp_path / "pickled.pt")
+    assert "could run code on loading" in str(refused.value)
+    assert len(str(refused.value).splitlines()) == 1  # one line, not torch's nine
 
 
 def test_loading_what_is_not_a_run_folder_says_what_it_is(tmp_path):
@@ -93,8 +99,11 @@ def test_loading_what_is_not_a_run_folder_says_what_it_is(tmp_path):
         (tmp_path / "packed" / name / "config.json").write_text("{}")
     with pytest.raises(escp.ConfigError, match=r"holds runs: name one of them \(seed-0, seed-1\)"):
         escp.load(tmp_path / "packed")
-    with pytest.raises(escp.ConfigError, match=r"is not an escp run \(no config.json\)$"):
+    with pytest.raises(escp.ConfigError, match=r"missing does not exist: give a run folder"):
         escp.load(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(escp.ConfigError, match=r"is not an escp run \(no config.json\)$"):
+        escp.load(tmp_path / "empty")
 
 
 def test_eval_of_an_exported_policy_gives_the_runs_results_and_writes_only_to_out(tmp_path, capsys):

@@ -208,6 +208,9 @@ def _check_eval_options(
     if out is not None and out.exists():
         raise ConfigError(f"{out} exists; give a new file for --out (nothing is overwritten)")
     if out is not None and not out.parent.is_dir():
+        if any(p.is_file() for p in out.parents):
+            above = next(p for p in out.parents if p.is_file())
+            raise ConfigError(f"--out {out}: {above} is a file, not a folder")
         raise ConfigError(f"the folder of --out {out} does not exist")
     if not is_policy and seed is not None and out is None:
         raise ConfigError(
@@ -256,9 +259,14 @@ def describe_status(run_dir: Path, info: dict) -> str:
         return f"failed at step {step}: {info.get('error')}; after fixing it, {resume}"
     if state == "finished":
         # from metrics.csv: runs of older versions wrote only their last process's time
+        from escp.run_config import damage
         from escp.runs import finished_training_seconds
 
-        return f"finished at step {step} ({finished_training_seconds(run_dir)} s of training)"
+        seconds = finished_training_seconds(run_dir)
+        damaged = damage(run_dir)
+        if damaged:
+            return f"finished at step {step}, but damaged: {damaged}"
+        return f"finished at step {step} ({seconds} s of training)"
     return f"no readable status.json; {resume}"
 
 
@@ -359,6 +367,23 @@ def _train_base(known: argparse.Namespace):
     # The preset knows the algorithm: promp, on-policy, has its own budget.
     algo = {} if known.algo is None else {"algo": known.algo}
     return cfg.preset(known.preset, known.suite, **algo), known.out
+
+
+def _check_misspelt(rest: list[str], own_flags: list[str]) -> None:
+    """ConfigError for a flag that is neither the command's own nor a setting but close to one
+    of its own (`--suit`): said as that, before a missing --suite is."""
+    import difflib
+
+    from escp.config import setting_types
+
+    settings = {"--" + name.replace("_", "-") for name in setting_types()}
+    for word in rest:
+        flag = word.split("=", 1)[0].replace("_", "-")
+        if not flag.startswith("--") or flag in settings:
+            continue
+        close = difflib.get_close_matches(flag, own_flags, n=1, cutoff=0.75)
+        if close:
+            raise ConfigError(f"unknown flag {flag}: did you mean {close[0]}?")
 
 
 def packed_seeds(run_dir: Path) -> tuple[int, ...]:
@@ -477,6 +502,7 @@ def _parse_train(argv: list[str]):
         return None
     if known.seeds is not None:
         known.seeds = tuple(_convert("--seeds", "int", [seed]) for seed in known.seeds)
+    _check_misspelt(rest, [a for action in first._actions for a in action.option_strings])
     base, run_dir = _train_base(known)
     if known.help_settings:
         print(settings_help(base))

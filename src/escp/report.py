@@ -22,6 +22,7 @@ import json
 import os
 import re
 import shutil
+import sys
 import tempfile
 import warnings
 from collections import defaultdict
@@ -768,7 +769,17 @@ def build(
     if not 30 <= dpi <= 1200:
         raise ConfigError(f"--dpi must be an integer from 30 to 1200, got {dpi}")
     run_dirs = find_runs(paths)  # every input checked before anything is written
-    loaded = [load_run(p) for p in run_dirs]
+    loaded, damaged = [], []
+    for path in run_dirs:  # a damaged run is left out and said so; the others are reported
+        problem = run_config.damage(path)
+        if problem:
+            damaged.append((path, problem))
+        else:
+            loaded.append(load_run(path))
+    if not loaded:
+        raise ConfigError(f"no run can be read: {'; '.join(p for _, p in damaged)}")
+    for path, problem in damaged:
+        print(f"escp report: left out {path}: {problem}", file=sys.stderr)
     labels = labels or {}
     names = {method(r.config) for r in loaded}
     unknown = [name for name in labels if name not in names]
@@ -778,7 +789,8 @@ def build(
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
-        written = _write(paths, loaded, Figures(scratch, tuple(formats), dpi), labels, out)
+        figures = Figures(scratch, tuple(formats), dpi)
+        written = _write(paths, loaded, figures, labels, out, damaged)
         out.mkdir(exist_ok=True)
         for path in written:
             path.replace(out / path.name)
@@ -797,10 +809,15 @@ def _as_seen_from(folder: Path, path: Path) -> str:
 
 
 def _write(
-    paths: list[Path], loaded: list[Run], figures_to: Figures, labels, final: Path
+    paths: list[Path],
+    loaded: list[Run],
+    figures_to: Figures,
+    labels,
+    final: Path,
+    damaged: list[tuple[Path, str]] = (),
 ) -> list[Path]:
     """The report into figures_to's (scratch) folder; it names the runs as seen from `final`,
-    the folder it is moved to."""
+    the folder it is moved to. `damaged`: (run, what cannot be read) of the runs left out."""
     out = figures_to.folder
     by_suite: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
     for run in loaded:
@@ -809,6 +826,7 @@ def _write(
             by_suite[run.config.suite][labels.get(name, name)].append(run)
     unfinished = [_as_seen_from(final, r.path) for r in loaded if not r.results]
     notes = [f"- {path}: no eval.json (not finished?); left out" for path in unfinished]
+    notes += [f"- {_as_seen_from(final, p)}: damaged ({why}); left out" for p, why in damaged]
     if not has_rliable():
         notes.append('- IQM intervals need rliable (pip install -e ".[report]"); left out')
     md = [

@@ -23,6 +23,8 @@ from escp.safety import LOCK_NAME
 def read_config(run_dir: Path) -> Config:
     """The configuration a run was started with."""
     path = Path(run_dir) / "config.json"
+    if not Path(run_dir).exists():
+        raise RunError(f"{run_dir} does not exist: give a run folder (escp train's --out)")
     if not path.is_file():
         raise RunError(f"{run_dir} is not an escp run (no config.json){_what_it_is(run_dir)}")
     return read_config_file(path)
@@ -37,6 +39,25 @@ def _what_it_is(path: Path) -> str:
     if runs:  # packed seeds' parent (seed-S) or a sweep's folder
         shown = ", ".join(runs[:4]) + (", ..." if len(runs) > 4 else "")
         return f"; it holds runs: name one of them ({shown})"
+    return ""
+
+
+def damage(run_dir: Path) -> str:
+    """What of a run folder's records cannot be read ('' when they all can): its config.json,
+    or an eval.json that exists but is not a complete evaluation."""
+    run_dir = Path(run_dir)
+    try:
+        read_config(run_dir)
+    except RunError as error:
+        return str(error)
+    path = run_dir / "eval.json"
+    if path.is_file():
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+            if not isinstance(record, dict) or not isinstance(record.get("results"), dict):
+                return f"{path} has no results; `escp eval {run_dir}` writes it again"
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            return f"{path} is damaged ({error}); `escp eval {run_dir}` writes it again"
     return ""
 
 

@@ -49,6 +49,18 @@ def say_precision(config: Config, device: torch.device) -> None:
         )
 
 
+def say_no_updates(config: Config) -> None:
+    """A replay-based run whose budget ends before its first update: said, not trained silently
+    (`--total-steps 2000` under the paper preset's 20,000 learning starts)."""
+    if ALGOS[config.algo].on_policy or config.learning_starts < config.total_steps:
+        return
+    print(
+        f"escp: learning_starts {config.learning_starts} >= total_steps {config.total_steps}: "
+        "this run makes no gradient update (lower --learning-starts, or use --preset quick)",
+        file=sys.stderr,
+    )
+
+
 def train(
     config: Config,
     run_dir: str | Path,
@@ -72,6 +84,7 @@ def train(
     for seed_config, seed_dir in zip(configs, run_dirs, strict=True):
         run_config.check_run_dir(seed_dir, seed_config, resume)  # before anything is written
     runs.check_tracker(config)
+    say_no_updates(config)
     trainer = make_trainer(config, Path(run_dir), progress, seeds, run_dirs)
     with contextlib.ExitStack() as held:
         for seed_dir in run_dirs:

@@ -9,6 +9,7 @@ checkpoint is megabytes. The file loads with `torch.load(..., weights_only=True)
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import torch
@@ -99,8 +100,16 @@ def load_policy_with_config(path: str | Path, device: str = "cpu") -> tuple[Agen
     path = Path(path)
     try:
         record = torch.load(path, map_location=device, weights_only=True)
-    except Exception as error:  # not a torch file, or one that pickles more than tensors
-        raise ConfigError(f"{path} is not a policy written by escp export: {error}") from error
+    except pickle.UnpicklingError as error:  # torch's nine lines, said in one
+        raise ConfigError(
+            f"{path} is not a policy written by escp export: it pickles objects other than "
+            "tensors, which could run code on loading, so it is not loaded"
+        ) from error
+    except Exception as error:  # not a torch file
+        first = str(error).strip().splitlines()[:1]
+        raise ConfigError(
+            f"{path} is not a policy written by escp export: {first[0] if first else error!r}"
+        ) from error
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         raise ConfigError(f"{path} is not a policy written by escp export ({FORMAT})")
     config = stored_config(record["config"])
