@@ -50,6 +50,42 @@ def test_the_fused_recurrence_gives_nn_grus_latents_and_gradients(monkeypatch):
     assert grads["gru.weight_hh_l0"].abs().sum() > 0  # the recurrence's own weights learn
 
 
+def _episode_pair_and_grads(encoder, windows, valid, start, fused: bool, monkeypatch):
+    if not fused:  # the reference: the valid rows moved to the front, through nn.GRU
+        monkeypatch.setattr(fused_gru, "uses_kernel", lambda gru, inputs: False)
+    encoder.zero_grad()
+    z, next_z = encoder.pair_from(windows, valid, start)
+    weights = torch.linspace(-1, 1, z.numel()).view_as(z)
+    (z * weights).sum().backward()
+    monkeypatch.undo()
+    return z.detach(), next_z, {name: p.grad.clone() for name, p in encoder.named_parameters()}
+
+
+@needs_kernel
+def test_the_fused_recurrence_from_a_stored_state_holds_the_rows_before_the_episode(
+    monkeypatch,
+):
+    """osi's and dm's paper form: each window from the state stored with its first row, over
+    the rows of its own episode only (a suffix; the state before the episode's first row is
+    zero). The kernel holds the state over the rows before it; nn.GRU reads the valid rows
+    moved to the front: the same latents and gradients."""
+    encoder, windows = _encoder(seed=5), _windows(seed=6)  # 9 windows of 7 rows
+    count = torch.tensor([7, 7, 6, 3, 1, 2, 7, 5, 4])  # rows of the transition's own episode
+    valid = torch.arange(7) >= (7 - count)[:, None]
+    start = torch.randn(9, 16, generator=torch.Generator().manual_seed(7))
+    start = start * valid[:, :1]  # a window that reaches before the episode starts it at zero
+    z_ref, next_ref, grads_ref = _episode_pair_and_grads(
+        encoder, windows, valid, start, False, monkeypatch
+    )
+    z, next_z, grads = _episode_pair_and_grads(encoder, windows, valid, start, True, monkeypatch)
+    torch.testing.assert_close(z, z_ref, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(next_z, next_ref, rtol=1e-5, atol=1e-6)
+    for name in grads:
+        torch.testing.assert_close(grads[name], grads_ref[name], rtol=1e-4, atol=1e-6)
+    with torch.no_grad():  # and the window's first row, where it is valid, starts from `start`
+        assert not torch.allclose(encoder.pair_from(windows, valid, start * 0)[0][0], z[0])
+
+
 @needs_kernel
 def test_the_fused_recurrence_matches_at_saturated_gates(monkeypatch):
     """Large inputs drive the gates to 0 and 1, where exp over- and underflows."""

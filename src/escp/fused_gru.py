@@ -90,11 +90,15 @@ def kernel_unavailable() -> str:
 
 
 class _Recurrence(torch.autograd.Function):
-    """h_T from the input gates gi [T, B, 3H] and the hidden weights; the state starts at 0."""
+    """h_T from the input gates gi [T, B, 3H] and the hidden weights; the state starts at 0,
+    or at `start_BH` (a constant: no gradient reaches it)."""
 
     @staticmethod
-    def forward(ctx, gi_TBG, w_hh, b_hh):
-        last, *saved = kernel().forward(gi_TBG, w_hh, b_hh)
+    def forward(ctx, gi_TBG, w_hh, b_hh, start_BH=None):
+        if start_BH is None:
+            last, *saved = kernel().forward(gi_TBG, w_hh, b_hh)
+        else:
+            last, *saved = kernel().forward_from(gi_TBG, w_hh, b_hh, start_BH.detach())
         ctx.save_for_backward(w_hh, *saved)
         ctx.bf16_gates = gi_TBG.dtype == torch.bfloat16
         return last
@@ -102,7 +106,7 @@ class _Recurrence(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_last):
         w_hh, *saved = ctx.saved_tensors
-        return tuple(kernel().backward(grad_last, w_hh, *saved, ctx.bf16_gates))
+        return (*kernel().backward(grad_last, w_hh, *saved, ctx.bf16_gates), None)
 
 
 def uses_kernel(gru: nn.Module, inputs: torch.Tensor) -> bool:
@@ -119,17 +123,34 @@ def uses_kernel(gru: nn.Module, inputs: torch.Tensor) -> bool:
     )
 
 
-def final_state_time_major(gru: nn.Module, inputs_TBP: torch.Tensor, bf16: bool) -> torch.Tensor:
+# An update gate of sigmoid(HOLD) = 1.0 in float32 keeps a step's state as it was: what a
+# window row before the transition's episode must do (final_state_from)
+HOLD = 1e4
+
+
+def final_state_time_major(
+    gru: nn.Module,
+    inputs_TBP: torch.Tensor,
+    bf16: bool,
+    start_BH: torch.Tensor | None = None,
+    hold_TB: torch.Tensor | None = None,
+) -> torch.Tensor:
     """The state [B, H] after all T steps of time-major inputs (float32 or, under `bf16`,
-    bfloat16) from a zero state, through the compiled recurrence. A PackedGRU (packing.py)
-    reads [K, T, B, P] and returns [K, B, H]."""
+    bfloat16) from a zero state, or from `start_BH` (no gradient to it), through the compiled
+    recurrence; the steps marked in `hold_TB` leave the state as it was (their update gate
+    saturated at 1, so that no gradient passes through them either). A PackedGRU
+    (packing.py) reads [K, T, B, P] and returns [K, B, H]."""
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         if isinstance(gru, PackedGRU):
             gi_TBG = packed_linear(inputs_TBP, gru.weight_ih_l0, gru.bias_ih_l0)
         else:
             gi_TBG = F.linear(inputs_TBP, gru.weight_ih_l0, gru.bias_ih_l0)
+    if hold_TB is not None:
+        r, z, n = gi_TBG.chunk(3, dim=-1)
+        z = torch.where(hold_TB.unsqueeze(-1), torch.full_like(z, HOLD), z)
+        gi_TBG = torch.cat([r, z, n], dim=-1)
     # bf16 gates are read as they are: the kernel converts while it reads, not in a pass of its own
-    return _Recurrence.apply(gi_TBG, gru.weight_hh_l0, gru.bias_hh_l0)
+    return _Recurrence.apply(gi_TBG, gru.weight_hh_l0, gru.bias_hh_l0, start_BH)
 
 
 def final_state(gru: nn.GRU, inputs_BTP: torch.Tensor, bf16: bool = False) -> torch.Tensor:

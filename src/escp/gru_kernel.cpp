@@ -1,4 +1,5 @@
-// The GRU recurrence of the context encoder, forward and backward, from a zero state.
+// The GRU recurrence of the context encoder, forward and backward, from a zero state (or, with
+// forward_from, from a given one: osi's and dm's stored episode state; no gradient reaches it).
 //
 // PyTorch's GRU on a CPU runs each of the T steps as a dozen separate tensor operations,
 // forward and backward; at the encoder's sizes (256 windows x 64 units) each is too small to
@@ -119,11 +120,14 @@ void products(at::Tensor& out, const at::Tensor& a, const at::Tensor& b) {
 // all float32. gi is [K, T, B, 3H]; a single GRU is K = 1.
 template <typename Gate>
 std::vector<at::Tensor> forward_impl(const at::Tensor& gi, const at::Tensor& w_hh,
-                                     const at::Tensor& b_hh) {
+                                     const at::Tensor& b_hh, const at::Tensor* h0) {
   const int64_t packs = gi.size(0), steps = gi.size(1), batch = gi.size(2);
   const int64_t hidden = gi.size(3) / 3;
   const auto options = gi.options().dtype(at::kFloat);
   at::Tensor states = at::zeros({packs, steps + 1, batch, hidden}, options);
+  if (h0 != nullptr) {
+    states.select(1, 0).copy_(*h0);
+  }
   at::Tensor r_all = at::empty({packs, steps, batch, hidden}, options);
   at::Tensor z_all = at::empty({packs, steps, batch, hidden}, options);
   at::Tensor n_all = at::empty({packs, steps, batch, hidden}, options);
@@ -168,7 +172,8 @@ std::vector<at::Tensor> forward_impl(const at::Tensor& gi, const at::Tensor& w_h
   return {last, states, r_all, z_all, n_all, ghn_all};
 }
 
-std::vector<at::Tensor> gru_forward(at::Tensor gi, at::Tensor w_hh, at::Tensor b_hh) {
+std::vector<at::Tensor> forward_with(at::Tensor gi, at::Tensor w_hh, at::Tensor b_hh,
+                                     const at::Tensor* h0) {
   check_inputs(gi, w_hh, b_hh);
   const bool packed = gi.dim() == 4;
   gi = packed ? gi.contiguous() : gi.contiguous().unsqueeze(0);
@@ -176,13 +181,30 @@ std::vector<at::Tensor> gru_forward(at::Tensor gi, at::Tensor w_hh, at::Tensor b
     w_hh = w_hh.unsqueeze(0);
     b_hh = b_hh.unsqueeze(0);
   }
+  at::Tensor start;
+  if (h0 != nullptr) {
+    TORCH_CHECK(h0->scalar_type() == at::kFloat, "the fused GRU's initial state is float32");
+    start = packed ? h0->contiguous() : h0->contiguous().unsqueeze(0);
+    TORCH_CHECK(start.sizes() == at::IntArrayRef({gi.size(0), gi.size(2), gi.size(3) / 3}),
+                "h0 must be [B, H] or, packed, [K, B, H]");
+  }
+  const at::Tensor* from = h0 != nullptr ? &start : nullptr;
   std::vector<at::Tensor> out = gi.scalar_type() == at::kBFloat16
-                                    ? forward_impl<uint16_t>(gi, w_hh, b_hh)
-                                    : forward_impl<float>(gi, w_hh, b_hh);
+                                    ? forward_impl<uint16_t>(gi, w_hh, b_hh, from)
+                                    : forward_impl<float>(gi, w_hh, b_hh, from);
   if (!packed) {
     out[0] = out[0].squeeze(0);
   }
   return out;
+}
+
+std::vector<at::Tensor> gru_forward(at::Tensor gi, at::Tensor w_hh, at::Tensor b_hh) {
+  return forward_with(gi, w_hh, b_hh, nullptr);
+}
+
+std::vector<at::Tensor> gru_forward_from(at::Tensor gi, at::Tensor w_hh, at::Tensor b_hh,
+                                         at::Tensor h0) {
+  return forward_with(gi, w_hh, b_hh, &h0);
 }
 
 // From dL/dh_T [K, B, H]: dL/dgi [K, T, B, 3H] (in the input gates' dtype), dL/dW_hh
@@ -272,5 +294,6 @@ std::vector<at::Tensor> gru_backward(
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("forward", &gru_forward, "GRU recurrence from a zero state: h_T and saved tensors");
+  m.def("forward_from", &gru_forward_from, "the same from the state h0 (no gradient to it)");
   m.def("backward", &gru_backward, "its gradients: d gi, d W_hh, d b_hh");
 }

@@ -138,8 +138,21 @@ class ContextEncoder(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """`pair` from the state `start` before the window's first row, over its valid rows
         only (those of the transition's episode, a suffix of the window): the latent after all
-        but the last (with gradient) and after all (without). The valid rows are moved to the
-        front so that one batched pass reads them; the states after them are left unread."""
+        but the last (with gradient) and after all (without). Through the compiled recurrence
+        the rows before the episode hold the state (zero there: the stored state of such a
+        window is the episode's start); through nn.GRU the valid rows are moved to the front
+        so that one batched pass reads them, the states after them left unread."""
+        if fused_gru.uses_kernel(self.gru, windows_BTD):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+                inputs_TBP = self.pre(windows_BTD[..., :-1, :].transpose(-3, -2).contiguous())
+            hold_TB = ~valid_BT[..., :-1].transpose(-2, -1)
+            state_BH = fused_gru.final_state_time_major(
+                self.gru, inputs_TBP, self.bf16, start_BH, hold_TB
+            )
+            with torch.no_grad():
+                next_BH = self.step(windows_BTD[..., -1, :], state_BH)
+                next_z = self._latent(next_BH)
+            return self._latent(state_BH), next_z
         steps = windows_BTD.shape[-2]
         count_B = valid_BT.sum(-1)  # >= 1: the sampled transition is its episode's
         shift_B = steps - count_B
