@@ -16,7 +16,7 @@ work=${1:?usage: recorded_sweep.sh WORK RECORDS COMMIT WORKERS NAME SWEEP-ARGS..
 records=${2:?records folder}
 commit=${3}
 workers=${4:-2}
-name=${5:?the sweep folder's name in WORK}
+name=${5:?the name of the sweep folder in WORK}
 shift 5
 checkout="$(cd "$(dirname "$0")/.." && pwd)"
 mkdir -p "$work" "$records"
