@@ -47,8 +47,11 @@ def test_the_sac_core_uses_the_context_it_is_given_and_cannot_do_without_it(tmp_
 @pytest.mark.parametrize("algo", ["osi", "dm"])
 def test_osi_and_dm_beat_a_wind_blind_policy_after_a_change(tmp_path, algo):
     # Measured (seeds 0, 1, 2; 8000 steps, batch 128, one thread each): osi 0.112, 0.419,
-    # 0.031; dm 0.219, 0.275, 0.099.
-    results = _train(tmp_path, algo, 8_000, **{"sac.batch_size": 128})
+    # 0.031; dm 0.219, 0.275, 0.099; ESCP's window form, what these were measured with.
+    window = {"encoder.full_history": False, "sac.target_latent": "reused"}
+    if algo == "osi":
+        window["objective.osi_target"] = "context"
+    results = _train(tmp_path, algo, 8_000, **{"sac.batch_size": 128, **window})
     assert _seen_settled(results) < BLIND
 
 

@@ -36,6 +36,8 @@ UPDATES = 3
 
 
 def _config(algo, seed, **changes):
+    if algo in ("osi", "dm"):  # their window form packs; the paper's is refused (below)
+        changes = {"encoder.full_history": False, **changes}
     return preset("quick", "gridworld", algo=algo, seed=seed, **{**SMALL, **changes})
 
 
@@ -286,12 +288,14 @@ def test_packed_seeds_at_different_steps_are_refused_together(tmp_path):
         escp.train(_run_config(600), tmp_path / "run", seeds=(0, 1), resume=True, progress=False)
 
 
-@pytest.mark.parametrize("algo", ["pearl", "promp"])
+@pytest.mark.parametrize("algo", ["pearl", "promp", "osi", "dm"])
 def test_an_entry_that_cannot_be_packed_is_refused_before_anything_is_written(tmp_path, algo):
     config = preset("quick", "gridworld", algo=algo, total_steps=300)
-    with pytest.raises(ConfigError, match=f"--algo {algo} cannot be packed"):
+    with pytest.raises(ConfigError, match=f"--algo {algo} cannot be packed") as refused:
         escp.train(config, tmp_path / "run", seeds=(0, 1), progress=False)
     assert not (tmp_path / "run").exists()
+    if algo in ("osi", "dm"):  # the paper's form: one seed's GRU state over each episode
+        assert "--encoder.full-history False, ESCP's window, packs" in str(refused.value)
 
 
 def test_cli_trains_packed_seeds_and_resumes_them_together(tmp_path, capsys):

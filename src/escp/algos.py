@@ -113,6 +113,8 @@ class AlgoSpec:
     reads: tuple[str, ...] = OFF_POLICY
     on_policy: bool = False
     packable: bool = True  # its seeds can train packed in one learner (ContextModel.pack)
+    # where packing depends on its settings: (config) -> why it cannot be packed, or ''
+    unpackable_because: Callable[[Config], str] | None = None
     # it sees the true context: its stationary reward per task is the level every method's
     # reward recovery is also measured against (report.reference_levels)
     upper_bound: bool = False
@@ -179,23 +181,39 @@ class AlgoSpec:
         """Its trainer of one run, or of `seeds` packed in one learner (each into run_dir/
         seed-S, or into `run_dirs`); ConfigError, before anything is built, where it cannot
         be packed."""
-        if seeds is not None and not self.can_pack:
-            raise ConfigError(self._packing_refusal())
+        if seeds is not None and not self.packs(config):
+            raise ConfigError(self.packing_refusal(config))
         if self.trainer is not None:
             return self.trainer(config, run_dir, progress)
         return ReplayTrainer(config, run_dir, progress, seeds, run_dirs, make_context=self.context)
 
-    def _packing_refusal(self) -> str:
+    def packs(self, config: Config) -> bool:
+        """Whether seeds of `config` can train packed in one learner."""
+        return self.can_pack and not (self.unpackable_because and self.unpackable_because(config))
+
+    def packing_refusal(self, config: Config) -> str:
         if self.on_policy:
             why = "it trains on-policy, without the replay-based learner"
         elif not self.sac_based:
             why = "it trains with a learner of its own, not the shared SAC learner"
+        elif self.unpackable_because and self.unpackable_because(config):
+            why = self.unpackable_because(config)
         else:
             why = "its context model trains one seed at a time"
         return (
             f"--algo {self.name} cannot be packed: {why}; run its seeds as separate runs "
             "(escp sweep without --pack)"
         )
+
+
+def _episode_memory_unpackable(config: Config) -> str:
+    """osi's and dm's paper form carries one seed's GRU state over each episode."""
+    if config.encoder.full_history:
+        return (
+            "its GRU carries one seed's state over the episode (--encoder.full-history False, "
+            "ESCP's window, packs)"
+        )
+    return ""
 
 
 def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
@@ -217,7 +235,7 @@ def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
 
 def packable(config: Config) -> bool:
     """Whether seeds of `config` can train packed in one learner (packed_learner.py)."""
-    return ALGOS[config.algo].can_pack
+    return ALGOS[config.algo].packs(config)
 
 
 def uses_bf16(config: Config) -> bool:
@@ -429,6 +447,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 "objective.osi_target",
             ),
             latent_is_context=True,
+            unpackable_because=_episode_memory_unpackable,
         ),
         AlgoSpec(
             "dm",
@@ -443,6 +462,7 @@ ALGOS: dict[str, AlgoSpec] = {
                 "encoder.full_history",
                 *DYNAMICS_MODEL,
             ),
+            unpackable_because=_episode_memory_unpackable,
         ),
         AlgoSpec(
             "sac-rnn",

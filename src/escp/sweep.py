@@ -29,7 +29,7 @@ from typing import Any
 import torch
 
 from escp import run_config, runs
-from escp.algos import packable
+from escp.algos import ALGOS, packable
 from escp.config import Config
 from escp.config_io import from_dict, to_dict
 from escp.errors import ConfigError
@@ -321,12 +321,9 @@ def sweep(
     if pack < 1:
         raise ConfigError(f"--pack must be an integer >= 1, got {pack}")
     if pack > 1:
-        refused = sorted({run.config.algo for run in planned if not packable(run.config)})
+        refused = [run.config for run in planned if not packable(run.config)]
         if refused:
-            raise ConfigError(
-                f"--pack: --algo {', '.join(refused)} cannot be packed (its context model "
-                "trains one seed at a time); sweep it without --pack"
-            )
+            raise ConfigError(f"--pack: {ALGOS[refused[0].algo].packing_refusal(refused[0])}")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} exists and is not a folder")
     ray = _connect_ray(address) if executor == "ray" else None  # before anything is written
