@@ -3,7 +3,7 @@ steps/s, one env step and one update each, the paper preset, one torch thread) b
 Stable-Baselines3's SAC timed in the same rounds, and the core-hours of 3 seeds x 300,000 steps
 (docs/study-halfcheetah.md; the tiers are escp.bench.STUDY_TIERS).
 
-    python benchmarks/study_cost.py [--tier 1|2|3] [--precision fp32|bf16] [--rounds 4]
+    python benchmarks/study_cost.py [--tier 1|1b|2|3] [--precision fp32|bf16] [--rounds 4]
         [--steps 600] [--escp-rate R]
 
 The runs are warmed up, then timed in interleaved rounds (bench.interleaved_training_rates),
@@ -37,7 +37,7 @@ REFERENCE = "escp (tier 1)"
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--tier", type=int, choices=sorted(STUDY_TIERS), default=1)
+    parser.add_argument("--tier", choices=sorted(STUDY_TIERS), default="1")
     parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--steps", type=int, default=600, help="timed steps per run, all rounds")
@@ -51,7 +51,7 @@ def main() -> None:
     tier = STUDY_TIERS[args.tier]
     runs = {name: replace(run, changes=run.changes | precision) for name, run in tier.items()}
     if args.escp_rate is not None:
-        runs[REFERENCE] = replace(STUDY_TIERS[1]["escp"], changes=precision)
+        runs[REFERENCE] = replace(STUDY_TIERS["1"]["escp"], changes=precision)
     rates = interleaved_training_rates(runs, budget)
     sb3 = rates.pop("sb3")  # SB3's SAC, timed in the same rounds
     if args.escp_rate is not None:

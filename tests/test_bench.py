@@ -61,21 +61,27 @@ def test_every_run_of_the_study_tiers_trains_what_its_name_says():
     from escp.algos import make_trainer
     from escp.bench import STUDY_TIERS, _config, scaled_to_idle, study_core_hours
 
-    assert len(STUDY_TIERS[1]) == 5 and len(STUDY_TIERS[2]) == 6 and len(STUDY_TIERS[3]) == 4
+    sizes = {tier: len(runs) for tier, runs in STUDY_TIERS.items()}
+    assert sizes == {"1": 5, "1b": 3, "2": 6, "3": 4}
     for tier, runs in STUDY_TIERS.items():
         for name, run in runs.items():
             config = _config(run.algo, **run.changes)
             assert config.algo == run.algo
             damping = config.suite == "halfcheetah-gravity-damping"
-            assert damping == (tier == 3), name
+            assert damping == (tier == "3"), name
             assert config.encoder.history == {"escp-h2": 2, "escp-h32": 32}.get(name, 16), name
-    h32 = STUDY_TIERS[2]["escp-h32"]
+            if run.algo in ("osi", "dm"):  # tier 1 trained ESCP's window, tier 1b the paper's
+                assert config.encoder.full_history == (tier != "1"), name
+    assert _config("escp", **STUDY_TIERS["1b"]["escp-authors"].changes).objective.variant == (
+        "authors"
+    )
+    h32 = STUDY_TIERS["2"]["escp-h32"]
     config = _config(h32.algo, **h32.changes, random_steps=2, learning_starts=2, total_steps=4)
     trainer = make_trainer(config, Path("unused"), progress=False)
     for _ in range(4):
         trainer.train_step()
     # 3 seeds x 300,000 steps at 250 steps/s is 1 core-hour a run
-    assert study_core_hours(dict.fromkeys(STUDY_TIERS[3], 250.0), tuple(STUDY_TIERS[3])) == 4.0
+    assert study_core_hours(dict.fromkeys(STUDY_TIERS["3"], 250.0), tuple(STUDY_TIERS["3"])) == 4.0
     # measured at a fifth of the idle speed beside busy processes, the reference among them
     busy = {"escp (tier 1)": 7.0, "sac-rnn": 3.0, "pearl": 8.0}
     assert scaled_to_idle(busy, "escp (tier 1)", 35.0) == {"sac-rnn": 15.0, "pearl": 40.0}

@@ -30,6 +30,7 @@ SB3 is a benchmark-only dependency (`pip install -e ".[bench]"`), imported here 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import statistics
@@ -288,11 +289,21 @@ PACKS = 3  # seeds per process in `packed3_escp_vs_sb3` and the study's packed r
 # Fig. 7's memory lengths; tier 3, Table 2's suite.
 STUDY_TIER2 = ("sac-rnn", "pearl", "escp-no-ce", "escp-curl")  # and escp at H = 2 and 32
 STUDY_TIER3 = ("escp", "sac", "oracle", "osi")  # on halfcheetah-gravity-damping
-STUDY_TIERS: dict[int, dict[str, TimedRun]] = {
-    1: {name: TimedRun(name, {}) for name in STUDY_TIER1},
-    2: {name: TimedRun(name, {}) for name in STUDY_TIER2}
+# Tier 1 trained osi and dm in ESCP's window form, what their names meant then
+# (docs/algorithms/osi.md); tier 1b (amendment 8) trains their paper's form, and escp in the
+# authors' gravity configuration.
+WINDOW_FORM = {"encoder.full_history": False, "sac.target_latent": "reused"}
+TIER1_CHANGES = {"osi": {**WINDOW_FORM, "objective.osi_target": "context"}, "dm": WINDOW_FORM}
+STUDY_TIERS: dict[str, dict[str, TimedRun]] = {
+    "1": {name: TimedRun(name, TIER1_CHANGES.get(name, {})) for name in STUDY_TIER1},
+    "1b": {
+        "escp-authors": TimedRun("escp", {"objective.variant": "authors"}),
+        "osi": TimedRun("osi", {}),
+        "dm": TimedRun("dm", {}),
+    },
+    "2": {name: TimedRun(name, {}) for name in STUDY_TIER2}
     | {f"escp-h{h}": TimedRun("escp", {"encoder.history": h}) for h in (2, 32)},
-    3: {
+    "3": {
         f"{name}-damping": TimedRun(name, {"suite": "halfcheetah-gravity-damping"})
         for name in STUDY_TIER3
     },
@@ -433,8 +444,11 @@ def run_bench(budget: Budget, threads: int = 1, report=print) -> dict[str, objec
     }
     # the study's entries at the paper's sizes (its `sac` is not the 256x256 one above), one
     # seed and PACKS packed seeds a process
-    study_runs = {f"study_{algo}": TimedRun(algo, {}) for algo in STUDY_TIER1}
-    study_runs |= {f"study_{algo}_packed": TimedRun(algo, {}, PACKS) for algo in STUDY_TIER1}
+    study_runs = {f"study_{algo}": STUDY_TIERS["1"][algo] for algo in STUDY_TIER1}
+    study_runs |= {
+        f"study_{algo}_packed": dataclasses.replace(STUDY_TIERS["1"][algo], packs=PACKS)
+        for algo in STUDY_TIER1
+    }
     rates = interleaved_training_rates(e2e_runs | study_runs, budget)
     sb3_e2e = rates["sb3"]
     for key in e2e_runs:
