@@ -14,7 +14,7 @@ def pytest_collection_modifyitems(config, items):
 
 def pytest_configure(config):
     # Tiny networks gain nothing from a second thread, and two threads beside any other busy
-    # process run many times slower (DESIGN.md, "Threads").
+    # process run many times slower (docs/speed.md, "Threads").
     import torch
 
     torch.set_num_threads(1)
