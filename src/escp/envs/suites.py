@@ -179,9 +179,9 @@ def quiet_model_compile():
 def _grid_settings(variance_weight: float) -> tuple[tuple[str, object], ...]:
     """The grid worlds' paper preset. Measured (docs/escp.md, "Presets"): with an auto-tuned
     temperature the grid world does not learn in 40k steps; a small fixed one and a short
-    horizon reach near-optimal moves. H = 8 adapted faster than 16 (docs/escp.md; the paper gives no grid-world
-    H). The authors' 1e5-transition gate (authors variant) would exceed the whole budget, so it
-    starts with the updates."""
+    horizon reach near-optimal moves. H = 8 adapted faster than 16 (docs/escp.md; the paper
+    gives no grid-world H). The authors' 1e5-transition gate (authors variant) would exceed the
+    whole budget, so it starts with the updates."""
     return (
         ("total_steps", 25_000),
         ("encoder.history", 8),
