@@ -266,7 +266,8 @@ def describe_status(run_dir: Path, info: dict) -> str:
         damaged = damage(run_dir)
         if damaged:
             return f"finished at step {step}, but damaged: {damaged}"
-        return f"finished at step {step} ({seconds} s of training)"
+        early = f", stopped early by {info['stopped_by']}" if info.get("stopped_by") else ""
+        return f"finished at step {step} ({seconds} s of training{early})"
     return f"no readable status.json; {resume}"
 
 

@@ -391,3 +391,21 @@ def check_tracker(config: Config) -> None:
 def tracker(run_dir: Path, config: Config) -> Tracker | None:
     """The experiment tracker `config.track` asks for (None for none)."""
     return Tracker(run_dir, config) if config.track == "wandb" else None
+
+
+# eval.json's tables by task id: figures for the report, not scalars to log
+PER_TASK = ("task_rewards", "reward_by_new_task", "changes_by_new_task")
+
+
+def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
+    """The numbers of an evaluation (nested dicts flattened to a/b/c keys; curves and the
+    per-task tables left out)."""
+    scalars: dict[str, float] = {}
+    for key, value in results.items():
+        if key in PER_TASK:
+            continue
+        if isinstance(value, dict):
+            scalars.update(eval_scalars(value, f"{prefix}/{key}"))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            scalars[f"{prefix}/{key}"] = float(value)
+    return scalars

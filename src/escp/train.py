@@ -13,12 +13,14 @@ import contextlib
 import os
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 
 from escp import run_config, runs
 from escp.algos import ALGOS, check_algo, make_trainer, uses_bf16
+from escp.callbacks import Callback
 from escp.config import Config
 from escp.evaluate import format_table
 from escp.safety import (
@@ -29,7 +31,7 @@ from escp.safety import (
     quiet_failed_writes_in_threads,
     remove_temporaries,
 )
-from escp.trainer_base import TrainingLoop, eval_scalars, seed_runs
+from escp.trainer_base import TrainingLoop, seed_runs
 
 
 def say_precision(config: Config, device: torch.device) -> None:
@@ -68,8 +70,13 @@ def train(
     progress: bool = True,
     seeds: tuple[int, ...] | None = None,
     run_dirs: list[Path] | None = None,
+    callbacks: Sequence[Callback] = (),
 ):
     """Train `config` into `run_dir` (or continue it) and return the final evaluation.
+
+    `callbacks` (escp.callbacks.Callback) hook the user's own code onto the loop's events:
+    after each step, each evaluation during training, each checkpoint, and at the end; one
+    may end training early (docs/extending.md has an early stop on a target return).
 
     With `seeds`, the seeds of `config` train together in one process, their networks packed
     (packed_learner.py), each into run_dir/seed-S/ (the folder of a single run: evaluate,
@@ -106,7 +113,7 @@ def train(
         if ALGOS[config.algo].window_encoder:  # the only products that bf16 reaches
             say_precision(config, trainer.device)  # once all checks passed: one-line refusals
         try:
-            results = _train_locked(trainer, resume, continuing, stop)
+            results = _train_locked(trainer, resume, continuing, stop, callbacks)
         except OSError as error:  # a write of the metrics, the status or eval.json
             what = os.fsdecode(error.filename) if error.filename else run_dir
             raise WriteFailed(f"could not write {what}: {error.strerror or error}") from error
@@ -154,7 +161,11 @@ def _check_lockstep(run_dirs: list[Path], states: list[dict]) -> None:
 
 
 def _train_locked(
-    trainer: TrainingLoop, resume: bool, continuing: bool, stop: StopOnSignal
+    trainer: TrainingLoop,
+    resume: bool,
+    continuing: bool,
+    stop: StopOnSignal,
+    callbacks: Sequence[Callback],
 ) -> list[dict]:
     seats, loggers = trainer.seats, []
     try:
@@ -171,7 +182,7 @@ def _train_locked(
         # the earlier processes' training time (their rows past the checkpoint are dropped by now)
         before = [runs.training_seconds(seat.run_dir) or 0.0 for seat in seats]
         started = time.time()
-        results = trainer.run(loggers, stop)
+        results = trainer.run(loggers, stop, callbacks)
         elapsed = time.time() - started
         totals = [round(earlier + elapsed, 1) for earlier in before]
         for seat, logger, result, total in zip(seats, loggers, results, totals, strict=True):
@@ -182,12 +193,13 @@ def _train_locked(
                 wall_seconds=total,
                 updates=trainer.learner.updates,
             )
-            final = eval_scalars(result)
+            final = runs.eval_scalars(result)
             logger.log(seat.step, final)  # the final evaluation, in the CSV and TensorBoard
             logger.hparams(seat.config, final)
         for seat, logger, total in zip(seats, loggers, totals, strict=True):
             logger.close()
-            runs.write_status(seat.run_dir, "finished", seat.step, wall_seconds=total)
+            early = {"stopped_by": trainer.stopped_by} if trainer.stopped_by else {}
+            runs.write_status(seat.run_dir, "finished", seat.step, wall_seconds=total, **early)
         loggers = []
         return results
     except KeyboardInterrupt as error:  # a signal (Interrupted), or Ray's cancel of a task

@@ -1,19 +1,19 @@
 """What every trainer shares, below the trainers themselves (train.py's replay-based one and
 promp.py's on-policy one): the device, the training env, the checkpoint of a run's state, the
-one training loop (progress, logging, evaluation and checkpoint schedules, safe stops) and the
-scalars of an evaluation."""
+one training loop (its units of work, the hooks on its events, callbacks.py, and safe
+stops)."""
 
 from __future__ import annotations
 
-import time
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
-from tqdm import tqdm
 
 from escp import runs
+from escp.callbacks import Callback, Checkpointing, Evaluation, Logging, Progress
 from escp.config import Config, replace
 from escp.config_io import to_dict
 from escp.envs.nonstationary import NonstationaryEnv
@@ -129,6 +129,7 @@ class TrainingLoop(ABC):
     learner: Any
     progress: bool
     device: torch.device
+    stopped_by: str | None = None  # the callback that ended training early, if one did
 
     @property
     @abstractmethod
@@ -156,47 +157,54 @@ class TrainingLoop(ABC):
                 seat.save_unless_saved()
             stop.check_point()
 
-    def run(self, loggers: list[runs.MetricsLogger], stop: StopOnSignal) -> list[dict]:
-        """Train to total_steps; each run's final evaluation, in the order of `seats`."""
-        cfg, total = self.config, self.config.total_steps
-        bar = tqdm(
-            total=total,
-            initial=min(self._step(), total),
-            unit="step",
-            dynamic_ncols=True,
-            disable=not self.progress,
-            smoothing=0.05,
-        )
+    @property
+    def step(self) -> int:
+        """The env step every seat has reached (they advance together)."""
+        return self._step()
+
+    def run(
+        self,
+        loggers: list[runs.MetricsLogger],
+        stop: StopOnSignal,
+        callbacks: Sequence[Callback] = (),
+    ) -> list[dict]:
+        """Train to total_steps, or until a callback ends it; each run's final evaluation, in
+        the order of `seats`. After each unit of work the loop's own hooks run (its rows, the
+        progress bar, the periodic evaluation, the checkpoint: callbacks.py), then the user's
+        `callbacks`, in their order."""
+        progress = Progress(self.progress)
+        self._hooks = [Logging(loggers), progress, Evaluation(loggers), Checkpointing()]
+        self._hooks += list(callbacks)
+        self.stopped_by = None
+        results: list[dict] = []
         try:
-            next_checkpoint = _next_multiple(self._step(), cfg.checkpoint_every)
-            started, start_step = time.time(), self._step()
-            while self._step() < total:
+            for hook in self._hooks:
+                hook.on_start(self)
+            while self._step() < self.config.total_steps and self.stopped_by is None:
                 self.stop_if_asked(stop)
                 before = self._step()
                 rows = self.advance()
-                rate = (self._step() - start_step) / max(time.time() - started, 1e-9)
-                timing = {"time/steps_per_second": rate, "time/updates": self.learner.updates}
-                for seat, row, logger in zip(self.seats, rows, loggers, strict=True):
-                    if row is not None:
-                        logger.log(seat.step, {**row, **timing})
-                if rows[0] is not None:
-                    bar.set_postfix(ret=f"{rows[0]['train/episode_return']:.1f}", refresh=False)
-                if _crossed(before, self._step(), cfg.eval_every) and self._step() < total:
-                    for seat, logger in zip(self.seats, loggers, strict=True):
-                        logger.log(seat.step, eval_scalars(seat.evaluate(cfg.eval_envs)))
-                if (
-                    next_checkpoint is not None
-                    and self._step() >= next_checkpoint
-                    and self.ready_to_checkpoint(self._step() - next_checkpoint)
-                ):
-                    for seat in self.seats:
-                        seat.save()
-                        runs.write_status(seat.run_dir, "running", seat.step)
-                    next_checkpoint = _next_multiple(self._step(), cfg.checkpoint_every)
-                bar.update(min(self._step(), total) - min(before, total))
+                for hook in self._hooks:
+                    if hook.on_step(self, before, rows):
+                        self.stopped_by = self.stopped_by or type(hook).__name__
+            progress.close()
+            results = self.final_evaluation(stop)
+            return results
         finally:
-            bar.close()  # its line ends before any message that follows
-        return self.final_evaluation(stop)
+            progress.close()  # its line ends before any message that follows
+            for hook in self._hooks:
+                hook.on_end(self, results)
+
+    def evaluated(self, results: list[dict]) -> bool:
+        """Tell every hook of an evaluation during training; whether one ends training."""
+        ends = [hook for hook in self._hooks if hook.on_evaluation(self, results)]
+        if ends and self.stopped_by is None:
+            self.stopped_by = type(ends[0]).__name__
+        return False  # the stop is recorded here, not by the evaluating hook
+
+    def checkpointed(self) -> None:
+        for hook in self._hooks:
+            hook.on_checkpoint(self)
 
     def final_evaluation(self, stop: StopOnSignal) -> list[dict]:
         """Every run checkpoints the end of training, then each is evaluated; a signal during
@@ -209,31 +217,3 @@ class TrainingLoop(ABC):
         results = [seat.evaluate(self.config.final_eval_envs or None) for seat in self.seats]
         stop.at_once = False
         return results
-
-
-def _next_multiple(step: int, every: int) -> int | None:
-    """The first multiple of `every` after `step` (None: `every` is 0, never)."""
-    return (step // every + 1) * every if every else None
-
-
-def _crossed(before: int, after: int, every: int) -> bool:
-    """Whether a multiple of `every` (0: never) lies in (before, after]."""
-    return bool(every) and after // every > before // every
-
-
-# eval.json's tables by task id: figures for the report, not scalars to log
-PER_TASK = ("task_rewards", "reward_by_new_task", "changes_by_new_task")
-
-
-def eval_scalars(results: dict[str, object], prefix: str = "eval") -> dict[str, float]:
-    """The numbers of an evaluation (nested dicts flattened to a/b/c keys; curves and the
-    per-task tables left out)."""
-    scalars: dict[str, float] = {}
-    for key, value in results.items():
-        if key in PER_TASK:
-            continue
-        if isinstance(value, dict):
-            scalars.update(eval_scalars(value, f"{prefix}/{key}"))
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            scalars[f"{prefix}/{key}"] = float(value)
-    return scalars
