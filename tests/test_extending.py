@@ -2,6 +2,7 @@
 test as a user would define theirs, trained and evaluated by the unchanged package."""
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,59 +12,21 @@ import torch
 import escp
 from escp import run_config
 from escp.algos import ALGOS, RUN, AlgoSpec, check_settings
-from escp.contexts import EncoderContext
 from escp.envs import suites
-from escp.envs.suites import Suite
 from escp.evaluate import evaluate
-from escp.nets import ContextEncoder, transition_features
-from escp.objectives import EncoderObjective, ObjectiveOutput
-from escp.objectives.base import moving_average, per_task, task_means
 from escp.presets import preset
 from escp.trainer_base import Checkpointed, TrainingLoop, training_env
 
 # --- a new algorithm: ESCP's variance term alone, without the log-det that separates tasks ---
+# It is defined outside the package, as a user's own module (tests/plugin_demo/, the code of
+# docs/extending.md; tests/test_plugins.py offers it through an entry point).
 
+sys.path.insert(0, str(Path(__file__).parent / "plugin_demo"))
+from escp_variance_only import ALGORITHM as VARIANCE_ONLY
+from escp_variance_only import SUITE as CHEETAH_DAMPING
+from escp_variance_only import variance_only_context, variance_only_loss
 
-def variance_only_loss(z_BZ, task_id, zbar_MZ, seen_M, ema: float):
-    """E||z - sg(z_bar_task)||^2 over the batch: (loss, updated z_bar, seen)."""
-    means, counts = task_means(z_BZ, task_id, zbar_MZ.shape[-2])
-    zbar, seen = moving_average(zbar_MZ, seen_M, means, counts, ema)
-    loss = (z_BZ - per_task(zbar.detach(), task_id)).pow(2).sum(-1).mean(-1)
-    return loss, zbar.detach(), seen
-
-
-class VarianceOnly(EncoderObjective):
-    def __init__(self, ema: float):
-        super().__init__()
-        self.ema = ema
-
-    def forward(self, z_BZ, batch, zbar_MZ, seen_M, replay_size):
-        loss, zbar, seen = variance_only_loss(z_BZ, batch.task_id, zbar_MZ, seen_M, self.ema)
-        return ObjectiveOutput(loss, {"variance_only": loss.detach()}, zbar, seen)
-
-
-def variance_only_context(config, obs_dim, act_dim, task_contexts, device):
-    enc = config.encoder
-    encoder = ContextEncoder(
-        transition_features(obs_dim, act_dim), enc.pre_hidden, enc.gru_hidden, enc.latent_dim
-    )
-    return EncoderContext(
-        config,
-        encoder,
-        VarianceOnly(config.objective.ema),
-        len(task_contexts),
-        device,
-        actor_gradient=False,
-        critic_reads_task_mean=True,
-    )
-
-
-VARIANCE_ONLY = AlgoSpec(
-    "escp-variance-only",
-    variance_only_context,
-    "ESCP's variance term alone (no log-det): an ablation",
-    reads=ALGOS["escp"].reads,  # it reads what ESCP reads
-)
+sys.path.pop(0)
 
 TINY = {
     "encoder.pre_hidden": 16,
@@ -233,15 +196,7 @@ def test_an_entry_is_a_context_model_or_its_own_learner_and_trainer():
         )
 
 
-# --- a new suite: HalfCheetah with its joints' damping alone varying ---
-
-CHEETAH_DAMPING = Suite(
-    "halfcheetah-damping",
-    "HalfCheetah-v5",
-    ("dof_damping_1_dim",),
-    description="HalfCheetah-v5 with joint damping varying",
-    paper_settings=suites.MUJOCO_SETTINGS,  # the `paper` preset: the authors' MuJoCo budget
-)
+# --- a new suite: HalfCheetah with its joints' damping alone varying (the plugin's SUITE) ---
 
 
 def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
@@ -260,3 +215,20 @@ def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
 def test_an_unregistered_name_is_refused_with_the_registry_listed():
     with pytest.raises(escp.ConfigError, match="escp-variance-only"):  # not registered here
         preset("quick", "gridworld", algo="escp-variance-only")
+
+
+def test_the_new_algorithm_honours_every_setting_it_declares_and_refuses_the_others():
+    from escp.algos import make_learner
+    from escp.nets import WindowMLPEncoder
+
+    with_mlp = {"encoder.kind": "mlp", "sac.critic_context": "latent", "precision": "fp32"}
+    ALGOS[VARIANCE_ONLY.name] = VARIANCE_ONLY
+    try:
+        config = preset("quick", "gridworld", algo=VARIANCE_ONLY.name, **{**TINY, **with_mlp})
+        context = make_learner(config, 2, 2, np.zeros((4, 2)), torch.device("cpu")).context
+        assert isinstance(context.encoder, WindowMLPEncoder)  # --encoder.kind mlp reached it
+        assert not context.critic_reads_task_mean  # --sac.critic-context latent reached it
+        with pytest.raises(escp.ConfigError, match="not a setting of --algo escp-variance-only"):
+            check_settings(VARIANCE_ONLY.name, ["objective.rbf_alpha"])  # ESCP's loss: not its
+    finally:
+        ALGOS.pop(VARIANCE_ONLY.name)

@@ -4,11 +4,13 @@ from escp import envs
 from escp.callbacks import Callback
 from escp.config import Config
 from escp.errors import ConfigError
+from escp.plugins import load_plugins, register_algorithm, register_suite
 from escp.presets import preset
 from escp.train import train
 from escp.trained import export_policy, load, load_policy
 
 __version__ = "0.1.0"
+load_plugins()  # the installed distributions' algorithms and suites (escp/plugins.py)
 __all__ = [
     "Callback",
     "Config",
@@ -19,5 +21,7 @@ __all__ = [
     "load",
     "load_policy",
     "preset",
+    "register_algorithm",
+    "register_suite",
     "train",
 ]

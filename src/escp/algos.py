@@ -243,7 +243,7 @@ def uses_bf16(config: Config) -> bool:
     return config.precision == "bf16" and cpu_bf16_available()
 
 
-def _encoder(
+def make_window_encoder(
     config: Config, obs_dim: int, act_dim: int, latent_dim: int | None = None, bounded=True
 ) -> WindowEncoder:
     """The windowed encoder of `--encoder.kind`: the GRU, or the MLP over the whole window."""
@@ -258,7 +258,7 @@ def _encoder(
     return ContextEncoder(features, enc.pre_hidden, enc.gru_hidden, latent_dim, bounded, bf16, skip)
 
 
-def _encoder_context(
+def make_encoder_context(
     config: Config,
     encoder: WindowEncoder,
     objective: EncoderObjective,
@@ -288,8 +288,8 @@ def _encoder_context(
 
 def _escp(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     objective = EscpObjective(config.objective)
-    encoder = _encoder(config, obs_dim, act_dim)
-    return _encoder_context(config, encoder, objective, task_contexts, device)
+    encoder = make_window_encoder(config, obs_dim, act_dim)
+    return make_encoder_context(config, encoder, objective, task_contexts, device)
 
 
 def _escp_dyn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -297,13 +297,16 @@ def _escp_dyn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     model = dynamics_model(
         obj.dynamics_model, obs_dim, act_dim, config.encoder.latent_dim, obj.dynamics_hidden
     )
-    encoder = _encoder(config, obs_dim, act_dim)
-    return _encoder_context(config, encoder, EscpObjective(obj, model), task_contexts, device)
+    encoder = make_window_encoder(config, obs_dim, act_dim)
+    return make_encoder_context(config, encoder, EscpObjective(obj, model), task_contexts, device)
 
 
 def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    encoder, objective = _encoder(config, obs_dim, act_dim), NoObjective(config.objective.ema)
-    return _encoder_context(
+    encoder, objective = (
+        make_window_encoder(config, obs_dim, act_dim),
+        NoObjective(config.objective.ema),
+    )
+    return make_encoder_context(
         config,
         encoder,
         objective,
@@ -314,14 +317,14 @@ def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel
 
 
 def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    encoder = _encoder(config, obs_dim, act_dim)
+    encoder = make_window_encoder(config, obs_dim, act_dim)
     objective = ContrastiveObjective(
         encoder,
         config.encoder.latent_dim,
         config.objective.contrastive_momentum,
         config.objective.ema,
     )
-    return _encoder_context(config, encoder, objective, task_contexts, device)
+    return make_encoder_context(config, encoder, objective, task_contexts, device)
 
 
 def _baseline_encoder(
@@ -335,7 +338,22 @@ def _baseline_encoder(
             "cannot carry a state over the episode: with it, pass --encoder.full-history False "
             f"(--algo {config.algo} then reads ESCP's window)"
         )
-    return _encoder(config, obs_dim, act_dim, latent_dim, bounded)
+    return make_window_encoder(config, obs_dim, act_dim, latent_dim, bounded)
+
+
+def _baseline_context(config, encoder, objective, task_contexts, device) -> ContextModel:
+    """osi's and dm's context: the critic reads the sample's latent; over the whole episode
+    in the paper's form (`encoder.full_history`)."""
+    memory = config.encoder.full_history
+    return make_encoder_context(
+        config,
+        encoder,
+        objective,
+        task_contexts,
+        device,
+        critic_reads_task_mean=False,
+        episode_memory=memory,
+    )
 
 
 def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -346,32 +364,16 @@ def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     targets = torch.tensor(contexts, dtype=torch.float32)
     encoder = _baseline_encoder(config, obs_dim, act_dim, targets.shape[1], bounded=authors)
     objective = ContextRegression(targets, config.objective.ema)
-    return _encoder_context(
-        config,
-        encoder,
-        objective,
-        task_contexts,
-        device,
-        critic_reads_task_mean=False,
-        episode_memory=config.encoder.full_history,
-    )
+    return _baseline_context(config, encoder, objective, task_contexts, device)
 
 
 def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    latent_dim = config.encoder.latent_dim
+    obj = config.objective
     encoder = _baseline_encoder(config, obs_dim, act_dim)
     objective = DynamicsObjective(
-        obs_dim, act_dim, latent_dim, config.objective.dynamics_hidden, config.objective.ema
+        obs_dim, act_dim, config.encoder.latent_dim, obj.dynamics_hidden, obj.ema
     )
-    return _encoder_context(
-        config,
-        encoder,
-        objective,
-        task_contexts,
-        device,
-        critic_reads_task_mean=False,
-        episode_memory=config.encoder.full_history,
-    )
+    return _baseline_context(config, encoder, objective, task_contexts, device)
 
 
 def _sac_rnn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:

@@ -129,6 +129,7 @@ class TrainingLoop(ABC):
     learner: Any
     progress: bool
     device: torch.device
+    step: int  # the env step every seat has reached (they advance together)
     stopped_by: str | None = None  # the callback that ended training early, if one did
 
     @property
@@ -156,11 +157,6 @@ class TrainingLoop(ABC):
             for seat in self.seats:
                 seat.save_unless_saved()
             stop.check_point()
-
-    @property
-    def step(self) -> int:
-        """The env step every seat has reached (they advance together)."""
-        return self._step()
 
     def run(
         self,
