@@ -167,29 +167,13 @@ def test_a_config_from_before_target_latent_loads_as_what_its_td_target_read(
 def test_an_osi_run_folder_from_before_target_latent_resumes_evaluates_and_reports_as_trained(
     tmp_path,
 ):
-    import json
-
     from escp import run_config
     from escp.cli import main
     from escp.report import method
 
-    config = preset(
-        "quick",
-        "gridworld",
-        algo="osi",
-        total_steps=200,
-        threads=1,
-        **{**SMALL, "sac.target_latent": "reused"},
+    run, config = _trained_as_stored_before(
+        tmp_path, "osi", {"sac.target_latent": "reused"}, _as_stored_before_target_latent
     )
-    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
-    run = tmp_path / "run"
-    escp.train(config, run, progress=False)
-    stored = json.loads((run / "config.json").read_text())
-    old = _as_stored_before_target_latent(stored)
-    (run / "config.json").write_text(json.dumps(old))
-    state = torch.load(run / "checkpoint.pt", weights_only=True)
-    state["config"] = _as_stored_before_target_latent(state["config"])
-    torch.save(state, run / "checkpoint.pt")
 
     loaded = run_config.read_config(run)
     assert loaded == config and "--sac.target-latent reused" in method(loaded)
@@ -209,24 +193,14 @@ def _as_stored_before_paper_baselines(config_data: dict) -> dict:
 def test_an_osi_or_dm_run_from_before_the_papers_forms_resumes_evaluates_and_reports_windowed(
     tmp_path, algo
 ):
-    import json
-
     from escp import run_config
     from escp.cli import main
     from escp.report import method
 
     window = {"encoder.full_history": False, "objective.osi_target": "context"}
-    config = preset(
-        "quick", "gridworld", algo=algo, total_steps=200, threads=1, **{**SMALL, **window}
+    run, config = _trained_as_stored_before(
+        tmp_path, algo, window, _as_stored_before_paper_baselines
     )
-    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
-    run = tmp_path / "run"
-    escp.train(config, run, progress=False)
-    old = _as_stored_before_paper_baselines(json.loads((run / "config.json").read_text()))
-    (run / "config.json").write_text(json.dumps(old))
-    state = torch.load(run / "checkpoint.pt", weights_only=True)
-    state["config"] = _as_stored_before_paper_baselines(state["config"])
-    torch.save(state, run / "checkpoint.pt")
 
     loaded = run_config.read_config(run)
     assert loaded == config and "--encoder.full-history False" in method(loaded)
@@ -235,3 +209,23 @@ def test_an_osi_or_dm_run_from_before_the_papers_forms_resumes_evaluates_and_rep
     assert main(["eval", str(run), "--envs", "1"]) == 0
     assert not run_config.read_config(run).encoder.full_history
     assert escp.load(run).act(np.zeros(2, dtype=np.float32)).shape == (2,)
+
+
+def _trained_as_stored_before(tmp_path, algo: str, settings: dict, as_stored) -> tuple:
+    """A tiny run of `algo` whose config.json and checkpoint are rewritten by `as_stored`, as an
+    earlier version wrote them: (the run's folder, the config it trained with)."""
+    import json
+
+    config = preset(
+        "quick", "gridworld", algo=algo, total_steps=200, threads=1, **{**SMALL, **settings}
+    )
+    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
+    run = tmp_path / "run"
+    escp.train(config, run, progress=False)
+    (run / "config.json").write_text(
+        json.dumps(as_stored(json.loads((run / "config.json").read_text())))
+    )
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    state["config"] = as_stored(state["config"])
+    torch.save(state, run / "checkpoint.pt")
+    return run, config
