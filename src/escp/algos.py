@@ -302,18 +302,10 @@ def _escp_dyn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
 
 
 def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    encoder, objective = (
-        make_window_encoder(config, obs_dim, act_dim),
-        NoObjective(config.objective.ema),
-    )
-    return make_encoder_context(
-        config,
-        encoder,
-        objective,
-        task_contexts,
-        device,
-        actor_gradient=True,
-    )
+    encoder = make_window_encoder(config, obs_dim, act_dim)
+    objective = NoObjective(config.objective.ema)  # the actor's loss trains the encoder
+    context = make_encoder_context
+    return context(config, encoder, objective, task_contexts, device, actor_gradient=True)
 
 
 def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
@@ -344,16 +336,8 @@ def _baseline_encoder(
 def _baseline_context(config, encoder, objective, task_contexts, device) -> ContextModel:
     """osi's and dm's context: the critic reads the sample's latent; over the whole episode
     in the paper's form (`encoder.full_history`)."""
-    memory = config.encoder.full_history
-    return make_encoder_context(
-        config,
-        encoder,
-        objective,
-        task_contexts,
-        device,
-        critic_reads_task_mean=False,
-        episode_memory=memory,
-    )
+    choices = {"critic_reads_task_mean": False, "episode_memory": config.encoder.full_history}
+    return make_encoder_context(config, encoder, objective, task_contexts, device, **choices)
 
 
 def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
