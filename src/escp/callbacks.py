@@ -75,10 +75,7 @@ class Progress(Callback):
 
 
 class Logging(Callback):
-    """Each seat's train/ rows, with the loop's speed, into its metrics logger."""
-
-    def __init__(self, loggers: list[runs.MetricsLogger]):
-        self.loggers = loggers
+    """Each seat's train/ rows, with the loop's speed, into its run folder's metrics."""
 
     def on_start(self, loop):
         self.started, self.start_step = time.time(), loop.step
@@ -86,9 +83,9 @@ class Logging(Callback):
     def on_step(self, loop, before, rows):
         rate = (loop.step - self.start_step) / max(time.time() - self.started, 1e-9)
         timing = {"time/steps_per_second": rate, "time/updates": loop.learner.updates}
-        for seat, row, logger in zip(loop.seats, rows, self.loggers, strict=True):
+        for seat, row, folder in zip(loop.seats, rows, loop.folders, strict=True):
             if row is not None:
-                logger.log(seat.step, {**row, **timing})
+                folder.log(seat.step, {**row, **timing})
 
 
 class Evaluation(Callback):
@@ -96,15 +93,12 @@ class Evaluation(Callback):
     budget: the final evaluation is the loop's), logged as eval/ rows, then told to every hook
     (`on_evaluation`)."""
 
-    def __init__(self, loggers: list[runs.MetricsLogger]):
-        self.loggers = loggers
-
     def on_step(self, loop, before, rows):
         cfg = loop.config
         if _crossed(before, loop.step, cfg.eval_every) and loop.step < cfg.total_steps:
             results = [seat.evaluate(cfg.eval_envs) for seat in loop.seats]
-            for seat, result, logger in zip(loop.seats, results, self.loggers, strict=True):
-                logger.log(seat.step, runs.eval_scalars(result))
+            for seat, result, folder in zip(loop.seats, results, loop.folders, strict=True):
+                folder.log(seat.step, runs.eval_scalars(result))
             return loop.evaluated(results)
         return None
 
@@ -121,9 +115,7 @@ class Checkpointing(Callback):
             return
         if not loop.ready_to_checkpoint(loop.step - self.next):
             return
-        for seat in loop.seats:
-            seat.save()
-            runs.write_status(seat.run_dir, "running", seat.step)
+        loop.checkpoint()
         self.next = _next_multiple(loop.step, loop.config.checkpoint_every)
         loop.checkpointed()
 

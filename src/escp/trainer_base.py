@@ -8,7 +8,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -21,6 +21,9 @@ from escp.envs.suites import get_suite
 from escp.errors import ConfigError
 from escp.rng import global_rng_states, load_global_rng_states
 from escp.safety import StopOnSignal
+
+if TYPE_CHECKING:
+    from escp.run_folder import RunFolder
 
 
 def resolve_device(name: str) -> torch.device:
@@ -68,7 +71,6 @@ class Checkpointed(ABC):
     device: torch.device
     step: int
     episodes: int
-    saved_step: int | None = None  # the step of the last checkpoint on disk, when known
 
     @abstractmethod
     def parts(self) -> dict[str, Any]:
@@ -94,7 +96,6 @@ class Checkpointed(ABC):
                 part.load_state_dict(state[name])
             self.load_rng_states(state)
             self.step, self.episodes = int(state["step"]), int(state["episodes"])
-            self.saved_step = self.step
         except (KeyError, ValueError, RuntimeError, TypeError) as error:
             raise runs.RunError(
                 f"the checkpoint in {self.run_dir} does not fit this run's configuration: {error}"
@@ -107,15 +108,6 @@ class Checkpointed(ABC):
 
     def load_rng_states(self, state: dict[str, Any]) -> None:
         load_global_rng_states(self.device, state)
-
-    def save(self) -> None:
-        runs.save_checkpoint(self.run_dir, self.checkpoint_state())
-        self.saved_step = self.step
-
-    def save_unless_saved(self) -> None:
-        """Checkpoint the current step unless it is on disk (nothing before the first step)."""
-        if self.saved_step != self.step and self.step > 0:
-            self.save()
 
 
 class TrainingLoop(ABC):
@@ -131,6 +123,7 @@ class TrainingLoop(ABC):
     device: torch.device
     step: int  # the env step every seat has reached (they advance together)
     stopped_by: str | None = None  # the callback that ended training early, if one did
+    folders: list[RunFolder]  # the seats' records, one each, while `run` runs
 
     @property
     @abstractmethod
@@ -154,22 +147,24 @@ class TrainingLoop(ABC):
         (inside an episode if need be: a resume then starts a new one; nothing before the first
         step) and stops."""
         if stop.signum is not None:
-            for seat in self.seats:
-                seat.save_unless_saved()
+            for folder in self.folders:
+                folder.checkpoint_unless_saved()
             stop.check_point()
 
     def run(
         self,
-        loggers: list[runs.MetricsLogger],
+        folders: Sequence[RunFolder],
         stop: StopOnSignal,
         callbacks: Sequence[Callback] = (),
     ) -> list[dict]:
         """Train to total_steps, or until a callback ends it; each run's final evaluation, in
-        the order of `seats`. After each unit of work the loop's own hooks run (its rows, the
-        progress bar, the periodic evaluation, the checkpoint: callbacks.py), then the user's
+        the order of `seats`, whose records `folders` (run_folder.RunFolder, opened: one per
+        seat) write. After each unit of work the loop's own hooks run (its rows, the progress
+        bar, the periodic evaluation, the checkpoint: callbacks.py), then the user's
         `callbacks`, in their order."""
+        self.folders = list(folders)
         progress = Progress(self.progress)
-        self._hooks = [Logging(loggers), progress, Evaluation(loggers), Checkpointing()]
+        self._hooks = [Logging(), progress, Evaluation(), Checkpointing()]
         self._hooks += list(callbacks)
         self.stopped_by = None
         results: list[dict] = []
@@ -198,6 +193,11 @@ class TrainingLoop(ABC):
             self.stopped_by = type(ends[0]).__name__
         return False  # the stop is recorded here, not by the evaluating hook
 
+    def checkpoint(self) -> None:
+        """Every run's checkpoint (and its status) at the current step."""
+        for folder in self.folders:
+            folder.checkpoint()
+
     def checkpointed(self) -> None:
         for hook in self._hooks:
             hook.on_checkpoint(self)
@@ -206,8 +206,7 @@ class TrainingLoop(ABC):
         """Every run checkpoints the end of training, then each is evaluated; a signal during
         the evaluations stops at once (the resume evaluates again), one after them lets the
         runs finish their records."""
-        for seat in self.seats:
-            seat.save()
+        self.checkpoint()
         stop.at_once = True
         stop.check_point()
         results = [seat.evaluate(self.config.final_eval_envs or None) for seat in self.seats]
