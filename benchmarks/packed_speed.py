@@ -1,5 +1,6 @@
-"""What packing seeds wins on the update: K seeds' updates as one PackedLearner.update against
-K single learners' updates, in interleaved rounds in one process (medians of the rounds).
+"""What packing seeds wins on the update: K seeds' updates as one stacked update
+(seed_group.PackedSeeds) against K single learners' updates, in interleaved rounds in one
+process (medians of the rounds).
 
     python benchmarks/packed_speed.py [--algos escp sac] [--packs 3] [--rounds 8]
     python benchmarks/packed_speed.py --device cuda --packs 1 2 4 8 16   # the GPU table
@@ -22,8 +23,8 @@ from escp.algos import ALGOS, make_learner
 from escp.bench import SUITE, _config, random_replay
 from escp.config import replace
 from escp.envs import get_suite
-from escp.packed_learner import PackedLearner
 from escp.replay import Batch, stack_batches
+from escp.seed_group import PackedSeeds
 
 
 def _clock(device: torch.device):
@@ -65,9 +66,9 @@ def per_seed_ms(
         single_round()
         times = [single_round() for _ in range(rounds)]
         return statistics.median(times), statistics.median(times)
-    packed = PackedLearner(
+    packed = PackedSeeds(
         configs, obs_dim, act_dim, [env.contexts] * packs, device, ALGOS[configs[0].algo].context
-    )
+    ).learner  # the stacked learner: one update for all K seeds
 
     def packed_round() -> float:
         batches = [stack_batches([sample(k) for k in range(packs)]) for _ in range(updates)]

@@ -111,22 +111,22 @@ def _trainer(tmp_path, algo, steps=600, **overrides):
     config = preset("quick", "gridworld", algo=algo, seed=0, **{**SMALL, **overrides})
     trainer = make_trainer(config, tmp_path / algo, progress=False)
     for _ in range(steps):
-        trainer.collector.step(random_action=True)
-    batch = trainer.replay.sample(256, torch.Generator().manual_seed(1)) if steps else None
+        trainer.seats[0].collector.step(random_action=True)
+    batch = trainer.seats[0].replay.sample(256, torch.Generator().manual_seed(1)) if steps else None
     return trainer, batch
 
 
 def _train(trainer, updates: int) -> None:
     for _ in range(updates):
-        batch = trainer.replay.sample(32, trainer.learner.generator)
-        trainer.learner.update(batch, len(trainer.replay))
+        batch = trainer.seats[0].replay.sample(32, trainer.learner.generator)
+        trainer.learner.update(batch, len(trainer.seats[0].replay))
 
 
 def _objective_stat(trainer, batch, name: str) -> float:
     with torch.no_grad():
         context = trainer.learner.context
         z = context.encoder.last(batch.windows_BTD[:, :-1])
-        out = context.objective(z, batch, context.zbar, context.seen, len(trainer.replay))
+        out = context.objective(z, batch, context.zbar, context.seen, len(trainer.seats[0].replay))
     return float(out.stats[name])
 
 
@@ -175,7 +175,7 @@ def _losses_that_reach(trainer, batch, parameters) -> set[str]:
     """Which of the update's losses (critic, actor, the context's own) send a non-zero
     gradient to `parameters`, computed from the contexts exactly as the update uses them."""
     learner = trainer.learner
-    ctx = learner.context.for_batch(batch, len(trainer.replay))
+    ctx = learner.context.for_batch(batch, len(trainer.seats[0].replay))
     alpha = learner.log_alpha.detach().exp()
     target = td_target(
         learner.actor, learner.critic_target, batch, ctx.next_policy, ctx.next_critic, alpha, 0.99
@@ -237,7 +237,7 @@ def test_osi_and_dm_critics_see_the_samples_latent_and_escp_the_task_mean_unless
     for i, (algo, settings, reads_task_mean) in enumerate(cases):
         trainer, batch = _trainer(tmp_path / str(i), algo, steps=200, **settings)
         context = trainer.learner.context
-        ctx = context.for_batch(batch, len(trainer.replay))
+        ctx = context.for_batch(batch, len(trainer.seats[0].replay))
         if reads_task_mean:
             torch.testing.assert_close(ctx.critic, context.zbar[batch.task_id])
         elif context.episode_memory:
@@ -272,7 +272,7 @@ def test_pearl_posterior_narrows_as_transitions_arrive_and_ignores_their_order(t
     trainer, _ = _trainer(tmp_path, "pearl", steps=300, **{"encoder.set_hidden": (16,)})
     context = trainer.learner.context
     assert context.history == 300  # the grid world's whole episode by default
-    episode = trainer.replay.transitions[:300].unsqueeze(0)  # the first episode, in order
+    episode = trainer.seats[0].replay.transitions[:300].unsqueeze(0)  # the first episode, in order
     stds = []
     for filled in (0, 1, 10, 100, 300):
         window = torch.cat(
@@ -290,7 +290,7 @@ def test_pearl_posterior_narrows_as_transitions_arrive_and_ignores_their_order(t
 
 def test_pearl_draws_its_training_context_from_the_same_episode_before_the_transition(tmp_path):
     trainer, _ = _trainer(tmp_path, "pearl", steps=700, **{"encoder.set_samples": 64})
-    replay = trainer.replay
+    replay = trainer.seats[0].replay
     index = torch.tensor([0, 1, 150, 299, 300, 450])  # episodes start at 0, 300, 600
     rows, valid, count = replay.episode_context(index, torch.Generator().manual_seed(0))
     assert count.tolist() == [0, 1, 150, 299, 0, 150]
@@ -320,17 +320,17 @@ def test_pearl_trains_its_encoder_through_the_critic_and_the_kl_never_the_actor(
 
 def test_a_dropped_first_step_leaves_the_next_stored_one_first_of_its_episode(tmp_path):
     trainer, _ = _trainer(tmp_path, "pearl", steps=300)  # one whole episode stored
-    real_step, calls = trainer.env.step, {"n": 0}
+    real_step, calls = trainer.seats[0].env.step, {"n": 0}
 
     def unstable_first(action):
         out = real_step(action)
         calls["n"] += 1
         return (*out[:4], {**out[4], "sim_unstable": True}) if calls["n"] == 1 else out
 
-    trainer.env.step = unstable_first
-    trainer.collector.step(random_action=True)  # the new episode's first step: dropped
-    trainer.collector.step(random_action=True)
-    replay = trainer.replay
+    trainer.seats[0].env.step = unstable_first
+    trainer.seats[0].collector.step(random_action=True)  # the new episode's first step: dropped
+    trainer.seats[0].collector.step(random_action=True)
+    replay = trainer.seats[0].replay
     assert replay.episodes == 2 and int(replay.episode[300]) == 1 and int(replay.step[300]) == 0
 
 
@@ -340,14 +340,14 @@ def test_sac_rnn_trains_on_the_latent_it_acted_with(tmp_path, full_history):
     trainer, _ = _trainer(tmp_path, "sac-rnn", steps=0, **settings)
     acted = []
     for _ in range(150):  # the policy acting (not random actions), so z is what it chose with
-        trainer.collector.step(random_action=False)
-        acted.append(torch.as_tensor(trainer.collector.agent.latent))
+        trainer.seats[0].collector.step(random_action=False)
+        acted.append(torch.as_tensor(trainer.seats[0].collector.agent.latent))
     context = trainer.learner.context
     assert context.memory_dim == (32 if full_history else 0)  # two GRU states of 16
     index = torch.arange(150)
-    batch = trainer.replay.batch(index, torch.Generator().manual_seed(0))
+    batch = trainer.seats[0].replay.batch(index, torch.Generator().manual_seed(0))
     with torch.no_grad():
-        ctx = context.for_batch(batch, len(trainer.replay))
+        ctx = context.for_batch(batch, len(trainer.seats[0].replay))
     torch.testing.assert_close(ctx.policy, torch.stack(acted), atol=1e-5, rtol=0)
     if full_history:  # it reads more than the window: from a zero state z comes out otherwise
         encoder = context.actor_encoder
@@ -365,13 +365,13 @@ def test_the_papers_osi_and_dm_act_on_the_whole_episode_and_train_on_what_they_a
     trainer, _ = _trainer(tmp_path, algo, steps=0, **{"encoder.latent_std": 0.0})
     acted = []
     for _ in range(150):  # the policy acting (not random actions), so z is what it chose with
-        trainer.collector.step(random_action=False)
-        acted.append(torch.as_tensor(trainer.collector.agent.latent))
+        trainer.seats[0].collector.step(random_action=False)
+        acted.append(torch.as_tensor(trainer.seats[0].collector.agent.latent))
     context = trainer.learner.context
     assert context.memory_dim == 16  # the GRU's state, stored with each transition
-    batch = trainer.replay.batch(torch.arange(150), torch.Generator().manual_seed(0))
+    batch = trainer.seats[0].replay.batch(torch.arange(150), torch.Generator().manual_seed(0))
     with torch.no_grad():
-        ctx = context.for_batch(batch, len(trainer.replay))
+        ctx = context.for_batch(batch, len(trainer.seats[0].replay))
     torch.testing.assert_close(ctx.policy, torch.stack(acted), atol=1e-5, rtol=0)
     torch.testing.assert_close(ctx.next_policy[:-1], torch.stack(acted)[1:], atol=1e-5, rtol=0)
     with torch.no_grad():  # it reads more than the window: ESCP's window gives another z

@@ -14,10 +14,10 @@ from escp.algos import ALGOS, make_learner
 from escp.cli import main
 from escp.config import replace
 from escp.errors import ConfigError
-from escp.packed_learner import PackedLearner, seed_slice, stack_states
 from escp.packing import stack_modules
 from escp.presets import preset
 from escp.replay import ReplayBuffer, stack_batches
+from escp.seed_group import PackedSeeds, seed_slice, stack_states
 
 SMALL = {
     "encoder.pre_hidden": 16,
@@ -79,7 +79,7 @@ def _single_runs(algo, **changes):
 
 def _packed_run(algo, **changes):
     configs = [_config(algo, seed, **changes) for seed in SEEDS]
-    learner = PackedLearner(
+    group = PackedSeeds(
         configs,
         2,
         2,
@@ -91,11 +91,11 @@ def _packed_run(algo, **changes):
     stats = []
     for _ in range(UPDATES):
         batch = stack_batches(
-            [r.sample(32, g) for r, g in zip(replays, learner.generators, strict=False)]
+            [r.sample(32, g) for r, g in zip(replays, group.generators, strict=False)]
         )
-        update = learner.update(batch, len(replays[0]))
+        update = group.learner.update(batch, len(replays[0]))
         stats.append([update.of_seed(k).as_floats() for k in range(len(SEEDS))])
-    return learner, stats
+    return group, stats
 
 
 def _assert_states_close(packed_state, single_state, path=""):
@@ -126,7 +126,7 @@ def test_a_packed_seeds_updates_are_its_single_runs(algo):
             assert set(got) == set(want)
             for name in want:
                 assert got[name] == pytest.approx(want[name], rel=1e-4, abs=1e-5), (step, name)
-        _assert_states_close(packed.seed_state(k), single_state)
+        _assert_states_close(packed.state(k), single_state)
 
 
 @pytest.mark.skipif(fused_gru.kernel() is None, reason="no fused GRU kernel")
@@ -145,14 +145,14 @@ def test_the_mlp_encoder_and_the_authors_loss_pack_too():
         singles = _single_runs("escp", **changes)
         packed, _ = _packed_run("escp", **changes)
         for k, (single_state, _) in enumerate(singles):
-            _assert_states_close(packed.seed_state(k), single_state)
+            _assert_states_close(packed.state(k), single_state)
 
 
 def test_seed_states_round_trip_and_a_packed_run_continues_like_singles():
     packed, _ = _packed_run("escp")
-    states = [packed.seed_state(k) for k in range(len(SEEDS))]
+    states = [packed.state(k) for k in range(len(SEEDS))]
     configs = [_config("escp", seed) for seed in SEEDS]
-    resumed = PackedLearner(
+    resumed = PackedSeeds(
         configs,
         2,
         2,
@@ -160,9 +160,9 @@ def test_seed_states_round_trip_and_a_packed_run_continues_like_singles():
         torch.device("cpu"),
         ALGOS[configs[0].algo].context,
     )
-    resumed.load_seed_states(states)
+    resumed.load_states(states)
     for k in range(len(SEEDS)):
-        _assert_states_close(resumed.seed_state(k), states[k])
+        _assert_states_close(resumed.state(k), states[k])
     # a packed seed's state is a single run's: a single learner loads it as it is
     single = make_learner(configs[1], 2, 2, _contexts(SEEDS[1]), torch.device("cpu"))
     single.load_state_dict(states[1])
@@ -174,18 +174,24 @@ def test_each_seed_acts_with_its_own_trained_networks():
     obs = np.zeros(2)
     actions = []
     for k in range(len(SEEDS)):
-        agent = packed.seed_agent(k, 2, np.full(2, -1.0), np.full(2, 1.0))
+        agent = packed.agent(k, 2, np.full(2, -1.0), np.full(2, 1.0))
         actions.append(agent.act(obs, deterministic=True))
         # its view moves with the packed parameters: the trained seed, not a copy of its start
-        torch.testing.assert_close(agent.actor.net[0].weight, packed.actor.net[0].weight[k])
+        torch.testing.assert_close(agent.actor.net[0].weight, packed.learner.actor.net[0].weight[k])
     assert not np.allclose(actions[0], actions[1])
 
 
 @pytest.mark.parametrize("algo", ["pearl", "sac-rnn", "escp-curl"])
-def test_a_context_model_that_cannot_be_packed_is_refused(algo):
-    configs = [_config(algo, seed) for seed in SEEDS]
+def test_a_context_model_that_cannot_be_packed_is_refused(algo, tmp_path):
+    from escp.algos import make_trainer
+
     with pytest.raises(ConfigError, match=f"--algo {algo} cannot be packed"):
-        PackedLearner(
+        make_trainer(_config(algo, 3), tmp_path / "p", progress=False, seeds=SEEDS)
+    assert not (tmp_path / "p").exists()
+    # below the registry, a group asked to pack it anyway says what is missing
+    configs = [_config(algo, seed) for seed in SEEDS]
+    with pytest.raises(ConfigError, match="has no packed form"):
+        PackedSeeds(
             configs,
             2,
             2,
@@ -198,7 +204,7 @@ def test_a_context_model_that_cannot_be_packed_is_refused(algo):
 def test_packed_seeds_must_differ():
     configs = [_config("sac", 1), _config("sac", 1)]
     with pytest.raises(ConfigError, match="must differ"):
-        PackedLearner(
+        PackedSeeds(
             configs, 2, 2, [_contexts(1)] * 2, torch.device("cpu"), ALGOS[configs[0].algo].context
         )
 

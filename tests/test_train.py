@@ -272,7 +272,7 @@ def test_train_tasks_sets_the_number_of_training_tasks_and_is_checked_before_wri
     from escp.algos import make_trainer
 
     trainer = make_trainer(tiny(train_tasks=25), tmp_path / "all", progress=False)
-    assert trainer.env.num_tasks == 25 and trainer.learner.context.zbar.shape == (25, 2)
+    assert trainer.seats[0].env.num_tasks == 25 and trainer.learner.context.zbar.shape == (25, 2)
     with pytest.raises(escp.ConfigError, match="only 25 distinct winds, 26 requested"):
         escp.train(tiny(train_tasks=26), tmp_path / "too-many", progress=False)
     assert not (tmp_path / "too-many").exists()

@@ -234,7 +234,7 @@ def _promp_budget(base: Config, name: str, suite: Suite) -> Config:
 
 
 def packable(config: Config) -> bool:
-    """Whether seeds of `config` can train packed in one learner (packed_learner.py)."""
+    """Whether seeds of `config` can train packed in one learner (seed_group.py)."""
     return ALGOS[config.algo].packs(config)
 
 

@@ -328,7 +328,7 @@ def eval_share(budget: Budget, escp_rate: float) -> dict[str, object]:
     """Evaluation wall time of the paper preset's schedule / its training wall time."""
     from escp.evaluate import evaluate
 
-    agent = make_trainer(_config("escp"), Path("unused"), progress=False).eval_agent
+    agent = make_trainer(_config("escp"), Path("unused"), progress=False).seats[0].eval_agent
     config = preset("paper", SUITE)  # its schedule
     start = time.perf_counter()
     evaluate(agent, SUITE, 0, budget.eval_envs)

@@ -109,7 +109,7 @@ class ContextModel(ABC):
 
     @classmethod
     def pack(cls, models: list[ContextModel]) -> ContextModel | None:
-        """One context model for K seeds' (packed_learner.py): their networks stacked, their
+        """One context model for K seeds' (seed_group.py): their networks stacked, their
         statistics per seed. None where this model cannot be packed."""
         return None
 

@@ -11,7 +11,12 @@ class ConfigError(ValueError):
 
 class TrainingDiverged(RuntimeError):
     """A loss, a latent or an action became NaN or inf; the run stops and keeps its last good
-    checkpoint."""
+    checkpoint. `losses`: an update's summed losses where they were the cause (one per seed of
+    a seed group's stacked update), else None."""
+
+    def __init__(self, message: str, losses: object = None):
+        super().__init__(message)
+        self.losses = losses
 
 
 def check_choice(kind: str, value: object, choices: Iterable[object]) -> None:

@@ -224,7 +224,7 @@ class Actor(nn.Module):
         self, obs: torch.Tensor, z: torch.Tensor, normal: Normal = torch.randn_like
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action in [-1, 1] and its log-probability [B], its noise from
-        `normal` (a packed learner's draws each seed's from that seed's stream)."""
+        `normal` (a seed group's stacked learner draws each seed's from that seed's stream)."""
         mean, log_std = self(obs, z)
         std = log_std.exp()
         pre_tanh = mean + std * normal(mean)

@@ -1,5 +1,5 @@
 """Packed networks: K seeds' copies of one network, their parameters stacked, so that each layer
-is one batched product for all K seeds (a packed learner trains them together, packed_learner.py).
+is one batched product for all K seeds (a seed group trains them together, seed_group.py).
 
 A packed network's state dict has its single form's names, each value with a leading K; every
 layer reads [K, ...] where the single one reads [...]. Shape letters: K seeds, B batch, T steps,

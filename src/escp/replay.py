@@ -39,7 +39,7 @@ class Batch(NamedTuple):
 
 
 def stack_batches(batches: list[Batch]) -> Batch:
-    """K seeds' batches as one packed batch: each field [K, ...] (packed_learner.py)."""
+    """K seeds' batches as one packed batch: each field [K, ...] (seed_group.py)."""
     return Batch(
         *(
             None if fields[0] is None else torch.stack(fields)

@@ -1,8 +1,8 @@
 """The replay-based trainer of every SAC entry: envs -> Collector -> ReplayBuffer ->
 Learner.update -> evaluate, one env step at a time (TrainingLoop runs it to total_steps).
 
-A run trains one seed, or several packed in one learner (`seeds`: packed_learner.py), each seed
-with its own env, replay, collector and run folder (SeedRun).
+A run trains one seed, or several packed in one learner (`seeds`: seed_group.py), each seed
+with its own env, replay, collector and checkpoint (SeedRun).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from escp.config import Config
 from escp.contexts import ContextFactory
 from escp.envs.suites import get_suite
 from escp.evaluate import evaluate
-from escp.packed_learner import PackedLearner
 from escp.replay import ReplayBuffer
 from escp.sac import Learner, UpdateStats
+from escp.seed_group import OneSeed, PackedSeeds, SeedGroup
 from escp.trainer_base import (
     Checkpointed,
     TrainingLoop,
@@ -30,15 +30,15 @@ from escp.trainer_base import (
 
 
 class SeedRun(Checkpointed):
-    """One seed of a ReplayTrainer: its training env, replay, collector, evaluation agent, counters,
-    run folder and checkpoint (exactly a single run's). The learner is the trainer's, which
-    packed seeds share; this seed acts on its own noise stream (Learner.seed_stream)."""
+    """One seed of a ReplayTrainer: its training env, replay, collector, evaluation agent,
+    counters and checkpoint (exactly a single run's). Its learning is its seed group's (the
+    trainer's, seed_group.py), where it acts on its own noise stream (SeedGroup.stream)."""
 
-    def __init__(self, config: Config, run_dir: Path, env, learner: Learner, index: int):
+    def __init__(self, config: Config, run_dir: Path, env, group: SeedGroup, index: int):
         self.config, self.run_dir, self.env = config, Path(run_dir), env
-        self.learner, self.index, self.device = learner, index, learner.device
+        self.group, self.index, self.device = group, index, group.device
         obs_dim = env.observation_space.shape[0]
-        context = learner.context
+        context = group.learner.context
         self.replay = ReplayBuffer(
             config.replay_capacity,
             obs_dim,
@@ -50,35 +50,35 @@ class SeedRun(Checkpointed):
             memory_dim=context.memory_dim,
         )
         low, high = env.action_space.low, env.action_space.high
-        agent = learner.seed_agent(index, obs_dim, low, high)
+        agent = group.agent(index, obs_dim, low, high)
         self.collector = Collector(env, agent, self.replay, config.seed)
-        self.eval_agent = learner.seed_agent(index, obs_dim, low, high)
+        self.eval_agent = group.agent(index, obs_dim, low, high)
         self.step = 0
         self.episodes = 0
         self.stats: UpdateStats | None = None  # of the last update, logged with each episode
 
     def parts(self) -> dict[str, Any]:
         return {
-            "learner": _LearnerSeat(self.learner, self.index),
+            "learner": _LearnerSeat(self.group, self.index),
             "replay": self.replay,
             "collector": self.collector,
         }
 
     def rng_states(self) -> dict[str, torch.Tensor | None]:
-        return self.learner.seed_rng_states(self.index)
+        return self.group.rng_states(self.index)
 
     def load_rng_states(self, state: dict[str, Any]) -> None:
-        self.learner.load_seed_rng_states(self.index, state)
+        self.group.load_rng_states(self.index, state)
 
     def collect(self, random_action: bool) -> Episode | None:
         """One env step of this seed; the episode it ended, or None."""
-        with self.learner.seed_stream(self.index):
+        with self.group.stream(self.index):
             episode = self.collector.step(random_action=random_action)
         self.step += 1
         return episode
 
     def evaluate(self, num_envs: int | None) -> dict[str, dict[str, object]]:
-        with self.learner.seed_stream(self.index):
+        with self.group.stream(self.index):
             return evaluate(self.eval_agent, self.config.suite, self.config.seed, num_envs)
 
     def episode_row(self, episode: Episode) -> dict[str, float]:
@@ -91,16 +91,16 @@ class SeedRun(Checkpointed):
 
 
 class _LearnerSeat:
-    """A seed's learner state inside its checkpoint (the learner's `seed_state`)."""
+    """A seed's learner state inside its checkpoint (its group's `state`)."""
 
-    def __init__(self, learner: Learner, index: int):
-        self.learner, self.index = learner, index
+    def __init__(self, group: SeedGroup, index: int):
+        self.group, self.index = group, index
 
     def state_dict(self) -> dict:
-        return self.learner.seed_state(self.index)
+        return self.group.state(self.index)
 
     def load_state_dict(self, state: dict) -> None:
-        self.learner.load_seed_state(self.index, state)
+        self.group.load_state(self.index, state)
 
 
 class ReplayTrainer(TrainingLoop):
@@ -127,12 +127,14 @@ class ReplayTrainer(TrainingLoop):
         obs_dim = envs[0].observation_space.shape[0]
         act_dim = envs[0].action_space.shape[0]
         if seeds is None:
-            self.learner = Learner(config, obs_dim, act_dim, envs[0].contexts, device, make_context)
+            learner = Learner(config, obs_dim, act_dim, envs[0].contexts, device, make_context)
+            self.group: SeedGroup = OneSeed(learner)
         else:
             contexts = [env.contexts for env in envs]
-            self.learner = PackedLearner(configs, obs_dim, act_dim, contexts, device, make_context)
+            self.group = PackedSeeds(configs, obs_dim, act_dim, contexts, device, make_context)
+        self.learner = self.group.learner  # the one whose update trains every seed
         self._seats = [
-            SeedRun(c, d, env, self.learner, index)
+            SeedRun(c, d, env, self.group, index)
             for index, (c, d, env) in enumerate(zip(configs, run_dirs, envs, strict=True))
         ]
 
@@ -140,13 +142,8 @@ class ReplayTrainer(TrainingLoop):
     def seats(self) -> list[SeedRun]:
         return self._seats
 
-    # One seed's parts, by the names a single run's callers (tests, the bench) use.
+    # what every seed shares (the seeds differ only in `seed`), and the step they are all at
     config = property(lambda self: self.seats[0].config)
-    run_dir = property(lambda self: self.seats[0].run_dir)
-    env = property(lambda self: self.seats[0].env)
-    replay = property(lambda self: self.seats[0].replay)
-    collector = property(lambda self: self.seats[0].collector)
-    eval_agent = property(lambda self: self.seats[0].eval_agent)
     step = property(lambda self: self.seats[0].step)
 
     def train_step(self):
@@ -158,7 +155,7 @@ class ReplayTrainer(TrainingLoop):
         episodes = [seat.collect(random_action) for seat in self.seats]
         if self.step > cfg.learning_starts:
             for _ in range(cfg.updates_per_step):
-                stats = self.learner.update_from([seat.replay for seat in self.seats])
+                stats = self.group.update_from([seat.replay for seat in self.seats])
         return episodes, stats
 
     def advance(self) -> list[dict[str, float] | None]:

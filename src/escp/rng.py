@@ -1,6 +1,6 @@
 """The state of torch's random streams as a run's checkpoint holds it: `torch_rng` (the CPU's)
-and `cuda_rng` (a GPU run's, else None). A packed learner keeps a stream per seed in the same
-format (packed_learner.py), so that each seed's checkpoint is a single run's."""
+and `cuda_rng` (a GPU run's, else None). A seed group keeps a stream per seed in the same
+format (seed_group.py), so that each seed's checkpoint is a single run's."""
 
 from __future__ import annotations
 

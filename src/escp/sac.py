@@ -8,14 +8,13 @@ context model gives z detached unless its algorithm lets policy gradients reach 
 context steps on its own loss; the temperature follows the target entropy; the targets move by
 polyak averaging.
 
-Every loss here is per seed: its batch mean (over the last dimension) of [B] or, for a packed
-learner (packed_learner.py), of [K, B], one loss per seed, and the backward of their sum gives
-each seed's parameters the gradient of its own loss alone.
+Every loss here is per seed: its batch mean (over the last dimension) of [B] or, for a learner
+over a seed group's stacked networks (seed_group.py), of [K, B], one loss per seed, and the
+backward of their sum gives each seed's parameters the gradient of its own loss alone.
 """
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 from dataclasses import dataclass
@@ -25,11 +24,10 @@ import torch
 
 from escp.agent import Agent
 from escp.config import Config
-from escp.contexts import ContextFactory
+from escp.contexts import ContextFactory, ContextModel
 from escp.errors import TrainingDiverged
 from escp.nets import Actor, Normal, TwinQ
-from escp.replay import Batch, ReplayBuffer
-from escp.rng import global_rng_states, load_global_rng_states
+from escp.replay import Batch
 
 
 @dataclass(frozen=True)
@@ -109,26 +107,91 @@ class Learner:
         device: torch.device,
         make_context: ContextFactory,
     ):
-        """`task_contexts` [M, C]: the true contexts of the training tasks (only the oracle
-        reads them; the others take their number). `make_context`: the algorithm's context
-        model (its registry entry's, AlgoSpec.context); escp.algos.make_learner passes it."""
-        self.config, self.device = config, device
-        self.task_contexts = np.asarray(task_contexts)
+        """Build a learner: `task_contexts` [M, C]: the true contexts of the training tasks
+        (only the oracle reads them; the others take their number). `make_context`: the
+        algorithm's context model (its registry entry's, AlgoSpec.context);
+        escp.algos.make_learner passes it."""
         sac = config.sac
         torch.manual_seed(config.seed)
-        self.context = make_context(config, obs_dim, act_dim, task_contexts, device)
-        self.actor = Actor(obs_dim, self.context.policy_dim, act_dim, sac.actor_hidden).to(device)
-        self.critic = TwinQ(obs_dim, self.context.critic_dim, act_dim, sac.critic_hidden).to(device)
-        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = torch.tensor(
-            math.log(sac.init_alpha), device=device, requires_grad=sac.autotune_alpha
+        context = make_context(config, obs_dim, act_dim, task_contexts, device)
+        actor = Actor(obs_dim, context.policy_dim, act_dim, sac.actor_hidden).to(device)
+        critic = TwinQ(obs_dim, context.critic_dim, act_dim, sac.critic_hidden).to(device)
+        self._assemble(
+            config,
+            device,
+            task_contexts,
+            context,
+            actor,
+            critic,
+            copy.deepcopy(critic),
+            torch.tensor(math.log(sac.init_alpha), device=device),
+            torch.Generator(device=device).manual_seed(config.seed),
+            act_dim,
+            torch.randn_like,
         )
+
+    @classmethod
+    def from_parts(
+        cls,
+        config: Config,
+        device: torch.device,
+        task_contexts: np.ndarray,
+        context: ContextModel,
+        actor: Actor,
+        critic: TwinQ,
+        critic_target: TwinQ,
+        log_alpha: torch.Tensor,
+        generator: torch.Generator,
+        act_dim: int,
+        normal: Normal,
+    ) -> Learner:
+        """A learner over networks built elsewhere (a seed group's stacked ones,
+        seed_group.py), with fresh optimizers; `normal` draws the update's noise."""
+        learner = cls.__new__(cls)
+        learner._assemble(
+            config,
+            device,
+            task_contexts,
+            context,
+            actor,
+            critic,
+            critic_target,
+            log_alpha,
+            generator,
+            act_dim,
+            normal,
+        )
+        return learner
+
+    def _assemble(
+        self,
+        config,
+        device,
+        task_contexts,
+        context,
+        actor,
+        critic,
+        critic_target,
+        log_alpha,
+        generator,
+        act_dim,
+        normal,
+    ) -> None:
+        sac = config.sac
+        self.config, self.device = config, device
+        self.task_contexts = np.asarray(task_contexts)
+        self.context, self.actor, self.critic = context, actor, critic
+        self.critic_target = critic_target.requires_grad_(False)
+        self.log_alpha = log_alpha.detach().requires_grad_(sac.autotune_alpha)
         self.max_log_alpha = math.log(sac.max_alpha)
         self.target_entropy = -sac.target_entropy_scale * act_dim
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=sac.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=sac.critic_lr, fused=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=sac.alpha_lr, fused=True)
-        self.generator = torch.Generator(device=device).manual_seed(config.seed)
+        self.generator = generator
+        # The update's noise: standard normal draws shaped like its argument (torch's global
+        # stream here; a seed group's stacked learner draws each seed's from its own stream).
+        self.normal: Normal = normal
         self.updates = 0
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
@@ -149,40 +212,6 @@ class Learner:
             device=self.device,
             train_contexts=self.task_contexts,
         )
-
-    # A trainer drives one learner for all its seeds (one here; packed_learner.py: several),
-    # seed by seed where a seed has its own: its agent, its noise stream, its state.
-
-    def seed_agent(self, index: int, obs_dim: int, action_low, action_high) -> Agent:
-        """The agent of seed `index` (this learner's one seed: 0)."""
-        return self.agent(obs_dim, action_low, action_high)
-
-    def seed_stream(self, index: int) -> contextlib.AbstractContextManager:
-        """A block in which torch's global stream is seed `index`'s (here it always is)."""
-        return contextlib.nullcontext()
-
-    def seed_state(self, index: int) -> dict:
-        return self.state_dict()
-
-    def load_seed_state(self, index: int, state: dict) -> None:
-        self.load_state_dict(state)
-
-    def seed_rng_states(self, index: int) -> dict[str, torch.Tensor | None]:
-        """The noise streams of seed `index`, as a checkpoint holds them (torch's global)."""
-        return global_rng_states(self.device)
-
-    def load_seed_rng_states(self, index: int, state: dict) -> None:
-        load_global_rng_states(self.device, state)
-
-    def update_from(self, replays: list[ReplayBuffer]) -> list[UpdateStats]:
-        """One update from a batch of each seed's replay: each seed's stats."""
-        replay = replays[0]
-        return [self.update(replay.sample(self.config.sac.batch_size, self.generator), len(replay))]
-
-    def normal(self, like: torch.Tensor) -> torch.Tensor:
-        """The update's noise: standard normal draws shaped like `like`, from torch's global
-        stream (a packed learner draws each seed's from that seed's own)."""
-        return torch.randn_like(like)
 
     def update(self, batch: Batch, replay_size: int) -> UpdateStats:
         """One gradient update of every part from one batch."""
@@ -227,8 +256,9 @@ class Learner:
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, sac.tau)
         self.updates += 1
-        if not torch.isfinite(q_loss + pi_loss + ctx.loss).all():
-            raise TrainingDiverged(self._diverged(q_loss, pi_loss, ctx.loss))
+        total = (q_loss + pi_loss + ctx.loss).detach()
+        if not torch.isfinite(total).all():
+            raise TrainingDiverged(self._diverged(q_loss, pi_loss, ctx.loss), losses=total)
         return UpdateStats(
             q_loss.detach(),
             pi_loss.detach(),
@@ -240,10 +270,13 @@ class Learner:
         )
 
     def _diverged(self, q_loss, pi_loss, encoder_loss) -> str:
+        def value(loss: torch.Tensor) -> float | list[float]:
+            return loss.detach().tolist()  # a float, or one per seed of a stacked learner
+
         return (
-            f"a loss became non-finite at update {self.updates} (critic "
-            f"{float(q_loss.detach())}, actor {float(pi_loss.detach())}, encoder "
-            f"{float(encoder_loss.detach())}); the run stops and its last checkpoint is kept"
+            f"a loss became non-finite at update {self.updates} (critic {value(q_loss)}, actor "
+            f"{value(pi_loss)}, encoder {value(encoder_loss)}); the run stops and its last "
+            "checkpoint is kept"
         )
 
     def state_dict(self) -> dict:

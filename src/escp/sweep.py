@@ -6,7 +6,7 @@ ones that left a checkpoint resume from it, and the rest start fresh. One run th
 not stop the others; its error is recorded in DIR/sweep.json beside every run's outcome.
 
 With `pack` K, the seeds of each (suite, algo) train K at a time in one worker, their networks
-packed (packed_learner.py); each still has its own folder, and goes on alone where its pack
+packed (seed_group.py); each still has its own folder, and goes on alone where its pack
 cannot continue together (its seeds' checkpoints at different steps).
 """
 

@@ -3,7 +3,7 @@ entry (escp.algos: the replay trainer, escp.replay_trainer, or an entry's own), 
 folder (escp.run_folder: the check, the lock, the checkpoint it resumes from, every record it
 writes), runs the trainer's loop (escp.trainer_base.TrainingLoop) and records the result.
 
-A run trains one seed, or several packed in one learner (`seeds`: packed_learner.py), each seed
+A run trains one seed, or several packed in one learner (`seeds`: seed_group.py), each seed
 into its own run folder.
 """
 
@@ -72,7 +72,7 @@ def train(
     may end training early (docs/extending.md has an early stop on a target return).
 
     With `seeds`, the seeds of `config` train together in one process, their networks packed
-    (packed_learner.py), each into run_dir/seed-S/ (the folder of a single run: evaluate,
+    (seed_group.py), each into run_dir/seed-S/ (the folder of a single run: evaluate,
     export or resume it alone; `run_dirs` names them instead); then it returns {seed: final
     evaluation}.
 
