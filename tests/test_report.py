@@ -198,7 +198,7 @@ def test_a_report_refuses_what_is_not_a_run_before_writing(tmp_path, capsys):
 def test_without_rliable_the_report_leaves_out_the_intervals_only(sweep_dir, tmp_path, monkeypatch):
     from escp import report
 
-    monkeypatch.setattr(report, "has_rliable", lambda: False)
+    monkeypatch.setattr(report.tables, "has_rliable", lambda: False)
     out = tmp_path / "report"
     assert main(["report", str(sweep_dir), "--out", str(out)]) == 0
     md = (out / "report.md").read_text()
@@ -222,7 +222,7 @@ def test_a_report_that_fails_on_the_way_leaves_its_folder_as_it_was(
     def broken(*args):
         raise RuntimeError("a figure failed")
 
-    monkeypatch.setattr(report, "recovery_figure", broken)
+    monkeypatch.setattr(report.figures, "recovery_figure", broken)
     with pytest.raises(RuntimeError, match="a figure failed"):
         main(["report", str(sweep_dir), "--out", str(out)])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # no scratch folder left

@@ -1,0 +1,132 @@
+"""What a report reads: run folders (config.json, metrics.csv, eval.json) as `Run`s, and the
+name of the method each one ran (`method`: its algorithm and the settings in which it differs
+from its preset)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from escp import run_config, runs
+from escp.config import Config
+from escp.config_io import flatten, to_dict
+from escp.errors import ConfigError
+from escp.presets import preset
+
+# the three settings of every evaluation, and their names in tables and figures
+SETTING_NAMES = {"stationary": "stationary", "changing": "changing", "ood_changing": "OOD changing"}
+
+
+SETTINGS = tuple(SETTING_NAMES)
+
+
+# settings that do not make another method
+IGNORED = ("seed", "threads", "device", "track", "track_project")
+
+
+@dataclass
+class Run:
+    path: Path
+    config: Config
+    results: dict[str, Any] | None  # eval.json's results, None when the run has none
+    # {setting: [(step, eval/<setting>/return_mean)]}: the evaluations during training
+    curves: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
+    provenance: dict[str, Any] | None = None  # config.json's: what started the run
+    eval_provenance: dict[str, Any] | None = None  # eval.json's: what evaluated it last
+    training_seconds: float | None = None  # its processes' wall time summed (runs.py)
+
+
+def find_runs(paths: list[Path]) -> list[Path]:
+    """Each path a run folder or a folder holding run folders (a sweep's output)."""
+    found = []
+    for path in paths:
+        if not path.is_dir():  # e.g. the sweep.json that `runs/grid/*` also names
+            raise ConfigError(
+                f"{path} is not a folder: give run folders, or a folder of runs such as a "
+                "sweep's --out (its folder itself, not a glob over its files)"
+            )
+        if runs.is_run(path):
+            found.append(path)
+            continue
+        inner = sorted(p for p in path.iterdir() if p.is_dir() and runs.is_run(p))
+        if not inner:
+            raise ConfigError(f"{path} is neither an escp run nor a folder of runs")
+        found += inner
+    return found
+
+
+def load_run(path: Path) -> Run:
+    config = run_config.read_config(path)
+    results, evaluated = None, None
+    eval_path = path / "eval.json"
+    if eval_path.is_file():
+        try:
+            record = json.loads(eval_path.read_text(encoding="utf-8"))
+            results, evaluated = record["results"], record.get("provenance")
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+            results, evaluated = None, None
+    curves: dict[str, list[tuple[int, float]]] = {}
+    metrics = path / "metrics.csv"
+    # promp evaluates at the end of the iteration that crosses a multiple of eval_every: its
+    # steps are put back on that multiple, so seeds line up
+    every = config.eval_every or 1
+    keys = {f"eval/{setting}/return_mean": setting for setting in SETTINGS}
+    if metrics.is_file():
+        for step, _, key, value in runs.metric_rows(metrics):
+            if key in keys:  # the final evaluation stays at the budget, off a multiple or not
+                step = config.total_steps if step >= config.total_steps else step // every * every
+                curves.setdefault(keys[key], []).append((step, value))
+    # only a finished run's time is what it cost (one resumed towards a longer budget keeps
+    # its earlier eval.json)
+    seconds = runs.finished_training_seconds(path)
+    return Run(path, config, results, curves, _provenance(path), evaluated, seconds)
+
+
+def _provenance(path: Path) -> dict[str, Any] | None:
+    """config.json's provenance (what started the run), with its `resumed` list beside it."""
+    try:
+        data = json.loads((path / "config.json").read_text(encoding="utf-8"))
+        started = data.get("provenance")
+        if isinstance(started, dict) and data.get("resumed"):
+            return {**started, "resumed": data["resumed"]}
+        return started
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def method(config: Config) -> str:
+    """The algorithm and the settings it reads that differ from its preset, as flags: from
+    the paper preset, or from the quick one (`--preset quick` then leads) where that takes
+    fewer flags."""
+    from escp.algos import ALGOS
+
+    own = flatten(to_dict(config))
+    unread = set(IGNORED) | set(ALGOS[config.algo].ignores)
+    readings = []
+    for name in ("paper", "quick"):
+        base = flatten(to_dict(preset(name, config.suite, algo=config.algo)))
+        flags = [
+            f"--{key.replace('_', '-')} {_flag_value(value)}"
+            for key, value in own.items()
+            if key not in unread and value != base.get(key)
+        ]
+        readings.append(flags if name == "paper" else ["--preset quick", *flags])
+    return " ".join([config.algo, *min(readings, key=len)])
+
+
+def _flag_value(value: object) -> str:
+    return " ".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def action_diff(results: dict, setting: str, group: str) -> dict:
+    """A run's action-difference figures of one setting and task group ({} where it has none)."""
+    return ((results.get(setting) or {}).get("action_diff") or {}).get(group) or {}
+
+
+def sees_true_context(group: list[Run]) -> bool:
+    """The method is an upper-bound entry (AlgoSpec): given the true context, it infers none."""
+    from escp.algos import ALGOS
+
+    return ALGOS[group[0].config.algo].upper_bound
