@@ -6,7 +6,7 @@
 #   docs/study-halfcheetah/pause.sh
 set -uo pipefail
 watchers=$(pgrep -f "finish_one.sh|evaluate_tier1.sh|chain[0-9]*.sh")
-evals=$(pgrep -f "(eval-code|code-tier1b)/.venv/bin/escp (eval|export)")
+evals=$(pgrep -f "(eval-code|code-tier1b[a-z-]*)/.venv/bin/escp (eval|export)")
 # the sweeps, and single runs trained beside them (issue 35's dm runs: run_dm_cause.sh)
 sweeps=$(pgrep -f "escp sweep --suites halfcheetah-gravity|code[a-z0-9-]*/.venv/bin/escp train")
 # shellcheck disable=SC2086  # lists of pids
