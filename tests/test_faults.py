@@ -18,7 +18,8 @@ import pytest
 
 import escp
 from escp import run_config, runs
-from escp.cli import _settings, main
+from escp.cli import main
+from escp.cli.settings import setting_flags
 from escp.config_io import dumps
 from escp.presets import preset
 
@@ -223,7 +224,7 @@ def _bad_values(flag: str, current: object) -> list[str]:
 
 
 def _train_flag_cases() -> list[tuple[str, str]]:
-    settings = _settings(tiny())
+    settings = setting_flags(tiny())
     return [
         (flag, value) for flag, (_, cur) in settings.items() for value in _bad_values(flag, cur)
     ]
