@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -94,6 +95,18 @@ def alpha_loss(log_alpha: torch.Tensor, logp: torch.Tensor, target_entropy: floa
     return -(log_alpha.unsqueeze(-1) * (logp + target_entropy)).mean(-1)
 
 
+class LearnerParts(NamedTuple):
+    """What a learner is built around: its context model, networks, temperature and the
+    generator its replay samples with."""
+
+    context: ContextModel
+    actor: Actor
+    critic: TwinQ
+    critic_target: TwinQ
+    log_alpha: torch.Tensor
+    generator: torch.Generator
+
+
 class Learner:
     """Owns the actor, the critics, their optimizers, the temperature, the algorithm's context
     model and the sampling generator."""
@@ -116,19 +129,10 @@ class Learner:
         context = make_context(config, obs_dim, act_dim, task_contexts, device)
         actor = Actor(obs_dim, context.policy_dim, act_dim, sac.actor_hidden).to(device)
         critic = TwinQ(obs_dim, context.critic_dim, act_dim, sac.critic_hidden).to(device)
-        self._assemble(
-            config,
-            device,
-            task_contexts,
-            context,
-            actor,
-            critic,
-            copy.deepcopy(critic),
-            torch.tensor(math.log(sac.init_alpha), device=device),
-            torch.Generator(device=device).manual_seed(config.seed),
-            act_dim,
-            torch.randn_like,
-        )
+        log_alpha = torch.tensor(math.log(sac.init_alpha), device=device)
+        generator = torch.Generator(device=device).manual_seed(config.seed)
+        parts = LearnerParts(context, actor, critic, copy.deepcopy(critic), log_alpha, generator)
+        self._assemble(config, device, task_contexts, parts, act_dim, torch.randn_like)
 
     @classmethod
     def from_parts(
@@ -136,59 +140,29 @@ class Learner:
         config: Config,
         device: torch.device,
         task_contexts: np.ndarray,
-        context: ContextModel,
-        actor: Actor,
-        critic: TwinQ,
-        critic_target: TwinQ,
-        log_alpha: torch.Tensor,
-        generator: torch.Generator,
+        parts: LearnerParts,
         act_dim: int,
         normal: Normal,
     ) -> Learner:
         """A learner over networks built elsewhere (a seed group's stacked ones,
         seed_group.py), with fresh optimizers; `normal` draws the update's noise."""
         learner = cls.__new__(cls)
-        learner._assemble(
-            config,
-            device,
-            task_contexts,
-            context,
-            actor,
-            critic,
-            critic_target,
-            log_alpha,
-            generator,
-            act_dim,
-            normal,
-        )
+        learner._assemble(config, device, task_contexts, parts, act_dim, normal)
         return learner
 
-    def _assemble(
-        self,
-        config,
-        device,
-        task_contexts,
-        context,
-        actor,
-        critic,
-        critic_target,
-        log_alpha,
-        generator,
-        act_dim,
-        normal,
-    ) -> None:
+    def _assemble(self, config, device, task_contexts, parts: LearnerParts, act_dim, normal):
         sac = config.sac
         self.config, self.device = config, device
         self.task_contexts = np.asarray(task_contexts)
-        self.context, self.actor, self.critic = context, actor, critic
-        self.critic_target = critic_target.requires_grad_(False)
-        self.log_alpha = log_alpha.detach().requires_grad_(sac.autotune_alpha)
+        self.context, self.actor, self.critic = parts.context, parts.actor, parts.critic
+        self.critic_target = parts.critic_target.requires_grad_(False)
+        self.log_alpha = parts.log_alpha.detach().requires_grad_(sac.autotune_alpha)
         self.max_log_alpha = math.log(sac.max_alpha)
         self.target_entropy = -sac.target_entropy_scale * act_dim
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=sac.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=sac.critic_lr, fused=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=sac.alpha_lr, fused=True)
-        self.generator = generator
+        self.generator = parts.generator
         # The update's noise: standard normal draws shaped like its argument (torch's global
         # stream here; a seed group's stacked learner draws each seed's from its own stream).
         self.normal: Normal = normal

@@ -32,7 +32,7 @@ from escp.errors import ConfigError, TrainingDiverged
 from escp.packing import share_seed, stack_modules
 from escp.replay import ReplayBuffer, stack_batches
 from escp.rng import global_rng_states, load_global_rng_states
-from escp.sac import Learner, UpdateStats
+from escp.sac import Learner, LearnerParts, UpdateStats
 
 
 def seed_slice(tree, index: int):
@@ -194,19 +194,16 @@ class PackedSeeds(SeedGroup):
         context = type(first.context).pack([member.context for member in members])
         if context is None:  # the registry refuses it first (AlgoSpec.packs)
             raise ConfigError(f"{type(first.context).__name__} has no packed form (pack)")
-        stacked = Learner.from_parts(
-            first.config,
-            self.device,
-            first.task_contexts,
+        parts = LearnerParts(
             context,
             stack_modules([member.actor for member in members]),
             stack_modules([member.critic for member in members]),
             stack_modules([member.critic_target for member in members]),
             torch.stack([member.log_alpha.detach() for member in members]),
             first.generator,
-            act_dim,
-            self._normal,
         )
+        config, contexts = first.config, first.task_contexts
+        stacked = Learner.from_parts(config, self.device, contexts, parts, act_dim, self._normal)
         for index, member in enumerate(members):
             for name in ("actor", "critic", "critic_target"):
                 share_seed(getattr(member, name), getattr(stacked, name), index)
