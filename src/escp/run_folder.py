@@ -29,7 +29,6 @@ from escp.safety import Interrupted, RunLock, remove_temporaries
 class Seat(Protocol):
     """What a folder reads of the run it records (trainer_base.Checkpointed)."""
 
-    config: Config
     step: int
 
     def checkpoint_state(self) -> dict[str, Any]: ...
@@ -93,11 +92,11 @@ class RunFolder:
         checkpoint fits), the metrics logger (a resume drops the rows past its checkpoint),
         and the status."""
         self._seat = seat
-        runs.write_config(self.run_dir, seat.config)
+        runs.write_config(self.run_dir, self.config)
         self._logger = runs.MetricsLogger(
             self.run_dir,
             resume_step=seat.step if self.resume else None,
-            tracker=runs.tracker(self.run_dir, seat.config),
+            tracker=runs.tracker(self.run_dir, self.config),
         )
         # the earlier processes' training time (their rows past the checkpoint are gone now)
         self._earlier_seconds = runs.training_seconds(self.run_dir) or 0.0
@@ -106,30 +105,30 @@ class RunFolder:
         self._opened_at = time.time()
 
     def log(self, step: int, values: dict[str, float]) -> None:
-        self._opened().log(step, values)
+        self._opened()[1].log(step, values)
 
     def checkpoint(self) -> None:
         """checkpoint.pt of the seat as it stands, and the status that names its step."""
-        seat = self._opened_seat()
+        seat = self._opened()[0]
         runs.save_checkpoint(self.run_dir, seat.checkpoint_state())
         self.saved_step = seat.step
         runs.write_status(self.run_dir, "running", seat.step)
 
     def checkpoint_unless_saved(self) -> None:
         """A checkpoint of the current step unless it is on disk (nothing before the first)."""
-        seat = self._opened_seat()
+        seat = self._opened()[0]
         if self.saved_step != seat.step and seat.step > 0:
             self.checkpoint()
 
     def finish(self, results: dict, updates: int, stopped_by: str | None = None) -> None:
         """The run's final record: eval.json, the final evaluation's row (CSV, TensorBoard and
         its hparams), and the status `finished` with the training time of all its processes."""
-        seat, logger = self._opened_seat(), self._opened()
+        seat, logger = self._opened()
         total = round(self._earlier_seconds + time.time() - self._opened_at, 1)
         runs.write_eval(self.run_dir, seat.step, results, wall_seconds=total, updates=updates)
         final = runs.eval_scalars(results)
         logger.log(seat.step, final)
-        logger.hparams(seat.config, final)
+        logger.hparams(self.config, final)
         logger.close()
         self._logger = None
         early = {"stopped_by": stopped_by} if stopped_by else {}
@@ -146,15 +145,10 @@ class RunFolder:
         with contextlib.suppress(OSError):  # on a full disk even the status may not fit
             runs.write_status(self.run_dir, "failed", seat.step, error=_one_line(error))
 
-    def _opened_seat(self) -> Seat:
-        if self._seat is None:
+    def _opened(self) -> tuple[Seat, runs.MetricsLogger]:
+        if self._seat is None or self._logger is None:
             raise RuntimeError(f"{self.run_dir} is not open for recording: call open(seat)")
-        return self._seat
-
-    def _opened(self) -> runs.MetricsLogger:
-        self._opened_seat()
-        assert self._logger is not None
-        return self._logger
+        return self._seat, self._logger
 
 
 def _one_line(error: BaseException) -> str:

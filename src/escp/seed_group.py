@@ -94,10 +94,6 @@ class SeedGroup(ABC):
     learner: Learner
     device: torch.device
 
-    @property
-    def updates(self) -> int:
-        return self.learner.updates
-
     @abstractmethod
     def update_from(self, replays: list[ReplayBuffer]) -> list[UpdateStats]:
         """One update of every seed from a batch of its own replay: each seed's stats."""
@@ -302,7 +298,3 @@ class PackedSeeds(SeedGroup):
             self.noise_streams[index].set_state(state[self._stream_key])
         if self.device.type != "cpu":
             torch.set_rng_state(state["torch_rng"])
-
-    def eval(self) -> None:
-        for member in self.members:
-            member.eval()
