@@ -54,7 +54,8 @@ def measure(suite: str, rounds: int, updates: int) -> dict[str, dict[str, list[f
     for name, (precision, _) in VARIANTS.items():
         config = _config("escp", precision=precision)
         learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
-        runs[name] = (learner, random_replay(config, obs_dim, act_dim, 2_000, suite))
+        replay = random_replay(config.encoder.history, obs_dim, act_dim, 2_000, suite)
+        runs[name] = (learner, replay)
     learner, replay = runs["nn.GRU"]
     windows = replay.sample(learner.config.sac.batch_size, torch.Generator().manual_seed(0))
     real_uses_kernel = fused_gru.uses_kernel

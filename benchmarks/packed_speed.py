@@ -46,7 +46,7 @@ def per_seed_ms(
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     configs = [replace(_config(algo, **changes), seed=seed) for seed in range(packs)]
     singles = [make_learner(c, obs_dim, act_dim, env.contexts, device) for c in configs]
-    replays = [random_replay(c, obs_dim, act_dim, 2_000) for c in configs]
+    replays = [random_replay(s.context.batch_history, obs_dim, act_dim, 2_000) for s in singles]
     samplers = [torch.Generator().manual_seed(seed) for seed in range(packs)]  # on the CPU
     clock = _clock(device)
 

@@ -62,7 +62,7 @@ def main() -> None:
 
     sac_only.context._latents = latents_without_gradient
     sac_only.context.objective = NoObjective(config.objective.ema)  # z_bar only, no loss
-    replay = random_replay(config, obs_dim, act_dim, 20_000, args.suite)
+    replay = random_replay(config.encoder.history, obs_dim, act_dim, 20_000, args.suite)
     learners = {"escp": escp, "escp, mlp": fast, "sac part": sac_only}
     for learner in learners.values():
         rate(learner, replay, 10)  # warm-up

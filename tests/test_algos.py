@@ -93,12 +93,12 @@ def _as_stored_before_escp_dyn(config_data: dict, algo: str, weight: float) -> d
 
 
 def test_an_authors_variant_run_from_before_keeps_the_kernel_width_it_trained_with():
-    from escp.algos import upgrade_stored_config
-    from escp.config_io import from_dict, to_dict
+    from escp.algos import stored_config, upgrade_stored_config
+    from escp.config_io import to_dict
 
     new = preset("paper", "gridworld", **{"objective.variant": "authors"})
     old = _as_stored_before_escp_dyn(to_dict(new), "escp", 0.0)
-    objective = from_dict(upgrade_stored_config(old)).objective
+    objective = stored_config(old).objective
     assert (objective.authors_rbf_alpha, objective.diversity_weight) == (80.0, 0.025)
     assert upgrade_stored_config(to_dict(new)) == to_dict(new)  # today's: as it is
 
@@ -148,7 +148,6 @@ def _as_stored_before_target_latent(config_data: dict) -> dict:
         ("dm", {}, "reused"),
         ("escp", {"sac.critic_context": "latent"}, "reused"),
         ("escp", {}, "next"),  # its critic read z_bar: nothing read the setting
-        ("sac-rnn", {}, "next"),
     ],
 )
 def test_a_config_from_before_target_latent_loads_as_what_its_td_target_read(
@@ -183,10 +182,18 @@ def test_an_osi_run_folder_from_before_target_latent_resumes_evaluates_and_repor
 
 
 def _as_stored_before_paper_baselines(config_data: dict) -> dict:
-    """A config as versions before the paper's forms of osi and dm wrote it."""
-    objective = {k: v for k, v in config_data["objective"].items() if k != "osi_target"}
-    encoder = {**config_data["encoder"], "full_history": True}  # then sac-rnn's alone
-    return {**config_data, "objective": objective, "encoder": encoder}
+    """A config as versions before the paper's forms of osi and dm wrote it: every entry's
+    sections in it (ESCP's loss, promp's), no `objective.osi_target`, `encoder.full_history`
+    then sac-rnn's alone."""
+    import dataclasses
+
+    from escp.config import EscpLoss, PrompSettings
+
+    objective = {**dataclasses.asdict(EscpLoss()), **config_data["objective"]}
+    objective.pop("osi_target", None)
+    encoder = {**config_data["encoder"], "full_history": True, "latent_dim": 2}
+    promp = dataclasses.asdict(PrompSettings())
+    return {**config_data, "objective": objective, "encoder": encoder, "promp": promp}
 
 
 @pytest.mark.parametrize("algo", ["osi", "dm"])
@@ -197,7 +204,9 @@ def test_an_osi_or_dm_run_from_before_the_papers_forms_resumes_evaluates_and_rep
     from escp.cli import main
     from escp.report import method
 
-    window = {"encoder.full_history": False, "objective.osi_target": "context"}
+    window = {"encoder.full_history": False}
+    if algo == "osi":
+        window["objective.osi_target"] = "context"
     run, config = _trained_as_stored_before(
         tmp_path, algo, window, _as_stored_before_paper_baselines
     )
@@ -229,3 +238,73 @@ def _trained_as_stored_before(tmp_path, algo: str, settings: dict, as_stored) ->
     state["config"] = as_stored(state["config"])
     torch.save(state, run / "checkpoint.pt")
     return run, config
+
+
+def test_each_entry_has_its_own_settings_type_and_a_doc_for_every_setting():
+    from escp.config import Config, OffPolicyConfig, WindowEncoderConfig, setting_docs
+
+    for name, spec in ALGOS.items():
+        config = preset("quick", "gridworld", algo=name)
+        assert type(config) is spec.settings and issubclass(spec.settings, Config)
+        docs = setting_docs(spec.settings)
+        assert set(docs) == set(spec.reads), name  # --help-settings explains each one
+        assert issubclass(spec.settings, OffPolicyConfig) == (spec.context is not None)
+        assert spec.window_encoder == issubclass(spec.settings, WindowEncoderConfig)
+    # what only some read: the precision of a window encoder's products, ESCP's loss
+    assert not hasattr(preset("quick", algo="sac"), "precision")
+    assert not hasattr(preset("quick", algo="osi").encoder, "latent_dim")  # the context's size
+    assert preset("quick", algo="osi").objective.ema == 0.995  # its builder's, now a setting
+    assert not hasattr(preset("quick", algo="promp"), "sac")
+
+
+def test_a_config_of_another_type_than_its_algorithms_is_refused_with_the_way_to_build_it(
+    tmp_path,
+):
+    from escp.config import OffPolicyConfig
+
+    with pytest.raises(escp.ConfigError, match=r"--algo escp's settings are a EscpConfig.*preset"):
+        escp.train(OffPolicyConfig(algo="escp"), tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+    assert ALGOS["osi"].config(seed=3) == preset("quick", algo="osi").__class__(seed=3)
+
+
+def test_preset_values_name_settings_that_exist_and_reach_every_entry_with_the_section():
+    from escp.config import EscpLoss, TransitionGRU, Values
+
+    with pytest.raises(escp.ConfigError, match="unknown setting 'histroy'"):
+        Values(TransitionGRU, histroy=8)
+    # the grid world's H = 8 reaches every GRU over transitions, the loss weight ESCP's alone
+    for algo in ("escp", "osi", "dm", "sac-rnn", "escp-dyn"):
+        assert preset("paper", "gridworld", algo=algo).encoder.history == 8
+    assert preset("paper", "gridworld", algo="escp-dyn").objective.variance_weight == 0.1
+    assert preset("paper", "gridworld-diagonal").objective.variance_weight == 1.0
+    assert Values(EscpLoss, jitter=0.5).apply(preset("quick", algo="sac")) == preset(
+        "quick", algo="sac"
+    )
+
+
+def test_every_stored_config_of_the_docs_loads_as_its_entrys_type_with_the_values_it_stored():
+    """The stored runs were written when every config held every entry's sections: each loads
+    as its entry's type, each setting it has at the value stored (the others were unread)."""
+    import json
+    from pathlib import Path
+
+    from escp.algos import upgrade_stored_config
+    from escp.config_io import flatten, to_dict
+    from escp.run_config import read_config_file
+    from escp.runs import PROVENANCE_KEYS
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    paths = sorted(docs.rglob("config.json"))
+    built_in = {"escp", "escp-dyn", "sac", "oracle", "osi", "dm", "sac-rnn", "escp-no-ce"}
+    built_in |= {"escp-curl", "pearl", "promp"}
+    assert {json.loads(p.read_text())["algo"] for p in paths} >= built_in  # each entry's
+    for path in paths:
+        stored = json.loads(path.read_text())
+        stored = {k: v for k, v in stored.items() if k not in PROVENANCE_KEYS}
+        config = read_config_file(path)
+        assert type(config) is ALGOS[config.algo].settings
+        upgraded = flatten(upgrade_stored_config(stored))
+        for name, value in flatten(to_dict(config)).items():
+            if name in upgraded:  # else a setting added since: its default, as it trained
+                assert upgraded[name] == (list(value) if isinstance(value, tuple) else value)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 from test_learner import SMALL as LEARNER_SMALL
 
 import escp
@@ -108,7 +109,9 @@ def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_wri
 def _trainer(tmp_path, algo, steps=600, **overrides):
     """A trainer whose replay holds `steps` random transitions of the grid world's training
     tasks, and a fixed batch of it."""
-    config = preset("quick", "gridworld", algo=algo, seed=0, **{**SMALL, **overrides})
+    config = preset(
+        "quick", "gridworld", algo=algo, seed=0, **{**its_own(algo, SMALL), **overrides}
+    )
     trainer = make_trainer(config, tmp_path / algo, progress=False)
     for _ in range(steps):
         trainer.seats[0].collector.step(random_action=True)
@@ -395,7 +398,7 @@ def test_the_papers_osi_regresses_the_parameters_normalised_as_the_authors_throu
     grid = get_suite("gridworld").normalised_parameters(winds)
     np.testing.assert_allclose(grid, (2 * winds + 2) / 4)
 
-    config = preset("quick", "halfcheetah-gravity", algo="osi", **SMALL)
+    config = preset("quick", "halfcheetah-gravity", algo="osi", **its_own("osi", SMALL))
     from escp.algos import make_learner
 
     learner = make_learner(config, 17, 6, contexts[:3], torch.device("cpu"))

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+from escp.algos import ALGOS
 from escp.cli import main
 
 KEYS = (
@@ -69,7 +70,8 @@ def test_every_run_of_the_study_tiers_trains_what_its_name_says():
             assert config.algo == run.algo
             damping = config.suite == "halfcheetah-gravity-damping"
             assert damping == (tier == "3"), name
-            assert config.encoder.history == {"escp-h2": 2, "escp-h32": 32}.get(name, 16), name
+            if ALGOS[run.algo].window_encoder:  # sac and oracle have none
+                assert config.encoder.history == {"escp-h2": 2, "escp-h32": 32}.get(name, 16)
             if run.algo in ("osi", "dm"):  # tier 1 trained ESCP's window, tier 1b the paper's
                 assert config.encoder.full_history == (tier != "1"), name
     assert _config("escp", **STUDY_TIERS["1b"]["escp-authors"].changes).objective.variant == (

@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 
 import escp
 from escp.algos import make_learner
@@ -58,7 +59,7 @@ class Recorder(gym.Wrapper):
 
 
 def _agent(algo="escp"):
-    config = preset("quick", "gridworld", algo=algo, **SMALL)
+    config = preset("quick", "gridworld", algo=algo, **its_own(algo, SMALL))
     contexts = get_suite("gridworld").tasks("train") / 2
     learner = make_learner(config, 2, 2, contexts, torch.device("cpu"))
     return learner.agent(2, -np.ones(2), np.ones(2))

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 
 import escp
 from escp import run_config
-from escp.algos import ALGOS, RUN, AlgoSpec, check_settings
+from escp.algos import ALGOS, AlgoSpec, check_settings
 from escp.envs import suites
 from escp.evaluate import evaluate
 from escp.presets import preset
@@ -162,7 +163,7 @@ RANDOM_POLICY = AlgoSpec(
     "random-policy",
     None,  # no context model
     "Uniform random actions: the floor",
-    reads=RUN,  # the run's own settings alone: no replay, no SAC, no encoder
+    escp.Config,  # the run's own settings alone: no replay, no SAC, no encoder
     learner=RandomLearner,
     trainer=RandomTrainer,
 )
@@ -205,7 +206,9 @@ def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
     obs, info = env.reset(seed=0)
     assert obs.shape == (17,) and np.asarray(info["context"]).shape == (1,)
     assert preset("paper", CHEETAH_DAMPING.name).total_steps == 2_400_000
-    config = preset("quick", CHEETAH_DAMPING.name, algo="sac", total_steps=300, **TINY)
+    config = preset(
+        "quick", CHEETAH_DAMPING.name, algo="sac", total_steps=300, **its_own("sac", TINY)
+    )
     escp.train(config, tmp_path / "run", progress=False)
     summary = json.loads((tmp_path / "run" / "eval.json").read_text())
     assert summary["results"]["changing"]["changes"] > 0

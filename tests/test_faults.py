@@ -18,6 +18,7 @@ import pytest
 
 import escp
 from escp import run_config, runs
+from escp.algos import ALGOS
 from escp.cli import main
 from escp.cli.settings import setting_flags
 from escp.config_io import dumps
@@ -98,9 +99,9 @@ train_module = importlib.import_module("escp.train")  # the module, not escp.tra
 import escp.replay_trainer as replay_trainer  # where a seed evaluates
 from escp import runs
 from escp.collect import Collector
-from escp.config_io import from_dict
+from escp.algos import stored_config
 {patch}
-config = from_dict(json.loads(open(sys.argv[1]).read()))
+config = stored_config(json.loads(open(sys.argv[1]).read()))
 train_module.train(config, sys.argv[2], progress=False)
 """
 
@@ -213,6 +214,8 @@ def _bad_values(flag: str, current: object) -> list[str]:
         return ["maybe"]
     if isinstance(current, int):
         return ["abc", "2.5", "-1"]
+    if flag == "--promp.init-log-std":  # a log: negative values are good ones
+        return ["abc", "-6", "3"]
     if isinstance(current, float):
         bounded = {"--sac.gamma": "1", "--sac.tau": "1.5", "--objective.ema": "1"}
         return ["abc", "-1", *([bounded[flag]] if flag in bounded else [])]
@@ -223,11 +226,16 @@ def _bad_values(flag: str, current: object) -> list[str]:
     return ["nope"]
 
 
-def _train_flag_cases() -> list[tuple[str, str]]:
-    settings = setting_flags(tiny())
-    return [
-        (flag, value) for flag, (_, cur) in settings.items() for value in _bad_values(flag, cur)
-    ]
+def _train_flag_cases() -> list[tuple[str, str, str]]:
+    """(algo, flag, bad value) for every setting of every entry, each flag with the first
+    entry (in the registry's order) that has it."""
+    cases, seen = [], set()
+    for algo in ALGOS:
+        for flag, (_, current) in setting_flags(preset("quick", algo=algo)).items():
+            if flag not in seen:
+                seen.add(flag)
+                cases += [(algo, flag, value) for value in _bad_values(flag, current)]
+    return cases
 
 
 TRAIN_FLAG_CASES = _train_flag_cases()
@@ -273,12 +281,13 @@ OTHER_FLAG_CASES = [
 ]
 
 
-@pytest.mark.parametrize(("flag", "value"), TRAIN_FLAG_CASES)
+@pytest.mark.parametrize(("algo", "flag", "value"), TRAIN_FLAG_CASES)
 def test_every_train_flag_with_a_bad_value_fails_in_one_line_writing_nothing(
-    tmp_path, capsys, flag, value
+    tmp_path, capsys, algo, flag, value
 ):
     out = tmp_path / "out"
-    args = ["train", "--suite", "gridworld", "--preset", "quick", "--out", str(out), flag, value]
+    args = ["train", "--suite", "gridworld", "--algo", algo, "--preset", "quick", "--out", str(out)]
+    args += [flag, value]
     assert main(args) == 2
     _one_error_line(capsys.readouterr().err)
     assert not out.exists()

@@ -6,7 +6,8 @@ import torch
 from torch import nn
 
 from escp import fused_gru
-from escp.config import Config, replace
+from escp.algos import EscpConfig
+from escp.config import replace
 from escp.errors import ConfigError
 from escp.nets import ContextEncoder, WindowMLPEncoder, cpu_bf16_available
 
@@ -175,10 +176,10 @@ def test_the_mlp_encoder_trains_in_bf16_and_acts_in_fp32():
 
 
 def test_precision_accepts_fp32_and_bf16_only():
-    assert Config().precision == "bf16"
-    assert replace(Config(), precision="fp32").precision == "fp32"
+    assert EscpConfig().precision == "bf16"
+    assert replace(EscpConfig(), precision="fp32").precision == "fp32"
     with pytest.raises(ConfigError, match="precision.*fp32.*bf16"):
-        replace(Config(), precision="fp16")
+        replace(EscpConfig(), precision="fp16")
 
 
 def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch, tmp_path, capsys):

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 
 from escp.algos import make_learner
 from escp.config_io import diff
@@ -23,7 +24,8 @@ SMALL = {
 
 
 def _setup(**overrides):
-    config = preset("quick", "gridworld", **{**SMALL, **overrides})
+    algo = overrides.get("algo", "escp")
+    config = preset("quick", "gridworld", **{**its_own(algo, SMALL), **overrides})
     contexts = np.zeros((4, 2))  # only the number of tasks matters to escp
     learner = make_learner(config, 2, 2, contexts, torch.device("cpu"))
     memory_dim = learner.context.memory_dim  # a recurrent state stored with each transition
@@ -202,7 +204,9 @@ def test_a_critic_that_reads_the_latent_gets_z_of_the_window_ending_at_s_prime_i
     algo, settings
 ):
     # fp32 and the exact second pass: z' is then the encoder over the last H rows, by hand
-    window = {"encoder.exact_next_latent": True, "encoder.full_history": algo == "escp"}
+    window = {"encoder.exact_next_latent": True}
+    if algo != "escp":  # osi's and dm's window form (escp's is always)
+        window["encoder.full_history"] = False
     learner, replay = _setup(algo=algo, precision="fp32", **window, **settings)
     batch = replay.sample(32, learner.generator)
     ctx = learner.context.for_batch(batch, len(replay), torch.zeros_like)
@@ -232,7 +236,7 @@ def test_a_critic_that_reads_the_latent_gets_z_of_the_window_ending_at_s_prime_i
     )
     torch.testing.assert_close(target, by_hand)
 
-    reuse = {"sac.target_latent": "reused", "encoder.full_history": algo == "escp"}
+    reuse = {**window, "sac.target_latent": "reused"}
     reused, _ = _setup(algo=algo, precision="fp32", **reuse, **settings)
     reused.context.encoder.load_state_dict(encoder.state_dict())
     old = reused.context.for_batch(batch, len(replay), torch.zeros_like)

@@ -6,7 +6,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from escp.config import ObjectiveConfig
+from escp.config import EscpLoss
 from escp.objectives.escp import (
     escp_authors_loss,
     escp_paper_loss,
@@ -15,10 +15,8 @@ from escp.objectives.escp import (
     task_means,
 )
 
-PAPER = ObjectiveConfig(variance_weight=1.0, rbf_alpha=80.0, jitter=1e-3, ema=0.995)
-AUTHORS = ObjectiveConfig(
-    variant="authors", consistency_weight=50.0, diversity_weight=0.025, std_gate=0.1
-)
+PAPER = EscpLoss(variance_weight=1.0, rbf_alpha=80.0, jitter=1e-3, ema=0.995)
+AUTHORS = EscpLoss(variant="authors", consistency_weight=50.0, diversity_weight=0.025, std_gate=0.1)
 
 
 def test_task_means_match_a_loop():

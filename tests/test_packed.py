@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 
 import escp
 from escp import fused_gru, run_config, runs
@@ -38,7 +39,7 @@ UPDATES = 3
 def _config(algo, seed, **changes):
     if algo in ("osi", "dm"):  # their window form packs; the paper's is refused (below)
         changes = {"encoder.full_history": False, **changes}
-    return preset("quick", "gridworld", algo=algo, seed=seed, **{**SMALL, **changes})
+    return preset("quick", "gridworld", algo=algo, seed=seed, **{**its_own(algo, SMALL), **changes})
 
 
 def _contexts(seed):  # a seed's own training tasks, as a suite draws them by the seed

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.wrappers import TimeLimit
+from own_settings import its_own
 
 from escp.algos import make_learner
 from escp.envs import get_suite
@@ -23,7 +24,7 @@ SMALL = {
 
 
 def _agent(algo: str):
-    config = preset("quick", "gridworld", algo=algo, **SMALL)
+    config = preset("quick", "gridworld", algo=algo, **its_own(algo, SMALL))
     env = get_suite("gridworld").make("test", changing=True, period=5)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 
 import escp
 from escp import run_config, runs
@@ -31,7 +32,9 @@ TINY = {
 
 
 def tiny(total_steps=600, **overrides):
-    return preset("quick", "gridworld", total_steps=total_steps, **{**TINY, **overrides})
+    algo = overrides.get("algo", "escp")
+    settings = {**its_own(algo, TINY), **overrides}
+    return preset("quick", "gridworld", total_steps=total_steps, **settings)
 
 
 def test_a_run_writes_its_folder(tmp_path):

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from own_settings import its_own
 
 import escp
 from escp.cli import main
@@ -29,7 +30,7 @@ TINY = {
 
 def _run(tmp_path, algo):
     run = tmp_path / f"{algo}-run"
-    escp.train(preset("quick", "gridworld", algo=algo, **TINY), run, progress=False)
+    escp.train(preset("quick", "gridworld", algo=algo, **its_own(algo, TINY)), run, progress=False)
     return run
 
 

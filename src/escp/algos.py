@@ -2,14 +2,15 @@
 
 An entry says what the policy and the critic are given as context and what trains it (a context
 model, escp.contexts, built from an encoder and an encoder objective, escp.objectives); the SAC
-update is shared. Baselines add entries here; they never copy the training loop. Each entry also
-names the settings it reads, so that passing any other is an error rather than a silent no-op.
+update is shared. Baselines add entries here; they never copy the training loop. Each entry has
+its own settings type, composed of the sections of escp/config.py it reads: a setting it does
+not have is refused (never a silent no-op), and its builder reads nothing else.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,16 +18,33 @@ import numpy as np
 import torch
 
 from escp.config import (
-    SECTIONS,
     Config,
-    EncoderConfig,
-    ObjectiveConfig,
-    PrompConfig,
-    SACConfig,
+    ContrastiveLoss,
+    CriticContext,
+    DmObjective,
+    EncoderSAC,
+    EpisodeMemory,
+    EscpDynLoss,
+    EscpEncoder,
+    EscpLoss,
+    EscpSAC,
+    LatentSize,
+    MovingAverage,
+    OffPolicyConfig,
+    OsiObjective,
+    PosteriorKL,
+    PrompSettings,
+    SACSettings,
+    TargetLatent,
+    TransitionGRU,
+    TransitionSet,
+    WindowEncoderConfig,
+    WindowReading,
     check_choice,
     replace,
+    setting_types,
 )
-from escp.config_io import flatten, from_dict, to_dict
+from escp.config_io import from_dict
 from escp.contexts import (
     ContextFactory,
     ContextModel,
@@ -61,48 +79,12 @@ from escp.sac import Learner
 from escp.trainer_base import TrainingLoop
 
 
-def settings(section: type, prefix: str, only: str | None = None) -> tuple[str, ...]:
-    """The dotted names of a config section's settings (or of those named in `only`, a string of
-    names separated by spaces)."""
-    names = [f.name for f in fields(section)]
-    if only is not None:
-        unknown = sorted(set(only.split()) - set(names))
-        if unknown:
-            raise ValueError(f"{prefix} has no settings {unknown}")  # a registry typo
-        names = [n for n in names if n in only.split()]
-    return tuple(f"{prefix}.{n}" for n in names)
-
-
-# What an entry reads, in groups. Every entry reads RUN; a new setting is read by the entries
-# that list it and refused by the others, so adding one edits only the entries that use it.
-REPLAY = ("random_steps", "learning_starts", "updates_per_step", "replay_capacity")
-RUN = tuple(f.name for f in fields(Config) if f.name not in SECTIONS and f.name not in REPLAY)
-SAC_CORE = tuple(
-    name
-    for name in settings(SACConfig, "sac")
-    if name not in ("sac.stop_policy_gradient", "sac.critic_context", "sac.target_latent")
-)
-OFF_POLICY = (*RUN, *REPLAY, *SAC_CORE)  # what every replay-based SAC entry reads
-WINDOW_ENCODER = settings(
-    EncoderConfig,
-    "encoder",
-    "pre_hidden gru_hidden latent_dim history latent_std lr kind exact_next_latent step_input",
-)
-ESCP_LOSS = settings(
-    ObjectiveConfig,
-    "objective",
-    "variant variance_weight rbf_alpha jitter ema consistency_weight authors_rbf_alpha "
-    "diversity_weight std_gate min_transitions",
-)
-DYNAMICS = settings(ObjectiveConfig, "objective", "dynamics_weight dynamics_model")
-DYNAMICS_MODEL = ("objective.dynamics_hidden",)  # read by dm and escp-dyn
-
-
 @dataclass(frozen=True)
 class AlgoSpec:
-    """One algorithm: its context model, a line for listings, the settings it reads (a flag
-    for any other is refused: never a silent no-op), and how it trains: its learner and
-    trainer, by default the SAC learner over its context model and the replay-based trainer.
+    """One algorithm: its context model, a line for listings, its settings type (a dataclass
+    deriving from `Config`: the settings it has are the ones it reads, and a flag for any other
+    is refused, never a silent no-op), and how it trains: its learner and trainer, by default
+    the SAC learner over its context model and the replay-based trainer.
 
     An on-policy entry (promp) has no context model: it brings its own learner and trainer
     and shares the envs, the evaluation and the run folders."""
@@ -110,7 +92,7 @@ class AlgoSpec:
     name: str
     context: ContextFactory | None
     description: str
-    reads: tuple[str, ...] = OFF_POLICY
+    settings: type[Config] = OffPolicyConfig
     on_policy: bool = False
     packable: bool = True  # its seeds can train packed in one learner (ContextModel.pack)
     # where packing depends on its settings: (config) -> why it cannot be packed, or ''
@@ -133,17 +115,30 @@ class AlgoSpec:
     @property
     def window_encoder(self) -> bool:
         """It reads a window through the encoder of `--encoder.*`: what `--precision` reaches."""
-        return "encoder.kind" in self.reads
+        return issubclass(self.settings, WindowEncoderConfig)
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        """Every setting it has (dotted names): its settings type's."""
+        return tuple(setting_types(self.settings))
+
+    def config(self, **values: Any) -> Config:
+        """Its settings type with `values` (top-level ones; `replace` for dotted names)."""
+        return self.settings(**{"algo": self.name, **values})
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.reads) - set(flatten(to_dict(Config()))))
-        if unknown:
-            raise ValueError(f"{self.name} reads settings that do not exist: {unknown}")
         own = (self.learner is not None, self.trainer is not None)
         if own != (self.context is None,) * 2:
             raise ValueError(
                 f"{self.name}: an entry names a context model (for the shared SAC learner and "
                 "the replay trainer) or its own learner and trainer, both; not a mix"
+            )
+        if not (isinstance(self.settings, type) and issubclass(self.settings, Config)):
+            raise ValueError(f"{self.name}: settings must be a dataclass deriving from Config")
+        if issubclass(self.settings, OffPolicyConfig) == (self.context is None):
+            raise ValueError(
+                f"{self.name}: an entry over the SAC learner has settings deriving from "
+                "OffPolicyConfig; one with its own learner and trainer, from Config"
             )
 
     @property
@@ -156,11 +151,6 @@ class AlgoSpec:
     def can_pack(self) -> bool:
         """Its seeds can train packed in one learner (packing is the SAC learner's)."""
         return self.sac_based and self.packable
-
-    @property
-    def ignores(self) -> tuple[str, ...]:
-        """Every setting it does not read (dotted names)."""
-        return tuple(k for k in flatten(to_dict(Config())) if k not in self.reads)
 
     def make_learner(
         self, config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device
@@ -286,13 +276,36 @@ def make_encoder_context(
     )
 
 
-def _escp(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+# The entries' settings types and context models. A type derives from the run type its loop
+# reads (OffPolicyConfig; WindowEncoderConfig where its encoder reads windows, for
+# `--precision`) and names its sections; the builder reads nothing else.
+
+
+@dataclass(frozen=True)
+class EscpConfig(WindowEncoderConfig):
+    """escp: ESCP's encoder, its contextual SAC and its loss (Eq. 6)."""
+
+    algo: str = "escp"
+    encoder: EscpEncoder = field(default_factory=EscpEncoder)
+    sac: EscpSAC = field(default_factory=EscpSAC)
+    objective: EscpLoss = field(default_factory=EscpLoss)
+
+
+def _escp(config: EscpConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     objective = EscpObjective(config.objective)
     encoder = make_window_encoder(config, obs_dim, act_dim)
     return make_encoder_context(config, encoder, objective, task_contexts, device)
 
 
-def _escp_dyn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class EscpDynConfig(EscpConfig):
+    """escp-dyn: ESCP's, with a dynamics model through z in its loss."""
+
+    algo: str = "escp-dyn"
+    objective: EscpDynLoss = field(default_factory=EscpDynLoss)
+
+
+def _escp_dyn(config: EscpDynConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     obj = config.objective
     model = dynamics_model(
         obj.dynamics_model, obs_dim, act_dim, config.encoder.latent_dim, obj.dynamics_hidden
@@ -301,14 +314,37 @@ def _escp_dyn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return make_encoder_context(config, encoder, EscpObjective(obj, model), task_contexts, device)
 
 
-def _escp_no_ce(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class NoLossSAC(CriticContext, TargetLatent, SACSettings):
+    """escp-no-ce's SAC: the policy gradient reaches z (it is what trains the encoder)."""
+
+
+@dataclass(frozen=True)
+class EscpNoCeConfig(WindowEncoderConfig):
+    """escp-no-ce: ESCP without its encoder loss; the moving averages are still kept."""
+
+    algo: str = "escp-no-ce"
+    encoder: EscpEncoder = field(default_factory=EscpEncoder)
+    sac: NoLossSAC = field(default_factory=NoLossSAC)
+    objective: MovingAverage = field(default_factory=MovingAverage)
+
+
+def _escp_no_ce(config: EscpNoCeConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     encoder = make_window_encoder(config, obs_dim, act_dim)
     objective = NoObjective(config.objective.ema)  # the actor's loss trains the encoder
     context = make_encoder_context
     return context(config, encoder, objective, task_contexts, device, actor_gradient=True)
 
 
-def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class EscpCurlConfig(EscpConfig):
+    """escp-curl: ESCP with a contrastive loss in place of its own."""
+
+    algo: str = "escp-curl"
+    objective: ContrastiveLoss = field(default_factory=ContrastiveLoss)
+
+
+def _escp_curl(config: EscpCurlConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     encoder = make_window_encoder(config, obs_dim, act_dim)
     objective = ContrastiveObjective(
         encoder,
@@ -320,8 +356,12 @@ def _escp_curl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
 
 
 def _baseline_encoder(
-    config: Config, obs_dim: int, act_dim: int, latent_dim: int | None = None, bounded=True
-) -> WindowEncoder:
+    config: OsiConfig | DmConfig,
+    obs_dim: int,
+    act_dim: int,
+    latent_dim: int | None = None,
+    bounded=True,
+) -> ContextEncoder | WindowMLPEncoder:
     """osi's and dm's encoder: the windowed one, or with `encoder.full_history` (the paper's
     form) the same GRU carried over the whole episode."""
     if config.encoder.full_history and config.encoder.kind != "gru":
@@ -340,7 +380,23 @@ def _baseline_context(config, encoder, objective, task_contexts, device) -> Cont
     return make_encoder_context(config, encoder, objective, task_contexts, device, **choices)
 
 
-def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class OsiEncoder(EpisodeMemory, WindowReading, TransitionGRU):
+    """osi's encoder: ESCP's, whose latent is the size of the context it regresses, over the
+    whole episode in the paper's form."""
+
+
+@dataclass(frozen=True)
+class OsiConfig(WindowEncoderConfig):
+    """osi: a GRU regresses the task's parameters; the policy and the critic see the estimate."""
+
+    algo: str = "osi"
+    encoder: OsiEncoder = field(default_factory=OsiEncoder)
+    sac: EncoderSAC = field(default_factory=EncoderSAC)
+    objective: OsiObjective = field(default_factory=OsiObjective)
+
+
+def _osi(config: OsiConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     contexts = np.array(task_contexts)
     authors = config.objective.osi_target == "authors"
     if authors:  # the parameters min-max normalised, through the encoder's tanh
@@ -351,7 +407,22 @@ def _osi(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return _baseline_context(config, encoder, objective, task_contexts, device)
 
 
-def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class DmEncoder(EpisodeMemory, EscpEncoder):
+    """dm's encoder: ESCP's, over the whole episode in the paper's form."""
+
+
+@dataclass(frozen=True)
+class DmConfig(WindowEncoderConfig):
+    """dm: a GRU's z and a model f(s, a, z) predict s' - s; the policy and the critic see z."""
+
+    algo: str = "dm"
+    encoder: DmEncoder = field(default_factory=DmEncoder)
+    sac: EncoderSAC = field(default_factory=EncoderSAC)
+    objective: DmObjective = field(default_factory=DmObjective)
+
+
+def _dm(config: DmConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     obj = config.objective
     encoder = _baseline_encoder(config, obs_dim, act_dim)
     objective = DynamicsObjective(
@@ -360,7 +431,20 @@ def _dm(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return _baseline_context(config, encoder, objective, task_contexts, device)
 
 
-def _sac_rnn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class SacRnnEncoder(EpisodeMemory, LatentSize, TransitionGRU):
+    """sac-rnn's two GRUs (the actor's and the critic's), each over the whole episode."""
+
+
+@dataclass(frozen=True)
+class SacRnnConfig(OffPolicyConfig):
+    """sac-rnn: SAC whose actor and critic each read the episode through a GRU of their own."""
+
+    algo: str = "sac-rnn"
+    encoder: SacRnnEncoder = field(default_factory=SacRnnEncoder)
+
+
+def _sac_rnn(config: SacRnnConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     enc = config.encoder
     features = transition_features(obs_dim, act_dim)
     actor, critic = (
@@ -369,16 +453,33 @@ def _sac_rnn(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return RecurrentContext(config, actor, critic, device)
 
 
-def _pearl(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+@dataclass(frozen=True)
+class PearlConfig(OffPolicyConfig):
+    """pearl: a posterior over the episode's transitions, trained through the critic + KL."""
+
+    algo: str = "pearl"
+    encoder: TransitionSet = field(default_factory=TransitionSet)
+    objective: PosteriorKL = field(default_factory=PosteriorKL)
+
+
+def _pearl(config: PearlConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return PearlContext(config, obs_dim, act_dim, get_suite(config.suite).episode_steps, device)
 
 
-def _true(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+def _true(config: OffPolicyConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return TrueContext(torch.tensor(np.array(task_contexts), dtype=torch.float32, device=device))
 
 
-def _none(config, obs_dim, act_dim, task_contexts, device) -> ContextModel:
+def _none(config: OffPolicyConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     return NoContext(device)
+
+
+@dataclass(frozen=True)
+class PrompConfig(Config):
+    """promp: its own on-policy learner; none of the SAC, encoder or replay settings."""
+
+    algo: str = "promp"
+    promp: PrompSettings = field(default_factory=PrompSettings)
 
 
 ALGOS: dict[str, AlgoSpec] = {
@@ -388,29 +489,13 @@ ALGOS: dict[str, AlgoSpec] = {
             "escp",
             _escp,
             "ESCP (the paper's): variance + log-det encoder loss; policy sees z, critic z_bar",
-            (
-                *OFF_POLICY,
-                "sac.stop_policy_gradient",
-                "sac.critic_context",
-                "sac.target_latent",
-                *WINDOW_ENCODER,
-                *ESCP_LOSS,
-            ),
+            EscpConfig,
         ),
         AlgoSpec(
             "escp-dyn",
             _escp_dyn,
             "ESCP's loss plus dm's dynamics model through z (ours, beyond the paper)",
-            (
-                *OFF_POLICY,
-                "sac.stop_policy_gradient",
-                "sac.critic_context",
-                "sac.target_latent",
-                *WINDOW_ENCODER,
-                *ESCP_LOSS,
-                *DYNAMICS,
-                *DYNAMICS_MODEL,
-            ),
+            EscpDynConfig,
         ),
         AlgoSpec("sac", _none, "SAC on the state alone: the lower bound"),
         AlgoSpec(
@@ -424,14 +509,7 @@ ALGOS: dict[str, AlgoSpec] = {
             _osi,
             "OSI (the paper's: a GRU over the whole episode regresses the normalised parameters; "
             "--encoder.full-history False: ESCP's window); policy and critic see the prediction",
-            (
-                *OFF_POLICY,
-                "sac.stop_policy_gradient",
-                "sac.target_latent",
-                *(n for n in WINDOW_ENCODER if n != "encoder.latent_dim"),  # the context's size
-                "encoder.full_history",
-                "objective.osi_target",
-            ),
+            OsiConfig,
             latent_is_context=True,
             unpackable_because=_episode_memory_unpackable,
         ),
@@ -440,76 +518,41 @@ ALGOS: dict[str, AlgoSpec] = {
             _dm,
             "DM (the paper's: a GRU over the whole episode; --encoder.full-history False: ESCP's "
             "window) and a model f(s, a, z) predict s' - s; policy and critic see z",
-            (
-                *OFF_POLICY,
-                "sac.stop_policy_gradient",
-                "sac.target_latent",
-                *WINDOW_ENCODER,
-                "encoder.full_history",
-                *DYNAMICS_MODEL,
-            ),
+            DmConfig,
             unpackable_because=_episode_memory_unpackable,
         ),
         AlgoSpec(
             "sac-rnn",
             _sac_rnn,
             "SAC-RNN: actor and critic each read the episode through their own GRU",
-            (
-                *OFF_POLICY,
-                *settings(
-                    EncoderConfig,
-                    "encoder",
-                    "pre_hidden gru_hidden latent_dim history latent_std lr full_history",
-                ),
-            ),
+            SacRnnConfig,
             packable=False,
         ),
         AlgoSpec(
             "escp-no-ce",
             _escp_no_ce,
             "ESCP without its encoder loss: the policy gradient trains the encoder",
-            (
-                *OFF_POLICY,
-                "sac.critic_context",
-                "sac.target_latent",
-                *WINDOW_ENCODER,
-                "objective.ema",
-            ),
+            EscpNoCeConfig,
         ),
         AlgoSpec(
             "escp-curl",
             _escp_curl,
             "ESCP with a contrastive encoder loss (same task = positive pair)",
-            (
-                *OFF_POLICY,
-                "sac.stop_policy_gradient",
-                "sac.critic_context",
-                "sac.target_latent",
-                *WINDOW_ENCODER,
-                *settings(ObjectiveConfig, "objective", "ema contrastive_momentum"),
-            ),
+            EscpCurlConfig,
             packable=False,
         ),
         AlgoSpec(
             "pearl",
             _pearl,
             "PEARL: a posterior over the episode's transitions, trained through the critic + KL",
-            (
-                *OFF_POLICY,
-                *settings(
-                    EncoderConfig,
-                    "encoder",
-                    "latent_dim lr set_hidden set_history set_samples",
-                ),
-                "objective.kl_weight",
-            ),
+            PearlConfig,
             packable=False,
         ),
         AlgoSpec(
             "promp",
             None,
             "ProMP: a meta-learned policy adapted by policy-gradient steps (on-policy)",
-            (*RUN, *settings(PrompConfig, "promp")),
+            PrompConfig,
             on_policy=True,
             packable=False,
             budget=_promp_budget,
@@ -520,27 +563,44 @@ ALGOS: dict[str, AlgoSpec] = {
 }
 
 
+def every_setting() -> set[str]:
+    """The dotted names of every entry's settings (the flags some entry takes)."""
+    return {name for spec in ALGOS.values() for name in spec.reads}
+
+
 def check_settings(algo: str, names: list[str]) -> None:
-    """ConfigError for the first setting in `names` (dotted) that `algo` does not read, listing
-    the ones of that section (or the top-level ones) it does read."""
-    ignored = ALGOS[algo].ignores
+    """ConfigError for the first setting in `names` (dotted) that `algo` does not have: one
+    of another entry (listing the ones of that section, or the top-level ones, it has), or
+    none at all."""
+    reads = ALGOS[algo].reads
     for name in names:
-        if name in ignored:
-            section = name.split(".")[0] if "." in name else ""
-            if section:
-                candidates = [f"{section}.{f.name}" for f in fields(SECTIONS[section])]
-            else:
-                candidates = [f.name for f in fields(Config) if f.name not in SECTIONS]
-            read = ["--" + n.replace("_", "-") for n in candidates if n not in ignored]
-            where = f"of the {section} settings" if section else "of the top-level settings"
-            takes = (
-                f"{where} it takes {', '.join(read)}"
-                if read
-                else f"it takes no {section}.* settings"
-            )
+        if name in reads:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if name not in every_setting():
             raise ConfigError(
-                f"--{name.replace('_', '-')} is not a setting of --algo {algo}; {takes}"
+                f"unknown setting {flag}; `escp train --suite SUITE --algo {algo} --out DIR "
+                "--help-settings` lists them"
             )
+        section = name.split(".")[0] if "." in name else ""
+        ours = [n for n in reads if (n.split(".")[0] == section if section else "." not in n)]
+        read = ["--" + n.replace("_", "-") for n in ours]
+        where = f"of the {section} settings" if section else "of the top-level settings"
+        none = f"it takes no {section}.* settings"
+        takes = f"{where} it takes {', '.join(read)}" if read else none
+        raise ConfigError(f"{flag} is not a setting of --algo {algo}; {takes}")
+
+
+def check_config(config: Config) -> None:
+    """ConfigError unless `config` is of its algorithm's settings type."""
+    check_algo(config.algo)
+    wanted = ALGOS[config.algo].settings
+    if type(config) is not wanted:
+        raise ConfigError(
+            f"--algo {config.algo}'s settings are a {wanted.__name__}, got a "
+            f"{type(config).__name__}: build them with escp.preset(name, suite, "
+            f"algo={config.algo!r}, ...) or escp.algos.ALGOS[{config.algo!r}].config(...)"
+        )
 
 
 def check_algo(name: str) -> None:
@@ -552,7 +612,7 @@ def make_learner(
     config: Config, obs_dim: int, act_dim: int, task_contexts, device: torch.device
 ) -> Any:
     """The learner of `config.algo` (AlgoSpec.make_learner)."""
-    check_algo(config.algo)
+    check_config(config)
     return ALGOS[config.algo].make_learner(config, obs_dim, act_dim, task_contexts, device)
 
 
@@ -564,16 +624,18 @@ def make_trainer(
     run_dirs: list[Path] | None = None,
 ) -> TrainingLoop:
     """The trainer of `config.algo` (AlgoSpec.make_trainer)."""
-    check_algo(config.algo)
+    check_config(config)
     return ALGOS[config.algo].make_trainer(config, Path(run_dir), progress, seeds, run_dirs)
 
 
 def stored_config(data: dict) -> Config:
-    """The Config of a stored config.json, checkpoint or exported policy (upgraded to today's
-    names, its algorithm checked)."""
-    config = from_dict(upgrade_stored_config(data))
-    check_algo(config.algo)
-    return config
+    """The config of a stored config.json, checkpoint, exported policy or sweep's request, of
+    its algorithm's settings type (upgraded to today's names and forms)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"a configuration must be a JSON object, got {type(data).__name__}")
+    check_algo(data.get("algo", Config.algo))
+    data = upgrade_stored_config(data)
+    return from_dict(data, ALGOS[data.get("algo", Config.algo)].settings)
 
 
 def upgrade_stored_config(data: dict) -> dict:
@@ -584,11 +646,37 @@ def upgrade_stored_config(data: dict) -> dict:
     see `_upgrade_before_escp_dyn`. Written before `sac.target_latent`: a critic that read the
     latent was given z of s in the TD target too (`reused`). Written before the paper's forms
     of osi and dm (no `objective.osi_target`, added in the same change): see
-    `_upgrade_before_paper_baselines`."""
-    if isinstance(data, dict) and "precision" not in data:
-        data = {**data, "precision": "fp32"}
+    `_upgrade_before_paper_baselines`. Written before each entry had its own settings type
+    (every section in every config, most of them unread): see `_own_settings`."""
+    if not isinstance(data, dict) or data.get("algo", Config.algo) not in ALGOS:
+        return data  # stored_config names what is wrong with it
     data = _upgrade_before_target_latent(_upgrade_before_escp_dyn(data))
-    return _upgrade_before_paper_baselines(data)
+    data = _upgrade_before_paper_baselines(data)
+    spec = ALGOS[data.get("algo", Config.algo)]  # escp-dyn's name may be new
+    if spec.window_encoder and "precision" not in data:
+        data = {**data, "precision": "fp32"}
+    return _own_settings(data, spec.settings)
+
+
+def _own_settings(data: dict, settings: type[Config]) -> dict:
+    """The settings of its type alone: a config written before the types held every entry's
+    settings (each section, whether or not its entry read it). A name that is no entry's
+    setting is kept, for from_dict to refuse."""
+    known, own = every_setting(), set(setting_types(settings))
+
+    def kept(name: str) -> bool:
+        return name in own or name not in known  # the others: another entry's, unread
+
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if not isinstance(value, dict):
+            if kept(key):
+                out[key] = value
+            continue
+        section = {k: v for k, v in value.items() if kept(f"{key}.{k}")}
+        if section or any(name.startswith(key + ".") for name in own):
+            out[key] = section
+    return out
 
 
 def _upgrade_before_paper_baselines(data: dict) -> dict:
@@ -597,7 +685,8 @@ def _upgrade_before_paper_baselines(data: dict) -> dict:
     objective = data.get("objective", {}) if isinstance(data, dict) else None
     if not isinstance(objective, dict) or "osi_target" in objective:
         return data
-    if data.get("algo") not in ("osi", "dm"):
+    # written before the types: every objective section had ESCP's variant (dm's has not)
+    if data.get("algo") not in ("osi", "dm") or "variant" not in objective:
         return data
     encoder = data.get("encoder", {})
     if not isinstance(encoder, dict):
@@ -636,12 +725,14 @@ def _upgrade_before_escp_dyn(data: dict) -> dict:
     objective = data.get("objective") if isinstance(data, dict) else None
     if not isinstance(objective, dict) or "authors_rbf_alpha" in objective:
         return data
+    if "variant" not in objective:  # an objective of today's other entries
+        return data
     objective = dict(objective)
     if objective.get("variant") == "authors":  # what it read then, under the names of today
         objective["authors_rbf_alpha"] = objective.get("rbf_alpha", 80.0)
     else:  # the paper's loss reads neither: today's defaults stand in
         objective.pop("diversity_weight", None)
-        objective["authors_rbf_alpha"] = ObjectiveConfig().authors_rbf_alpha
+        objective["authors_rbf_alpha"] = EscpLoss().authors_rbf_alpha
     data = {**data, "objective": objective}
     weight = objective.get("dynamics_weight")
     if isinstance(weight, (int, float)) and not isinstance(weight, bool):

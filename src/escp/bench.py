@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from escp.algos import make_learner, make_trainer
-from escp.config import Config, replace
+from escp.config import Config, EscpLoss, Values, replace
 from escp.envs import get_suite
 from escp.envs.suites import quiet_model_compile
 from escp.errors import ConfigError
@@ -127,22 +127,18 @@ def _config(algo: str, **changes) -> Config:
     """The paper preset (of `suite`, if a change names one) at the measuring process's thread
     count (a trainer sets its own)."""
     suite = changes.pop("suite", SUITE)
-    settings = {
-        "objective.min_transitions": 0,
-        "eval_every": 0,
-        "checkpoint_every": 0,
-        "threads": torch.get_num_threads(),
-    }
-    return replace(preset("paper", suite, algo=algo), **{**settings, **changes})
+    settings = {"eval_every": 0, "checkpoint_every": 0, "threads": torch.get_num_threads()}
+    config = Values(EscpLoss, min_transitions=0).apply(preset("paper", suite, algo=algo))
+    return replace(config, **{**settings, **changes})
 
 
 def random_replay(
-    config: Config, obs_dim: int, act_dim: int, transitions: int, suite: str = SUITE
+    history: int, obs_dim: int, act_dim: int, transitions: int, suite: str = SUITE
 ) -> ReplayBuffer:
     """A replay of random transitions of the suite's sizes, in its episodes, over its training
-    tasks: an update costs the same on it as on real data."""
+    tasks, sampled in windows of `history`: an update costs the same on it as on real data."""
     spec = get_suite(suite)
-    replay = ReplayBuffer(transitions, obs_dim, act_dim, config.encoder.history)
+    replay = ReplayBuffer(transitions, obs_dim, act_dim, history)
     rng = np.random.default_rng(0)
     for i in range(transitions):
         replay.add(
@@ -163,7 +159,8 @@ def escp_update_rate(algo: str, budget: Budget, **changes) -> float:
     env = get_suite(SUITE).make("train")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
-    replay = random_replay(config, obs_dim, act_dim, max(budget.warm_steps, 2_000))
+    history = learner.context.batch_history  # the windows its updates read (0: none)
+    replay = random_replay(history, obs_dim, act_dim, max(budget.warm_steps, 2_000))
     batch_size = config.sac.batch_size
 
     def rate(updates: int) -> float:

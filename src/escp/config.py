@@ -1,9 +1,13 @@
 """Every setting of a run, as frozen dataclasses: each field with its default, its docstring
-and the check of its values (`setting`); the one table of their types (SETTING_TYPES) that
-validation, loading and the CLI share; `replace` for changed copies.
+and the check of its values (`setting`), in the sections that entries share (SAC's, the
+encoders', the objectives') and the run types (`Config`, what every run has; `OffPolicyConfig`
+with the replay and SAC; `WindowEncoderConfig` with `--precision`); the one table of their
+types (SETTING_TYPES) that validation, loading and the CLI share; `replace` for changed copies;
+`Values`, typed preset values.
 
-The resolved `Config` is saved as the run's `config.json` (config_io.py) and is the only input of
-a run; the named presets are presets.py's.
+Each entry's settings type (escp/algos.py) derives from a run type and names its sections. The
+resolved config is saved as the run's `config.json` (config_io.py) and is the only input of a
+run; the named presets are presets.py's.
 """
 
 from __future__ import annotations
@@ -76,22 +80,45 @@ WANDB_PROJECT = Check(
 )
 
 
+# The sections. Each is a group of settings that some entries share; an entry's settings type
+# (escp/algos.py) composes the ones it reads, so a setting it does not have cannot be passed
+# to it. A section built from smaller ones inherits their fields, each defined once.
+
+
 @dataclass(frozen=True)
-class EncoderConfig:
-    """The context encoder: MLP pre-layer -> GRU -> linear -> tanh, over the last H transitions."""
+class EncoderRate:
+    """How fast an encoder learns."""
+
+    lr: float = setting(3e-4, POSITIVE)
+    """Adam learning rate of the encoder"""
+
+
+@dataclass(frozen=True)
+class LatentSize:
+    """The size of a latent the entry chooses (osi's is the context's)."""
+
+    latent_dim: int = setting(2, AT_LEAST_1)
+    """dimension of the latent context z"""
+
+
+@dataclass(frozen=True)
+class TransitionGRU(EncoderRate):
+    """A GRU over transitions: MLP pre-layer -> GRU -> linear, over the last H transitions."""
 
     pre_hidden: int = setting(128, AT_LEAST_1)
     """width of the MLP layer before the GRU"""
     gru_hidden: int = setting(64, AT_LEAST_1)
     """GRU state size"""
-    latent_dim: int = setting(2, AT_LEAST_1)
-    """dimension of the latent context z"""
     history: int = setting(16, AT_LEAST_1)
     """H: transitions (s, a, s') the encoder reads, from a zero state (Eq. 7)"""
     latent_std: float = setting(0.01, NON_NEGATIVE)
     """std of the Gaussian around z while training and collecting; 0 when evaluating"""
-    lr: float = setting(3e-4, POSITIVE)
-    """Adam learning rate of the encoder"""
+
+
+@dataclass(frozen=True)
+class WindowReading:
+    """How a window encoder reads its window (the encoder of escp, osi, dm and the ablations)."""
+
     kind: str = setting("gru", one_of(ENCODER_KINDS))
     """gru (the paper's) or mlp: the fast encoder, an MLP (pre_hidden, gru_hidden widths) over
     the flattened window of the last H transitions"""
@@ -104,23 +131,41 @@ class EncoderConfig:
     a_k-1), the state reached and the action that led to it, as the authors' encoder (the
     last H of them end at the current state; at an episode's first steps theirs also reads
     (s_0, 0), here the window's zero rows stand before the first transition)"""
+
+
+@dataclass(frozen=True)
+class EpisodeMemory:
+    """A recurrent state carried over the whole episode (the paper's baselines)."""
+
     full_history: bool = True
-    """sac-rnn, osi, dm: carry the GRU state over the whole episode (stored in the replay;
-    updates start from it and back-propagate through the last H transitions), as the paper's
-    baselines (the authors' rnn_fix_length 0); False: read only the last H from a zero state,
-    ESCP's truncated history"""
+    """carry the GRU state over the whole episode (stored in the replay; updates start from it
+    and back-propagate through the last H transitions), as the paper's baselines (the authors'
+    rnn_fix_length 0); False: read only the last H from a zero state, ESCP's truncated
+    history"""
+
+
+@dataclass(frozen=True)
+class EscpEncoder(WindowReading, LatentSize, TransitionGRU):
+    """ESCP's context encoder: MLP pre-layer -> GRU -> linear -> tanh, over the last H
+    transitions from a zero state."""
+
+
+@dataclass(frozen=True)
+class TransitionSet(LatentSize, EncoderRate):
+    """pearl's encoder: a Gaussian factor of each transition, multiplied into a posterior."""
+
     set_hidden: tuple[int, ...] = setting((128, 128), WIDTHS)
-    """pearl: hidden widths of the MLP that maps one transition to its Gaussian factor"""
+    """hidden widths of the MLP that maps one transition to its Gaussian factor"""
     set_history: int = setting(0, AT_LEAST_0)
-    """pearl: the most recent transitions of the episode it reads (0: every one so far)"""
+    """the most recent transitions of the episode it reads (0: every one so far)"""
     set_samples: int = setting(16, AT_LEAST_1)
-    """pearl: transitions drawn from that history for each context in a training batch (an update
+    """transitions drawn from that history for each context in a training batch (an update
     evaluates batch x this many factors)"""
 
 
 @dataclass(frozen=True)
-class SACConfig:
-    """Contextual SAC: actor pi(a | s, z), twin Q(s, a, z_bar_i), temperature."""
+class SACSettings:
+    """SAC: actor pi(a | s, z), twin Q(s, a, c), temperature (z and c the entry's contexts)."""
 
     actor_hidden: tuple[int, ...] = setting((128, 64), WIDTHS)
     """hidden widths of the actor MLP"""
@@ -146,11 +191,12 @@ class SACConfig:
     """upper clamp of the learned temperature"""
     target_entropy_scale: float = setting(1.5, POSITIVE)
     """target entropy = -scale * action dimension"""
-    stop_policy_gradient: bool = True
-    """detach z in the actor so no policy gradient reaches the encoder"""
-    critic_context: str = setting("task_mean", one_of(CRITIC_CONTEXTS))
-    """escp and its ablations: the critic is given task_mean (z_bar of the transition's training
-    task, Eq. 5) or latent (the sample's own z, detached, as osi and dm)"""
+
+
+@dataclass(frozen=True)
+class TargetLatent:
+    """Where a critic that reads a latent finds it at s'."""
+
     target_latent: str = setting("next", one_of(TARGET_LATENTS))
     """where the critic reads the latent (osi, dm, --sac.critic-context latent): the TD target's
     context at s' is next (z' of the window ending at s', as the policy's there and as the
@@ -159,9 +205,39 @@ class SACConfig:
 
 
 @dataclass(frozen=True)
-class ObjectiveConfig:
-    """The encoder objectives: ESCP's loss (Eq. 6) and its `authors` variant, and the settings of
-    the baselines' objectives (dm's model, escp-curl's momentum encoder)."""
+class CriticContext:
+    """What ESCP's critic is given."""
+
+    critic_context: str = setting("task_mean", one_of(CRITIC_CONTEXTS))
+    """the critic is given task_mean (z_bar of the transition's training task, Eq. 5) or latent
+    (the sample's own z, detached, as osi and dm)"""
+
+
+@dataclass(frozen=True)
+class EncoderSAC(TargetLatent, SACSettings):
+    """SAC over an encoder's latent that the policy gradient may train (osi, dm)."""
+
+    stop_policy_gradient: bool = True
+    """detach z in the actor so no policy gradient reaches the encoder"""
+
+
+@dataclass(frozen=True)
+class EscpSAC(CriticContext, EncoderSAC):
+    """ESCP's contextual SAC: the policy sees z, the critic z_bar (or z)."""
+
+
+@dataclass(frozen=True)
+class MovingAverage:
+    """The moving-average latent of each training task (Eq. 5), z_bar, kept by every encoder
+    objective: ESCP's critic reads it, and the report's latent figures."""
+
+    ema: float = setting(0.995, Check(lambda v: 0 <= v < 1, "in [0, 1)"))
+    """eta of the moving-average latents (Eq. 5)"""
+
+
+@dataclass(frozen=True)
+class EscpLoss(MovingAverage):
+    """ESCP's encoder loss (Eq. 6) and its `authors` variant."""
 
     variant: str = setting("paper", one_of(OBJECTIVE_VARIANTS))
     """paper: lambda * variance - logdet RBF(z_bar); authors: the released code's loss"""
@@ -171,8 +247,6 @@ class ObjectiveConfig:
     """paper variant: alpha of the relational matrix exp(-alpha ||z_bar_i - z_bar_j||^2)"""
     jitter: float = setting(1e-3, POSITIVE)
     """added to the relational matrix's diagonal"""
-    ema: float = setting(0.995, Check(lambda v: 0 <= v < 1, "in [0, 1)"))
-    """eta of the moving-average latents (Eq. 5)"""
     consistency_weight: float = setting(50.0, POSITIVE)
     """authors variant: weight of the pooled std"""
     authors_rbf_alpha: float = setting(3000.0, POSITIVE)
@@ -185,30 +259,65 @@ class ObjectiveConfig:
     """authors variant: the log-det term is dropped while the pooled std is at least this"""
     min_transitions: int = setting(100_000, NON_NEGATIVE)
     """authors variant: no encoder loss until the replay holds this many transitions"""
-    dynamics_weight: float = setting(
-        10.0, Check(lambda v: v > 0, "> 0 (--algo escp is ESCP without the dynamics term)")
-    )
-    """escp-dyn: weight W of its dynamics term W * E||f(s, a, z) - (s' - s)||^2, a model trained
-    through z that orders the latent by the dynamics (objectives/dynamics.py). On the grid world
-    10 took the settled error on seen winds from 0.117 (ESCP's loss alone) to 0.009
-    (docs/algorithms/escp-dyn.md)"""
-    dynamics_model: str = setting("mlp", one_of(DYNAMICS_MODELS))
-    """escp-dyn's dynamics model: mlp (f over [s, a, z], as dm) or affine (h(s, a) + M(s, a) z)"""
-    dynamics_hidden: tuple[int, ...] = setting((128, 64), WIDTHS)
-    """hidden widths of the dynamics model f (escp-dyn's and the dm baseline's)"""
-    contrastive_momentum: float = setting(0.05, Check(lambda v: 0 < v <= 1, "in (0, 1]"))
-    """escp-curl: step of the momentum key encoder toward the online one (CURL's 0.05)"""
-    osi_target: str = setting("authors", one_of(OSI_TARGETS))
-    """osi: what the encoder regresses. authors: each varying parameter's value min-max
-    normalised over the training range to [0, 1], linear in the parameter (a multiplier 1.5**u
-    for MuJoCo, the wind for the grid world), through the encoder's tanh, as the authors'
-    code; context: info["context"] itself (u / L, [-1, 1] in training), no tanh"""
-    kl_weight: float = setting(0.1, NON_NEGATIVE)
-    """pearl: weight of KL(posterior || N(0, I)) in the encoder's loss"""
 
 
 @dataclass(frozen=True)
-class PrompConfig:
+class DynamicsModel:
+    """A model f(s, a, z) of s' - s (dm's objective, and escp-dyn's second term)."""
+
+    dynamics_hidden: tuple[int, ...] = setting((128, 64), WIDTHS)
+    """hidden widths of the dynamics model f"""
+
+
+@dataclass(frozen=True)
+class EscpDynLoss(DynamicsModel, EscpLoss):
+    """escp-dyn's loss: ESCP's plus a dynamics model trained through z."""
+
+    dynamics_weight: float = setting(
+        10.0, Check(lambda v: v > 0, "> 0 (--algo escp is ESCP without the dynamics term)")
+    )
+    """weight W of the dynamics term W * E||f(s, a, z) - (s' - s)||^2, a model trained through z
+    that orders the latent by the dynamics (objectives/dynamics.py). On the grid world 10 took
+    the settled error on seen winds from 0.117 (ESCP's loss alone) to 0.009
+    (docs/algorithms/escp-dyn.md)"""
+    dynamics_model: str = setting("mlp", one_of(DYNAMICS_MODELS))
+    """the dynamics model: mlp (f over [s, a, z], as dm) or affine (h(s, a) + M(s, a) z)"""
+
+
+@dataclass(frozen=True)
+class DmObjective(DynamicsModel, MovingAverage):
+    """dm's objective: the dynamics model's error, through z."""
+
+
+@dataclass(frozen=True)
+class OsiObjective(MovingAverage):
+    """osi's objective: regression of the true context."""
+
+    osi_target: str = setting("authors", one_of(OSI_TARGETS))
+    """what the encoder regresses. authors: each varying parameter's value min-max normalised
+    over the training range to [0, 1], linear in the parameter (a multiplier 1.5**u for
+    MuJoCo, the wind for the grid world), through the encoder's tanh, as the authors' code;
+    context: info["context"] itself (u / L, [-1, 1] in training), no tanh"""
+
+
+@dataclass(frozen=True)
+class ContrastiveLoss(MovingAverage):
+    """escp-curl's objective: InfoNCE with a momentum key encoder."""
+
+    contrastive_momentum: float = setting(0.05, Check(lambda v: 0 < v <= 1, "in (0, 1]"))
+    """step of the momentum key encoder toward the online one (CURL's 0.05)"""
+
+
+@dataclass(frozen=True)
+class PosteriorKL:
+    """pearl's objective: the critic's loss through z, plus a KL to the prior."""
+
+    kl_weight: float = setting(0.1, NON_NEGATIVE)
+    """weight of KL(posterior || N(0, I)) in the encoder's loss"""
+
+
+@dataclass(frozen=True)
+class PrompSettings:
     """promp (Rothfuss et al. 2019): a meta-learned Gaussian policy adapted by policy-gradient
     steps. On-policy: it reads none of the SAC, encoder or replay settings."""
 
@@ -240,9 +349,15 @@ class PrompConfig:
     """episodes the evaluation gathers in each test env per inner step before the evaluated one"""
 
 
+# The run types. `Config` is what every run has; an entry's settings type (escp/algos.py)
+# derives from the one of these its training loop reads, adding its sections.
+
+
 @dataclass(frozen=True)
 class Config:
-    """One training run. `train(config, run_dir)` needs nothing else."""
+    """One training run: the settings every entry has. `train(config, run_dir)` needs nothing
+    else; the config is of its algorithm's own type (escp/algos.py: `escp algos`, or
+    `escp.preset(...)`, which builds it)."""
 
     suite: str = setting("gridworld", one_of(_suites))
     """task suite (see `escp envs`)"""
@@ -255,14 +370,6 @@ class Config:
     wind is seen in training)"""
     total_steps: int = setting(25_000, AT_LEAST_1)
     """environment steps of training"""
-    random_steps: int = setting(1_000, AT_LEAST_0)
-    """steps of uniform random actions at the start"""
-    learning_starts: int = setting(1_000, AT_LEAST_0)
-    """steps before the first update"""
-    updates_per_step: int = setting(1, AT_LEAST_1)
-    """gradient updates per environment step"""
-    replay_capacity: int = setting(1_000_000, AT_LEAST_1)
-    """replay size in transitions"""
     eval_every: int = setting(5_000, AT_LEAST_0)
     """steps between evaluations during training (0: only at the end)"""
     eval_envs: int = setting(16, AT_LEAST_1)
@@ -284,18 +391,37 @@ class Config:
     ".[track]"`; WANDB_MODE=offline keeps it on disk, `wandb sync` sends it later)"""
     track_project: str = setting("escp", WANDB_PROJECT)
     """the Weights & Biases project of `--track wandb`"""
+
+    def __post_init__(self):
+        validate(self)
+
+
+@dataclass(frozen=True)
+class OffPolicyConfig(Config):
+    """A run of the replay-based SAC learner (every entry but promp): the replay and SAC."""
+
+    algo: str = "sac"
+    random_steps: int = setting(1_000, AT_LEAST_0)
+    """steps of uniform random actions at the start"""
+    learning_starts: int = setting(1_000, AT_LEAST_0)
+    """steps before the first update"""
+    updates_per_step: int = setting(1, AT_LEAST_1)
+    """gradient updates per environment step"""
+    replay_capacity: int = setting(1_000_000, AT_LEAST_1)
+    """replay size in transitions"""
+    sac: SACSettings = field(default_factory=SACSettings)
+
+
+@dataclass(frozen=True)
+class WindowEncoderConfig(OffPolicyConfig):
+    """A run whose encoder reads windows (escp, its ablations, osi, dm): the precision of its
+    products. Its entry adds the encoder (a `WindowReading` section) and the rest."""
+
     precision: str = setting("bf16", one_of(PRECISIONS))
     """bf16: the context encoder's products over all steps of a window in bfloat16 while
     training, where the CPU has bf16 matrix units (elsewhere fp32, said at the start; measured
     no worse over 3 seeds on both grid worlds, docs/speed.md); or fp32. Parameters, optimizer
     state, the recurrence, acting and the losses stay float32"""
-    encoder: EncoderConfig = field(default_factory=EncoderConfig)
-    sac: SACConfig = field(default_factory=SACConfig)
-    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
-    promp: PrompConfig = field(default_factory=PrompConfig)
-
-    def __post_init__(self):
-        validate(self)
 
 
 def _is_int(value: object) -> bool:
@@ -344,12 +470,27 @@ SETTING_TYPES: dict[str, SettingType] = {
 }
 
 
-def setting_types(section: object = Config, prefix: str = "") -> dict[str, str]:
-    """Every setting's dotted name -> its declared type ("int", "float", "tuple[int, ...]")."""
+def kind_of(f: dataclasses.Field) -> str:
+    """A field's declared type by name ("int", "tuple[int, ...]", a section's class name),
+    whether its module wrote annotations as strings (`from __future__ import annotations`) or
+    as types."""
+    if isinstance(f.type, str):
+        return f.type
+    return f.type.__name__ if isinstance(f.type, type) else str(f.type)
+
+
+def is_section(f: dataclasses.Field) -> bool:
+    """The field holds a section (a dataclass of settings), not one setting."""
+    return kind_of(f) not in SETTING_TYPES
+
+
+def setting_types(section: type, prefix: str = "") -> dict[str, str]:
+    """Every setting's dotted name -> its declared type ("int", "float", "tuple[int, ...]"), of
+    a run type (an entry's settings type) or a section."""
     types: dict[str, str] = {}
     for f in fields(section):
-        if f.type in SETTING_TYPES:
-            types[prefix + f.name] = f.type
+        if not is_section(f):
+            types[prefix + f.name] = kind_of(f)
         else:  # a section: its dataclass is the field's default factory
             types.update(setting_types(f.default_factory, f"{prefix}{f.name}."))
     return types
@@ -362,7 +503,7 @@ def _check_types(section: object, prefix: str = "") -> None:
         if is_dataclass(value):
             _check_types(value, f"{prefix}{f.name}.")
             continue
-        kind = SETTING_TYPES[f.type]
+        kind = SETTING_TYPES[kind_of(f)]
         if not kind.accepts(value):
             raise ConfigError(f"{prefix}{f.name} must be {kind.accepted}, got {value!r}")
 
@@ -384,14 +525,6 @@ def _check_values(section: object, prefix: str = "") -> None:
             f.metadata["check"](prefix + f.name, value)
 
 
-SECTIONS = {
-    "encoder": EncoderConfig,
-    "sac": SACConfig,
-    "objective": ObjectiveConfig,
-    "promp": PrompConfig,
-}
-
-
 def replace(config: Config, **changes: Any) -> Config:
     """A copy of `config` with fields changed; nested fields as 'sac.gamma' or as a section's
     dict, sac={"gamma": 0.9}."""
@@ -408,11 +541,44 @@ def replace(config: Config, **changes: Any) -> Config:
     for section, values in nested.items():
         current = getattr(config, section, None)
         if not is_dataclass(current):
-            raise ConfigError(f"unknown config section {section!r}")
+            raise ConfigError(
+                f"--algo {config.algo} has no settings {section}.*; its sections: "
+                f"{', '.join(_sections(type(config))) or 'none'}"
+            )
         check_names(type(current), values, section + ".")
         top[section] = dataclasses.replace(current, **values)
-    check_names(Config, top, "")
+    check_names(type(config), top, "")
     return dataclasses.replace(config, **top)
+
+
+def _sections(cls: type) -> list[str]:
+    return [f.name for f in fields(cls) if is_section(f)]
+
+
+class Values:
+    """Preset values for the settings of one section type (or of a run type, for its top-level
+    settings), given to every run whose settings have that section: `Values(TransitionGRU,
+    history=8)` sets the history of every encoder that is a GRU over transitions. A name the
+    section does not have fails where the values are written (escp/presets.py)."""
+
+    def __init__(self, section: type, **values: Any):
+        check_names(section, values, "")
+        self.section, self.values = section, values
+
+    def apply(self, config: Config) -> Config:
+        """`config` with these values where it has the section; as it is otherwise."""
+        if isinstance(config, self.section):
+            return dataclasses.replace(config, **self.values)
+        for f in fields(config):
+            part = getattr(config, f.name)
+            if isinstance(part, self.section):
+                changed = dataclasses.replace(part, **self.values)
+                return dataclasses.replace(config, **{f.name: changed})
+        return config
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{k}={v!r}" for k, v in self.values.items())
+        return f"Values({self.section.__name__}, {shown})"
 
 
 def check_names(cls: type, values: dict[str, Any], prefix: str) -> None:
@@ -423,17 +589,31 @@ def check_names(cls: type, values: dict[str, Any], prefix: str) -> None:
             raise ConfigError(f"unknown setting {prefix + key!r}; valid settings: {valid}")
 
 
-def setting_docs(section: type = Config, prefix: str = "") -> dict[str, str]:
-    """Every setting's dotted name -> its docstring (the string under its field)."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(section)))
+def setting_docs(section: type, prefix: str = "") -> dict[str, str]:
+    """Every setting's dotted name -> its docstring (the string under its field, in the class
+    that defines the field: a section built from smaller ones has theirs)."""
+    own: dict[str, str] = {}
+    for cls in reversed(section.__mro__):
+        if is_dataclass(cls):
+            own.update(_field_docs(cls))
+    docs: dict[str, str] = {}
+    for f in fields(section):
+        if not is_section(f):
+            if f.name in own:
+                docs[prefix + f.name] = own[f.name]
+        else:
+            docs.update(setting_docs(f.default_factory, f"{prefix}{f.name}."))
+    return docs
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The docstrings under the fields that `cls` itself writes."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body
     docs: dict[str, str] = {}
     for node, after in zip(body, [*body[1:], None], strict=True):
         if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
             continue
-        name = node.target.id
-        if name in SECTIONS and not prefix:
-            docs.update(setting_docs(SECTIONS[name], f"{name}."))
-        elif isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
-            docs[prefix + name] = " ".join(str(after.value.value).split())
+        if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+            docs[node.target.id] = " ".join(str(after.value.value).split())
     return docs

@@ -11,7 +11,7 @@ import json
 from dataclasses import fields
 from typing import Any
 
-from escp.config import SECTIONS, SETTING_TYPES, Config, check_names
+from escp.config import SETTING_TYPES, Config, check_names, is_section, kind_of
 from escp.errors import ConfigError
 
 
@@ -20,33 +20,34 @@ def to_dict(config: Config) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
-def from_dict(data: dict[str, Any]) -> Config:
-    """Rebuild a Config from `to_dict` output; unknown or ill-typed keys raise ConfigError."""
+def from_dict(data: dict[str, Any], cls: type[Config]) -> Config:
+    """Rebuild a config of the settings type `cls` from `to_dict` output; unknown or ill-typed
+    keys raise ConfigError (algos.stored_config picks the type of a stored one)."""
     if not isinstance(data, dict):
         raise ConfigError(f"a configuration must be a JSON object, got {type(data).__name__}")
     try:
-        sections = {}
-        for f in fields(Config):
-            if f.name in SECTIONS:
-                cls = SECTIONS
-                section = data.get(f.name, {})
-                if not isinstance(section, dict):
-                    raise ConfigError(
-                        f"configuration section {f.name!r} must be a JSON object, got "
-                        f"{type(section).__name__}"
-                    )
-                section = dict(section)
-                check_names(cls[f.name], section, f.name + ".")
-                for setting in fields(cls[f.name]):  # JSON has lists, the config tuples
-                    if setting.name in section:
-                        kind = SETTING_TYPES[setting.type]
-                        section[setting.name] = kind.from_json(section[setting.name])
-                sections[f.name] = cls[f.name](**section)
-        top = {k: v for k, v in data.items() if k not in sections}
-        check_names(Config, top, "")
-        return Config(**top, **sections)
+        return _build(cls, data, "")
     except TypeError as error:
         raise ConfigError(f"invalid configuration: {error}") from error
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    check_names(cls, data, prefix)
+    values = {}
+    for f in fields(cls):
+        if f.name not in data:
+            continue
+        value = data[f.name]
+        if not is_section(f):  # JSON has lists, the config tuples
+            values[f.name] = SETTING_TYPES[kind_of(f)].from_json(value)
+        elif isinstance(value, dict):
+            values[f.name] = _build(f.default_factory, value, f"{prefix}{f.name}.")
+        else:
+            raise ConfigError(
+                f"configuration section {prefix + f.name!r} must be a JSON object, got "
+                f"{type(value).__name__}"
+            )
+    return cls(**values)
 
 
 def diff(a: Config, b: Config) -> list[str]:

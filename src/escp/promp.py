@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from escp.agent import to_env_action
-from escp.config import Config, PrompConfig
+from escp.config import Config, PrompSettings
 from escp.evaluate import evaluate
 from escp.rollout import lockstep
 from escp.trainer_base import Checkpointed, TrainingLoop, resolve_device, training_env
@@ -259,7 +259,7 @@ def adapt(
     envs_MR: list[list[Any]],
     task_ids_M: list[int],
     seeds_KMR: np.ndarray,
-    config: PrompConfig,
+    config: PrompSettings,
     generator: torch.Generator,
     *,
     gather_post: bool = False,
@@ -444,7 +444,7 @@ class PrompAgent:
     def __init__(
         self,
         params: Params,
-        config: PrompConfig,
+        config: PrompSettings,
         *,
         obs_dim: int,
         action_low: np.ndarray,

@@ -29,9 +29,9 @@ from typing import Any
 import torch
 
 from escp import run_config, runs
-from escp.algos import ALGOS, packable
+from escp.algos import ALGOS, packable, stored_config
 from escp.config import Config
-from escp.config_io import from_dict, to_dict
+from escp.config_io import to_dict
 from escp.errors import ConfigError
 from escp.safety import Interrupted, RunInUse, StopOnSignal
 
@@ -101,7 +101,7 @@ def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> 
         ]
     started = time.time()
     try:
-        configs = [from_dict(data) for data in configs_data]
+        configs = [stored_config(data) for data in configs_data]
         run_dirs = [Path(out) / name for name in names]
         states = [_state(d, c) for d, c in zip(run_dirs, configs, strict=True)]
     except Exception as error:

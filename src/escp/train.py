@@ -18,9 +18,9 @@ from pathlib import Path
 import torch
 
 from escp import runs
-from escp.algos import ALGOS, check_algo, make_trainer, uses_bf16
+from escp.algos import ALGOS, check_config, make_trainer, uses_bf16
 from escp.callbacks import Callback
-from escp.config import Config
+from escp.config import Config, OffPolicyConfig
 from escp.evaluate import format_table
 from escp.run_folder import RunFolder
 from escp.safety import StopOnSignal, WriteFailed, quiet_failed_writes_in_threads
@@ -47,7 +47,7 @@ def say_precision(config: Config, device: torch.device) -> None:
 def say_no_updates(config: Config) -> None:
     """A replay-based run whose budget ends before its first update: said, not trained silently
     (`--total-steps 2000` under the paper preset's 20,000 learning starts)."""
-    if ALGOS[config.algo].on_policy or config.learning_starts < config.total_steps:
+    if not isinstance(config, OffPolicyConfig) or config.learning_starts < config.total_steps:
         return
     print(
         f"escp: learning_starts {config.learning_starts} >= total_steps {config.total_steps}: "
@@ -79,7 +79,7 @@ def train(
     It holds each folder's lock throughout (safety.RunLock: a second writer is refused); SIGINT
     and SIGTERM checkpoint at the next step and raise safety.Interrupted; a write that fails
     raises safety.WriteFailed, leaving the last good checkpoint as it was."""
-    check_algo(config.algo)
+    check_config(config)
     configs, run_dirs = seed_runs(config, Path(run_dir), seeds, run_dirs)
     # each checks the request on the way in, before anything is written
     folders = [RunFolder(d, c, resume) for c, d in zip(configs, run_dirs, strict=True)]

@@ -3,8 +3,11 @@
 `escp.algorithms`, and HalfCheetah with changing joint damping through `escp.suites`.
 tests/test_plugins.py installs the entry points as an installed distribution's metadata would."""
 
-from escp.algos import ALGOS, ESCP_LOSS, AlgoSpec, make_encoder_context, make_window_encoder
-from escp.envs.suites import MUJOCO_SETTINGS, Suite
+from dataclasses import dataclass, field
+
+from escp.algos import AlgoSpec, make_encoder_context, make_window_encoder
+from escp.config import EscpEncoder, EscpSAC, MovingAverage, WindowEncoderConfig
+from escp.envs.suites import Suite
 from escp.objectives import EncoderObjective, ObjectiveOutput
 from escp.objectives.base import moving_average, per_task, task_means
 
@@ -27,9 +30,20 @@ class VarianceOnly(EncoderObjective):
         return ObjectiveOutput(loss, {"variance_only": loss.detach()}, zbar, seen)
 
 
-def variance_only_context(config, obs_dim, act_dim, task_contexts, device):
+@dataclass(frozen=True)
+class VarianceOnlyConfig(WindowEncoderConfig):
+    """Its settings: ESCP's encoder and contextual SAC (and --precision), and of an objective
+    only the moving average's rate; any other flag is refused."""
+
+    algo: str = "escp-variance-only"
+    encoder: EscpEncoder = field(default_factory=EscpEncoder)
+    sac: EscpSAC = field(default_factory=EscpSAC)
+    objective: MovingAverage = field(default_factory=MovingAverage)
+
+
+def variance_only_context(config: VarianceOnlyConfig, obs_dim, act_dim, task_contexts, device):
     # the package's encoder (--encoder.kind, --encoder.step-input, --precision) and context
-    # (--sac.stop-policy-gradient, --sac.critic-context): every setting it declares is honoured
+    # (--sac.stop-policy-gradient, --sac.critic-context): every setting its type has is honoured
     encoder = make_window_encoder(config, obs_dim, act_dim)
     objective = VarianceOnly(config.objective.ema)
     return make_encoder_context(config, encoder, objective, task_contexts, device)
@@ -39,8 +53,7 @@ ALGORITHM = AlgoSpec(
     "escp-variance-only",
     variance_only_context,
     "ESCP's variance term alone (no log-det): an ablation",
-    # what ESCP reads but its loss's settings, and the moving average's rate
-    reads=(*(n for n in ALGOS["escp"].reads if n not in ESCP_LOSS), "objective.ema"),
+    VarianceOnlyConfig,
 )
 
 SUITE = Suite(
@@ -48,5 +61,5 @@ SUITE = Suite(
     "HalfCheetah-v5",
     ("dof_damping_1_dim",),  # every joint's damping scaled by one factor
     description="HalfCheetah-v5 with joint damping varying",
-    paper_settings=MUJOCO_SETTINGS,  # the `paper` preset: the authors' MuJoCo budget
+    preset="mujoco",  # its `paper` preset: the authors' MuJoCo budget (escp/presets.py)
 )

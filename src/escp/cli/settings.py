@@ -1,6 +1,5 @@
 """The settings as flags (`--sac.gamma 0.9`, `--objective.variant authors`): each setting of
-the configuration a flag, checked against what the run's algorithm reads; for `escp train` and
-`escp sweep`."""
+the run's algorithm's settings type a flag, and no other; for `escp train` and `escp sweep`."""
 
 from __future__ import annotations
 
@@ -12,9 +11,9 @@ def check_misspelt(rest: list[str], own_flags: list[str]) -> None:
     of its own (`--suit`): said as that, before a missing --suite is."""
     import difflib
 
-    from escp.config import setting_types
+    from escp.algos import every_setting
 
-    settings = {"--" + name.replace("_", "-") for name in setting_types()}
+    settings = {"--" + name.replace("_", "-") for name in every_setting()}
     for word in rest:
         flag = word.split("=", 1)[0].replace("_", "-")
         if not flag.startswith("--") or flag in settings:
@@ -54,7 +53,7 @@ def apply_flags(base, rest: list[str]):
     from escp.algos import check_settings
     from escp.config import replace, setting_types
 
-    known, types = setting_flags(base), setting_types()
+    known, types = setting_flags(base), setting_types(type(base))
     changes: dict[str, object] = {}
     i = 0
     while i < len(rest):
@@ -64,11 +63,9 @@ def apply_flags(base, rest: list[str]):
             flag, first = flag.split("=", 1)
             values = [first]
         flag = flag.replace("_", "-")
-        if flag not in known:
-            raise ConfigError(
-                f"unknown setting {rest[i - 1]!r}; `escp train --suite SUITE --out DIR "
-                f"--help-settings` lists them"
-            )
+        if flag not in known:  # another entry's setting, or none: said which
+            check_settings(base.algo, [flag[2:].replace("-", "_")])
+            raise ConfigError(f"unknown setting {rest[i - 1]!r}")
         while i < len(rest) and not rest[i].startswith("--"):
             values.append(rest[i])
             i += 1
@@ -76,27 +73,22 @@ def apply_flags(base, rest: list[str]):
             raise ConfigError(f"{flag} needs a value")
         name = known[flag][0]
         changes[name] = convert(flag, types[name], values)
-    config = replace(base, **changes) if changes else base
-    check_settings(config.algo, list(changes))
-    return config
+    return replace(base, **changes) if changes else base
 
 
 def settings_help(base) -> str:
-    """Every setting `base.algo` reads, as its flag with the value it has here and its doc;
-    the ones the algorithm refuses are left out."""
+    """Every setting of `base.algo` (its settings type's), as its flag with the value it has
+    here and its doc."""
     import textwrap
 
-    from escp.algos import ALGOS
     from escp.config import setting_docs, setting_types
 
-    ignored, docs, types = ALGOS[base.algo].ignores, setting_docs(), setting_types()
+    docs, types = setting_docs(type(base)), setting_types(type(base))
     lines = [
         f"settings of --algo {base.algo} on --suite {base.suite} (the values this command "
         "would use; each flag takes a VALUE, lists of widths several, switches True|False):"
     ]
     for name, (dotted, value) in setting_flags(base).items():
-        if dotted in ignored:
-            continue
         shown = " ".join(map(str, value)) if isinstance(value, tuple) else value
         lines.append(f"  {name} {shown}  ({types[dotted]})")
         lines += textwrap.wrap(

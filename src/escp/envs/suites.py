@@ -35,9 +35,10 @@ class Suite:
     ood_limit: float = 4.0  # OOD tasks: |u| <= L_ood with at least one component |u| > L
     period: int = 100  # steps between changes in a changing env
     description: str = ""
-    # the `paper` preset's settings for this suite over Config's defaults, by dotted name
-    # (escp.presets; `escp train --suite S --help-settings` shows what they give)
-    paper_settings: tuple[tuple[str, object], ...] = ()
+    # the family of its `paper` preset in escp/presets.py (PAPER): "mujoco" (the authors'
+    # MuJoCo budget), "gridworld", "gridworld-diagonal", or "defaults" (every setting's own);
+    # `escp train --suite S --help-settings` shows what it gives
+    preset: str = "defaults"
 
     def __post_init__(self):
         check_limits(self.train_limit, self.ood_limit)
@@ -176,36 +177,7 @@ def quiet_model_compile():
         mujoco.set_mju_user_warning(previous)
 
 
-def _grid_settings(variance_weight: float) -> tuple[tuple[str, object], ...]:
-    """The grid worlds' paper preset. Measured (docs/escp.md, "Presets"): with an auto-tuned
-    temperature the grid world does not learn in 40k steps; a small fixed one and a short
-    horizon reach near-optimal moves. H = 8 adapted faster than 16 (docs/escp.md; the paper
-    gives no grid-world H). The authors' 1e5-transition gate (authors variant) would exceed the
-    whole budget, so it starts with the updates."""
-    return (
-        ("total_steps", 25_000),
-        ("encoder.history", 8),
-        ("sac.gamma", 0.5),
-        ("sac.init_alpha", 0.01),
-        ("sac.autotune_alpha", False),
-        ("objective.variance_weight", variance_weight),
-        ("objective.min_transitions", 1_000),
-        ("replay_capacity", 300_000),
-    )
-
-
-# The authors' settings: 4000 random steps, updates once 20000 transitions are stored.
-MUJOCO_SETTINGS = (
-    ("total_steps", 2_400_000),
-    ("random_steps", 4_000),
-    ("learning_starts", 20_000),
-    ("eval_every", 50_000),
-    ("eval_envs", 10),
-    ("checkpoint_every", 50_000),
-)
-
-
-def _grid(name: str, winds: str, description: str, variance_weight: float) -> Suite:
+def _grid(name: str, winds: str, description: str) -> Suite:
     """A grid-world suite with the paper's 16 tasks per split, |w| <= 2 and OOD |w| = 3."""
     return Suite(
         name,
@@ -217,7 +189,7 @@ def _grid(name: str, winds: str, description: str, variance_weight: float) -> Su
         train_limit=2,
         ood_limit=3,
         description=description,
-        paper_settings=_grid_settings(variance_weight),
+        preset=name,
     )
 
 
@@ -227,24 +199,18 @@ def _mujoco(name: str, env_id: str, params: tuple[str, ...], what: str) -> Suite
         env_id,
         params,
         description=f"{env_id} with {what} varying",
-        paper_settings=MUJOCO_SETTINGS,
+        preset="mujoco",
     )
 
 
 SUITES: dict[str, Suite] = {
     s.name: s
     for s in (
-        # lambda = 0.1 on `gridworld` lowered the settled error on seen winds from 0.185 to
-        # 0.117 and on unseen ones from 0.403 to 0.301 (3 seeds each, docs/escp.md): the
-        # variance term holds z near the lagging z_bar and so resists what the log-det asks. In
-        # the diagonal world, where task ids share a wind, it did worse (0.071 -> 0.157): there
-        # the variance term is what keeps the ids of one wind together, so it keeps lambda = 1.
-        _grid("gridworld", "wind", "11x11 grid world with a wind in {-2..2}^2", 0.1),
+        _grid("gridworld", "wind", "11x11 grid world with a wind in {-2..2}^2"),
         _grid(
             "gridworld-diagonal",
             "wind_diagonal",
             "the authors' grid world: winds (w, w), w in -2..2, all in training",
-            1.0,
         ),
         _mujoco("halfcheetah-gravity", "HalfCheetah-v5", ("gravity",), "gravity"),
         _mujoco("hopper-gravity", "Hopper-v5", ("gravity",), "gravity"),

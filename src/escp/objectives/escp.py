@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from escp.config import ObjectiveConfig
+from escp.config import EscpLoss
 from escp.objectives.base import (
     EncoderObjective,
     ObjectiveOutput,
@@ -67,7 +67,7 @@ def rbf_logdet(
     return torch.where(info == 0, logdet, torch.full_like(logdet, float("nan")))
 
 
-def escp_paper_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough_data: bool):
+def escp_paper_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: EscpLoss, enough_data: bool):
     """Eq. 6: lambda sum_i E||z_i - sg(z_bar_i)||^2 - log det R({z_bar_i}) over seen tasks."""
     num_tasks = zbar_MZ.shape[-2]
     means, counts = task_means(z_BZ, task_id, num_tasks)
@@ -84,7 +84,7 @@ def escp_paper_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough
     return loss, stats
 
 
-def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: ObjectiveConfig, enough_data: bool):
+def escp_authors_loss(z_BZ, task_id, zbar_MZ, seen_M, cfg: EscpLoss, enough_data: bool):
     """The released code's loss: 50 x pooled std + w_div x (-log det) of an element-wise RBF over
     the batch means (z_bar for tasks absent from the batch), the log-det dropped while the std is
     >= 0.1, all of it off until enough data is stored and half the tasks are in the batch."""
@@ -114,7 +114,7 @@ class EscpObjective(EncoderObjective):
     """ESCP's encoder loss (`objective.variant`); given a dynamics model (escp-dyn), plus
     `objective.dynamics_weight` times its error through z (objectives/dynamics.py)."""
 
-    def __init__(self, cfg: ObjectiveConfig, dynamics: nn.Module | None = None):
+    def __init__(self, cfg: EscpLoss, dynamics: nn.Module | None = None):
         super().__init__()
         self.cfg = cfg
         self.dynamics = dynamics

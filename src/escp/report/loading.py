@@ -100,17 +100,14 @@ def method(config: Config) -> str:
     """The algorithm and the settings it reads that differ from its preset, as flags: from
     the paper preset, or from the quick one (`--preset quick` then leads) where that takes
     fewer flags."""
-    from escp.algos import ALGOS
-
-    own = flatten(to_dict(config))
-    unread = set(IGNORED) | set(ALGOS[config.algo].ignores)
+    own = flatten(to_dict(config))  # its type's settings: every one it reads
     readings = []
     for name in ("paper", "quick"):
         base = flatten(to_dict(preset(name, config.suite, algo=config.algo)))
         flags = [
             f"--{key.replace('_', '-')} {_flag_value(value)}"
             for key, value in own.items()
-            if key not in unread and value != base.get(key)
+            if key not in IGNORED and value != base.get(key)
         ]
         readings.append(flags if name == "paper" else ["--preset quick", *flags])
     return " ".join([config.algo, *min(readings, key=len)])
