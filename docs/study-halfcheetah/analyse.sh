@@ -20,9 +20,9 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 export OMP_NUM_THREADS=1
 "$py" "$here/decide.py" "$here/runs" > "$here/decisions.md"
-labels=()
-for algo in escp sac oracle; do
-    labels+=(--label "$algo --total-steps 300000 --precision fp32=$algo")
+labels=(--label "escp --total-steps 300000 --precision fp32=escp")
+for algo in sac oracle; do  # no encoder: --precision is not theirs (their configs said fp32)
+    labels+=(--label "$algo --total-steps 300000=$algo")
 done
 # tier 1's osi and dm read ESCP's window (their records load as that form since the paper's
 # form became the default, 2026-12-21: docs/algorithms/osi.md)

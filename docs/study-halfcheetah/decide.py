@@ -57,6 +57,8 @@ def _records(folder: Path) -> Iterator[tuple[Path, str, int]]:
         if config.get("suite") != SUITE:
             continue
         for key, value in STUDY_SETTINGS.items():
+            if key == "precision" and key not in config:
+                continue  # a config of today's form without an encoder: it has no precision
             if config.get(key) != value:
                 raise ValueError(
                     f"{run.name} is not a tier-1 record: its {key} is {config.get(key)!r}, "

@@ -26,6 +26,46 @@ SETTINGS = tuple(SETTING_NAMES)
 IGNORED = ("seed", "threads", "device", "track", "track_project")
 
 
+def _names(section: str, names: str) -> list[str]:
+    return [f"{section}.{name}" if section else name for name in names.split()]
+
+
+# The order a method's flags are written in: the settings' order from when every config held
+# every entry's sections (before each entry had its own type, 2026-12-21), so that the names
+# in stored reports and the `--label`s of the study's scripts stay as they were. A setting
+# added since follows these, in its type's order.
+FLAG_ORDER = (
+    *_names(
+        "",
+        "suite algo seed train_tasks total_steps random_steps learning_starts updates_per_step "
+        "replay_capacity eval_every eval_envs final_eval_envs checkpoint_every device threads "
+        "track track_project precision",
+    ),
+    *_names(
+        "encoder",
+        "pre_hidden gru_hidden latent_dim history latent_std lr kind exact_next_latent "
+        "step_input full_history set_hidden set_history set_samples",
+    ),
+    *_names(
+        "sac",
+        "actor_hidden critic_hidden actor_lr critic_lr gamma tau batch_size init_alpha "
+        "autotune_alpha alpha_lr max_alpha target_entropy_scale stop_policy_gradient "
+        "critic_context target_latent",
+    ),
+    *_names(
+        "objective",
+        "variant variance_weight rbf_alpha jitter ema consistency_weight authors_rbf_alpha "
+        "diversity_weight std_gate min_transitions dynamics_weight dynamics_model "
+        "dynamics_hidden contrastive_momentum osi_target kl_weight",
+    ),
+    *_names(
+        "promp",
+        "hidden init_log_std meta_batch episodes_per_task inner_steps inner_lr outer_lr "
+        "outer_steps clip target_inner_kl init_kl_penalty discount adapt_episodes",
+    ),
+)
+
+
 @dataclass
 class Run:
     path: Path
@@ -101,6 +141,9 @@ def method(config: Config) -> str:
     the paper preset, or from the quick one (`--preset quick` then leads) where that takes
     fewer flags."""
     own = flatten(to_dict(config))  # its type's settings: every one it reads
+    later = [name for name in own if name not in FLAG_ORDER]
+    order = {name: i for i, name in enumerate([*FLAG_ORDER, *later])}
+    own = dict(sorted(own.items(), key=lambda item: order[item[0]]))
     readings = []
     for name in ("paper", "quick"):
         base = flatten(to_dict(preset(name, config.suite, algo=config.algo)))
