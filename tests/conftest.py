@@ -4,6 +4,9 @@ import pytest
 
 
 def pytest_collection_modifyitems(config, items):
+    # The heavy tests first: `pytest -n auto` hands tests out in this order, and one that takes
+    # minutes handed out last keeps the run going on one core after the other has finished.
+    items.sort(key=lambda item: "heavy" not in item.keywords)  # stable: the rest as collected
     if os.environ.get("ESCP_SLOW") == "1":
         return
     skip = pytest.mark.skip(reason="slow: set ESCP_SLOW=1 to run")

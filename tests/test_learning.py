@@ -10,6 +10,8 @@ import pytest
 import escp
 from escp.presets import preset
 
+pytestmark = pytest.mark.heavy  # each trains for minutes (tests/conftest.py runs them first)
+
 RANDOM_POLICY_RETURN = 451  # mean of 30 episodes of uniform random actions on the test winds
 
 
