@@ -18,11 +18,11 @@ import time
 
 import torch
 
-from escp import fused_gru
 from escp.algos import make_learner
 from escp.bench import _config, random_replay
+from escp.core import fused_gru
 from escp.envs import get_suite
-from escp.sac import Learner
+from escp.learner.sac import Learner
 
 VARIANTS = {"nn.GRU": ("fp32", False), "fused fp32": ("fp32", True), "fused bf16": ("bf16", True)}
 

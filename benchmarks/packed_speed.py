@@ -21,10 +21,10 @@ import torch
 
 from escp.algos import ALGOS, make_learner
 from escp.bench import SUITE, _config, random_replay
-from escp.config import replace
+from escp.core.config import replace
+from escp.core.replay import Batch, stack_batches
 from escp.envs import get_suite
-from escp.replay import Batch, stack_batches
-from escp.seed_group import PackedSeeds
+from escp.training.seed_group import PackedSeeds
 
 
 def _clock(device: torch.device):

@@ -30,7 +30,7 @@ from escp.bench import (
     scaled_to_idle,
     study_core_hours,
 )
-from escp.nets import cpu_bf16_available
+from escp.core.nets import cpu_bf16_available
 
 REFERENCE = "escp (tier 1)"
 

@@ -20,13 +20,13 @@ import time
 import torch
 
 from escp.algos import make_learner
+from escp.algos.presets import preset
 from escp.bench import random_replay
-from escp.config import replace
+from escp.core.config import replace
+from escp.core.replay import ReplayBuffer
 from escp.envs import get_suite
+from escp.learner.sac import Learner
 from escp.objectives import NoObjective
-from escp.presets import preset
-from escp.replay import ReplayBuffer
-from escp.sac import Learner
 
 
 def rate(learner: Learner, replay: ReplayBuffer, updates: int) -> float:

@@ -1,5 +1,5 @@
 """Tests that run many entries with one dict of small settings give each entry the ones its
-settings type has: passed any other, an entry refuses it (escp/algos.py), as it should."""
+settings type has: passed any other, an entry refuses it (escp/algos/), as it should."""
 
 from escp.algos import ALGOS
 

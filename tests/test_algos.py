@@ -6,9 +6,10 @@ import torch
 
 import escp
 from escp.algos import ALGOS, make_learner
+from escp.algos.presets import preset
+from escp.core.config import replace
 from escp.envs import get_suite
-from escp.evaluate import rollout
-from escp.presets import preset
+from escp.evaluation.evaluate import rollout
 
 SMALL = {"sac.actor_hidden": (16,), "sac.critic_hidden": (16,), "sac.batch_size": 16}
 
@@ -94,7 +95,7 @@ def _as_stored_before_escp_dyn(config_data: dict, algo: str, weight: float) -> d
 
 def test_an_authors_variant_run_from_before_keeps_the_kernel_width_it_trained_with():
     from escp.algos import stored_config, upgrade_stored_config
-    from escp.config_io import to_dict
+    from escp.core.config_io import to_dict
 
     new = preset("paper", "gridworld", **{"objective.variant": "authors"})
     old = _as_stored_before_escp_dyn(to_dict(new), "escp", 0.0)
@@ -109,30 +110,31 @@ def test_a_run_folder_of_escp_from_before_escp_dyn_loads_resumes_and_reports_by_
 ):
     import json
 
-    from escp import run_config, runs
     from escp.cli import main
+    from escp.records import files
     from escp.report import method
+    from escp.runs import stored
 
     config = preset("quick", "gridworld", algo=today, total_steps=200, threads=1, **SMALL)
-    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
+    config = replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
     run = tmp_path / "run"
     escp.train(config, run, progress=False)
-    stored = json.loads((run / "config.json").read_text())
-    stored = {k: v for k, v in stored.items() if k not in runs.PROVENANCE_KEYS}  # settings only
-    old = _as_stored_before_escp_dyn(stored, "escp", weight)
+    written = json.loads((run / "config.json").read_text())
+    written = {k: v for k, v in written.items() if k not in files.PROVENANCE_KEYS}  # settings
+    old = _as_stored_before_escp_dyn(written, "escp", weight)
     (run / "config.json").write_text(json.dumps(old))
     state = torch.load(run / "checkpoint.pt", weights_only=True)
     state["config"] = old
     torch.save(state, run / "checkpoint.pt")
 
-    loaded = run_config.read_config(run)
+    loaded = stored.read_config(run)
     assert loaded.algo == today and method(loaded) == method(config)  # reported as today's
     assert loaded == config
     agent = escp.load(run)
     assert agent.act(np.zeros(2, dtype=np.float32)).shape == (2,)
     assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
     assert main(["eval", str(run), "--envs", "1"]) == 0
-    assert run_config.read_config(run).algo == today
+    assert stored.read_config(run).algo == today
 
 
 def _as_stored_before_target_latent(config_data: dict) -> dict:
@@ -154,7 +156,7 @@ def test_a_config_from_before_target_latent_loads_as_what_its_td_target_read(
     algo, settings, loaded_as
 ):
     from escp.algos import stored_config, upgrade_stored_config
-    from escp.config_io import to_dict
+    from escp.core.config_io import to_dict
 
     new = preset("paper", "gridworld", algo=algo, **settings)
     assert new.sac.target_latent == "next"  # today's default: the next window's latent
@@ -166,19 +168,19 @@ def test_a_config_from_before_target_latent_loads_as_what_its_td_target_read(
 def test_an_osi_run_folder_from_before_target_latent_resumes_evaluates_and_reports_as_trained(
     tmp_path,
 ):
-    from escp import run_config
     from escp.cli import main
     from escp.report import method
+    from escp.runs import stored
 
     run, config = _trained_as_stored_before(
         tmp_path, "osi", {"sac.target_latent": "reused"}, _as_stored_before_target_latent
     )
 
-    loaded = run_config.read_config(run)
+    loaded = stored.read_config(run)
     assert loaded == config and "--sac.target-latent reused" in method(loaded)
     assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
     assert main(["eval", str(run), "--envs", "1"]) == 0
-    assert run_config.read_config(run).sac.target_latent == "reused"
+    assert stored.read_config(run).sac.target_latent == "reused"
 
 
 def _as_stored_before_paper_baselines(config_data: dict) -> dict:
@@ -187,7 +189,7 @@ def _as_stored_before_paper_baselines(config_data: dict) -> dict:
     then sac-rnn's alone."""
     import dataclasses
 
-    from escp.config import EscpLoss, PrompSettings
+    from escp.core.config import EscpLoss, PrompSettings
 
     objective = {**dataclasses.asdict(EscpLoss()), **config_data["objective"]}
     objective.pop("osi_target", None)
@@ -200,9 +202,9 @@ def _as_stored_before_paper_baselines(config_data: dict) -> dict:
 def test_an_osi_or_dm_run_from_before_the_papers_forms_resumes_evaluates_and_reports_windowed(
     tmp_path, algo
 ):
-    from escp import run_config
     from escp.cli import main
     from escp.report import method
+    from escp.runs import stored
 
     window = {"encoder.full_history": False}
     if algo == "osi":
@@ -211,12 +213,12 @@ def test_an_osi_or_dm_run_from_before_the_papers_forms_resumes_evaluates_and_rep
         tmp_path, algo, window, _as_stored_before_paper_baselines
     )
 
-    loaded = run_config.read_config(run)
+    loaded = stored.read_config(run)
     assert loaded == config and "--encoder.full-history False" in method(loaded)
     assert ("--objective.osi-target context" in method(loaded)) == (algo == "osi")
     assert main(["train", "--resume", str(run), "--total-steps", "250"]) == 0
     assert main(["eval", str(run), "--envs", "1"]) == 0
-    assert not run_config.read_config(run).encoder.full_history
+    assert not stored.read_config(run).encoder.full_history
     assert escp.load(run).act(np.zeros(2, dtype=np.float32)).shape == (2,)
 
 
@@ -228,7 +230,7 @@ def _trained_as_stored_before(tmp_path, algo: str, settings: dict, as_stored) ->
     config = preset(
         "quick", "gridworld", algo=algo, total_steps=200, threads=1, **{**SMALL, **settings}
     )
-    config = escp.config.replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
+    config = replace(config, learning_starts=100, random_steps=100, final_eval_envs=1)
     run = tmp_path / "run"
     escp.train(config, run, progress=False)
     (run / "config.json").write_text(
@@ -241,7 +243,7 @@ def _trained_as_stored_before(tmp_path, algo: str, settings: dict, as_stored) ->
 
 
 def test_each_entry_has_its_own_settings_type_and_a_doc_for_every_setting():
-    from escp.config import Config, OffPolicyConfig, WindowEncoderConfig, setting_docs
+    from escp.core.config import Config, OffPolicyConfig, WindowEncoderConfig, setting_docs
 
     for name, spec in ALGOS.items():
         config = preset("quick", "gridworld", algo=name)
@@ -260,7 +262,7 @@ def test_each_entry_has_its_own_settings_type_and_a_doc_for_every_setting():
 def test_a_config_of_another_type_than_its_algorithms_is_refused_with_the_way_to_build_it(
     tmp_path,
 ):
-    from escp.config import OffPolicyConfig
+    from escp.core.config import OffPolicyConfig
 
     with pytest.raises(escp.ConfigError, match=r"--algo escp's settings are a EscpConfig.*preset"):
         escp.train(OffPolicyConfig(algo="escp"), tmp_path / "run", progress=False)
@@ -269,7 +271,7 @@ def test_a_config_of_another_type_than_its_algorithms_is_refused_with_the_way_to
 
 
 def test_preset_values_name_settings_that_exist_and_reach_every_entry_with_the_section():
-    from escp.config import EscpLoss, TransitionGRU, Values
+    from escp.core.config import EscpLoss, TransitionGRU, Values
 
     with pytest.raises(escp.ConfigError, match="unknown setting 'histroy'"):
         Values(TransitionGRU, histroy=8)
@@ -290,9 +292,9 @@ def test_every_stored_config_of_the_docs_loads_as_its_entrys_type_with_the_value
     from pathlib import Path
 
     from escp.algos import upgrade_stored_config
-    from escp.config_io import flatten, to_dict
-    from escp.run_config import read_config_file
-    from escp.runs import PROVENANCE_KEYS
+    from escp.core.config_io import flatten, to_dict
+    from escp.records.files import PROVENANCE_KEYS
+    from escp.runs.stored import read_config_file
 
     docs = Path(__file__).resolve().parents[1] / "docs"
     paths = sorted(docs.rglob("config.json"))

@@ -13,11 +13,12 @@ from own_settings import its_own
 from test_learner import SMALL as LEARNER_SMALL
 
 import escp
-from escp import run_config, runs
 from escp.algos import ALGOS, make_trainer
+from escp.algos.presets import preset
 from escp.cli import main
-from escp.presets import preset
-from escp.sac import actor_loss, critic_loss, td_target
+from escp.learner.sac import actor_loss, critic_loss, td_target
+from escp.records import files
+from escp.runs import stored
 
 # the entries with a GRU over the last H transitions
 WINDOWED = ["escp", "escp-dyn", "osi", "dm", "escp-no-ce", "escp-curl", "sac-rnn"]
@@ -54,9 +55,9 @@ def test_every_algorithm_trains_resumes_and_evaluates_from_the_cli(tmp_path, alg
     if algo == "pearl":
         args += ["--encoder.set-hidden", "16", "--encoder.set-samples", "4"]
     assert main([*args, "--total-steps", "200"]) == 0
-    assert runs.load_checkpoint(out)["step"] == 200
+    assert files.load_checkpoint(out)["step"] == 200
     assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
-    assert runs.load_checkpoint(out)["step"] == 300
+    assert files.load_checkpoint(out)["step"] == 300
     assert main(["eval", out, "--envs", "1"]) == 0
     results = json.loads((tmp_path / "run" / "eval.json").read_text())["results"]
     assert all(np.isfinite(results[s]["return_mean"]) for s in results)
@@ -75,9 +76,9 @@ def test_the_fast_encoder_trains_resumes_and_evaluates_from_the_cli(tmp_path, ca
         args += ["--encoder.full-history", "False"]
     assert main([*args, "--total-steps", "200"]) == 0
     assert main(["train", "--resume", out, "--total-steps", "300"]) == 0
-    assert runs.load_checkpoint(out)["step"] == 300
+    assert files.load_checkpoint(out)["step"] == 300
     assert main(["eval", out, "--envs", "1"]) == 0
-    assert run_config.read_config(out).encoder.kind == "mlp"
+    assert stored.read_config(out).encoder.kind == "mlp"
 
 
 def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_written(
@@ -405,7 +406,7 @@ def test_the_papers_osi_regresses_the_parameters_normalised_as_the_authors_throu
     targets = learner.context.objective.targets
     torch.testing.assert_close(targets, torch.tensor(by_hand[:3], dtype=torch.float32))
     assert learner.context.encoder.bounded  # through the tanh
-    context = escp.config.replace(config, **{"objective.osi_target": "context"})
+    context = escp.core.config.replace(config, **{"objective.osi_target": "context"})
     plain = make_learner(context, 17, 6, contexts[:3], torch.device("cpu"))
     torch.testing.assert_close(plain.context.objective.targets, torch.tensor(contexts[:3]).float())
     assert not plain.context.encoder.bounded

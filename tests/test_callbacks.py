@@ -1,5 +1,6 @@
-"""The training loop's hooks (escp/callbacks.py): a user's callback sees every event, may end
-training early (the documented early stop on a target return), and changes nothing otherwise."""
+"""The training loop's hooks (escp/training/callbacks.py): a user's callback sees every event,
+may end training early (the documented early stop on a target return), and changes nothing
+otherwise."""
 
 import json
 
@@ -7,7 +8,7 @@ import torch
 from test_train import tiny
 
 import escp
-from escp import runs
+from escp.records import files
 
 
 class Recorder(escp.Callback):
@@ -48,7 +49,7 @@ def test_a_callback_sees_every_event_and_changes_nothing(tmp_path):
     hooked = escp.train(config, tmp_path / "hooked", progress=False, callbacks=[recorder])
     assert hooked == plain  # the same evaluation to the last digit
     a, b = (
-        runs.load_checkpoint(tmp_path / name)["learner"]["actor"] for name in ("plain", "hooked")
+        files.load_checkpoint(tmp_path / name)["learner"]["actor"] for name in ("plain", "hooked")
     )
     assert all(torch.equal(a[key], b[key]) for key in a)
     kinds = [event[0] for event in recorder.events]
@@ -68,7 +69,7 @@ def test_an_early_stop_on_a_target_return_ends_the_run_evaluated_and_finished(tm
     assert status["stopped_by"] == "StopAtReturn"
     record = json.loads((tmp_path / "early" / "eval.json").read_text())
     assert record["results"] == json.loads(json.dumps(results))  # the full final evaluation
-    assert runs.load_checkpoint(tmp_path / "early")["step"] == 200
+    assert files.load_checkpoint(tmp_path / "early")["step"] == 200
     never = escp.train(
         config, tmp_path / "whole", progress=False, callbacks=[StopAtReturn(float("inf"))]
     )

@@ -20,12 +20,13 @@ import pytest
 from test_faults import TOTAL, _results, _snapshot, at_collector_step, tiny
 
 import escp
-from escp import run_config, runs
 from escp.cli import main
-from escp.collect import Collector
-from escp.config_io import to_dict
-from escp.safety import LOCK_NAME, RunLock, lock_is_held
-from escp.sweep import run_pack
+from escp.core.config_io import to_dict
+from escp.records import files
+from escp.records.safety import LOCK_NAME, RunLock, lock_is_held
+from escp.runs import stored
+from escp.runs.sweep import run_pack
+from escp.training.collect import Collector
 
 
 @pytest.fixture(scope="module")
@@ -41,11 +42,11 @@ def reference(tmp_path_factory):
 DRIVER = """
 import importlib, os, signal, sys, time
 import torch
-import escp.replay_trainer as replay_trainer  # where a seed evaluates
-from escp import runs
+import escp.training.replay_trainer as replay_trainer  # where a seed evaluates
+from escp.records import files
 from escp.cli import main
-from escp.collect import Collector
-from escp.config_io import to_dict
+from escp.training.collect import Collector
+from escp.core.config_io import to_dict
 # SIGINT as a terminal's foreground process has it, however pytest was started (a background
 # job inherits it ignored, and a run then stays deaf to it: test_an_ignored_sigint_...)
 signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -63,7 +64,7 @@ SIGNAL_POINTS = {
             if count["n"] == 2:  # the checkpoint at step 600, half written
                 os.kill(os.getpid(), SIGNAL)
             return real(obj, path, *args, **kwargs)
-        runs.torch.save = save
+        files.torch.save = save
     """,
     "during the final evaluation": """
         real = replay_trainer.evaluate
@@ -92,8 +93,8 @@ CHECKPOINT_AFTER = {
 
 
 def _fresh_folder(path: Path) -> Path:
-    runs.write_config(path, tiny())
-    runs.write_status(path, "fresh", 0)
+    files.write_config(path, tiny())
+    files.write_status(path, "fresh", 0)
     return path
 
 
@@ -120,7 +121,7 @@ def test_sigterm_checkpoints_says_how_to_continue_and_the_resume_finishes(
         f"--resume {run}" in child.stderr
     )
     step, at_boundary = CHECKPOINT_AFTER[point]
-    assert runs.load_checkpoint(run)["step"] == step
+    assert files.load_checkpoint(run)["step"] == step
     assert _status(run) | {"time": 0} == {
         "state": "interrupted",
         "step": step,
@@ -140,7 +141,7 @@ def test_sigint_ends_the_same_way_with_its_own_exit_code(tmp_path):
     child = _child(run, SIGNAL_POINTS["mid-episode, between checkpoints"], signal.SIGINT)
     assert child.returncode == 128 + signal.SIGINT, child.stderr[-2000:]
     assert "interrupted by SIGINT" in child.stderr
-    assert _status(run)["state"] == "interrupted" and runs.load_checkpoint(run)["step"] == 450
+    assert _status(run)["state"] == "interrupted" and files.load_checkpoint(run)["step"] == 450
 
 
 def test_an_ignored_sigint_leaves_the_run_to_finish(tmp_path):
@@ -166,7 +167,7 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
             err = capsys.readouterr().err.strip()
             assert err.count("\n") == 0
             assert f"is in use by process {os.getpid()}" in err and "(a test, since" in err
-        (outcome,) = run_pack([run.name], [to_dict(run_config.read_config(run))], str(tmp_path))
+        (outcome,) = run_pack([run.name], [to_dict(stored.read_config(run))], str(tmp_path))
     snapshot = {k: v for k, v in _snapshot(run).items() if k != LOCK_NAME}
     assert snapshot == {k: v for k, v in before.items() if k != LOCK_NAME}
     assert outcome["outcome"] in ("skipped", "in use")  # finished: a sweep leaves it alone
@@ -176,9 +177,9 @@ def test_a_second_writer_is_refused_in_one_line_and_changes_nothing(tmp_path, re
 def test_a_sweep_never_starts_a_run_that_another_process_holds(tmp_path):
     run = _fresh_folder(tmp_path / "gridworld-escp-0")
     with RunLock(run, "another sweep"):
-        (outcome,) = run_pack([run.name], [to_dict(run_config.read_config(run))], str(tmp_path))
+        (outcome,) = run_pack([run.name], [to_dict(stored.read_config(run))], str(tmp_path))
     assert outcome["outcome"] == "in use" and "another sweep" in outcome["detail"]
-    assert not runs.has_checkpoint(run)
+    assert not files.has_checkpoint(run)
 
 
 WAIT_AT_STEP = at_collector_step(
@@ -207,7 +208,7 @@ def test_two_trainings_of_one_folder_and_a_dead_running_folder(tmp_path, referen
         child.kill()  # SIGKILL: no chance to say anything
         child.wait()
     assert _status(run)["state"] == "running"  # what the dead process left
-    assert runs.read_status(run)["state"] == "dead"
+    assert files.read_status(run)["state"] == "dead"
     assert main(["status", str(tmp_path)]) == 0  # a folder of runs works too
     out = capsys.readouterr().out
     assert "dead: its status says running at step 300" in out
@@ -256,7 +257,7 @@ def test_a_full_disk_keeps_the_last_checkpoint_and_resumes_once_space_is_free(
     small_disk, reference, monkeypatch, capsys
 ):
     run = _fresh_folder(small_disk / "run")
-    real, count = runs.save_checkpoint, {"n": 0}
+    real, count = files.save_checkpoint, {"n": 0}
 
     def save(run_dir, state):
         count["n"] += 1
@@ -264,14 +265,14 @@ def test_a_full_disk_keeps_the_last_checkpoint_and_resumes_once_space_is_free(
             _fill(small_disk)
         real(run_dir, state)
 
-    monkeypatch.setattr(runs, "save_checkpoint", save)
+    monkeypatch.setattr(files, "save_checkpoint", save)
     assert main(["train", "--resume", str(run)]) == 1
     err = capsys.readouterr().err
     assert f"could not write {run}/checkpoint.pt" in err
     assert "a checkpoint of this run needs about" in err and "are free there" in err
     assert f"the last checkpoint is intact; continue with: escp train --resume {run}" in err
     assert not list(run.glob("*.tmp"))
-    assert runs.load_checkpoint(run)["step"] == 300  # intact and loadable
+    assert files.load_checkpoint(run)["step"] == 300  # intact and loadable
     assert _status(run)["state"] == "failed" and "could not write" in _status(run)["error"]
     (small_disk / "filler").unlink()
     monkeypatch.undo()
@@ -287,11 +288,11 @@ def test_a_failing_checkpoint_write_is_said_in_one_line_without_a_small_disk(
         raise RuntimeError("[enforce fail at inline_container.cc:778] . unexpected pos 64")
 
     run = _fresh_folder(tmp_path / "run")
-    monkeypatch.setattr(runs.torch, "save", full)
+    monkeypatch.setattr(files.torch, "save", full)
     assert main(["train", "--resume", str(run)]) == 1
     err = capsys.readouterr().err
     assert f"could not write {run}/checkpoint.pt: [enforce fail" in err
-    assert not list(run.glob("*.tmp")) and not runs.has_checkpoint(run)
+    assert not list(run.glob("*.tmp")) and not files.has_checkpoint(run)
     assert f"no checkpoint was written yet; escp train --resume {run} starts it again" in err
     assert _status(run)["state"] == "failed"
 
@@ -317,7 +318,7 @@ def test_status_names_every_state(tmp_path, reference, capsys):
     ):
         run = tmp_path / state
         shutil.copytree(reference, run)
-        runs.write_status(run, state, 300, **extra)
+        files.write_status(run, state, 300, **extra)
         cases[state] = expected
     shutil.copytree(reference, tmp_path / "finished")
     assert main(["status", str(tmp_path)]) == 0
@@ -337,7 +338,7 @@ def test_a_refused_new_run_leaves_no_folder_behind(tmp_path):
     out = tmp_path / "new"
     config = tiny()
     with pytest.raises(escp.errors.ConfigError):
-        escp.train(escp.config.replace(config, device="cuda"), out, progress=False)
+        escp.train(escp.core.config.replace(config, device="cuda"), out, progress=False)
     assert not out.exists()
 
 
@@ -357,7 +358,7 @@ def test_sigterm_to_a_sweep_checkpoints_its_running_run_and_starts_no_other(tmp_
     parent = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     first = out / "gridworld-sac-0"
     deadline = time.time() + 300
-    while not runs.has_checkpoint(first):
+    while not files.has_checkpoint(first):
         assert parent.poll() is None and time.time() < deadline, parent.stderr.read()[-2000:]
         time.sleep(0.2)
     parent.send_signal(signal.SIGTERM)

@@ -11,8 +11,10 @@ from own_settings import its_own
 
 import escp
 from escp.algos import make_learner
+from escp.algos.presets import preset
+from escp.core.replay import ReplayBuffer
 from escp.envs import get_suite
-from escp.evaluate import (
+from escp.evaluation.evaluate import (
     adaptation_curve,
     change_metrics,
     evaluate,
@@ -25,8 +27,6 @@ from escp.evaluate import (
     seen_mask,
     summarize,
 )
-from escp.presets import preset
-from escp.replay import ReplayBuffer
 
 H = 4
 SMALL = {

@@ -11,12 +11,12 @@ import torch
 from own_settings import its_own
 
 import escp
-from escp import run_config
 from escp.algos import ALGOS, AlgoSpec, check_settings
+from escp.algos.presets import preset
 from escp.envs import suites
-from escp.evaluate import evaluate
-from escp.presets import preset
-from escp.trainer_base import Checkpointed, TrainingLoop, training_env
+from escp.evaluation.evaluate import evaluate
+from escp.runs import stored
+from escp.training.loop import Checkpointed, TrainingLoop, training_env
 
 # --- a new algorithm: ESCP's variance term alone, without the log-det that separates tasks ---
 # It is defined outside the package, as a user's own module (tests/plugin_demo/, the code of
@@ -172,7 +172,7 @@ RANDOM_POLICY = AlgoSpec(
 def test_an_algorithm_with_its_own_learner_and_trainer_is_one_registry_entry(tmp_path, monkeypatch):
     monkeypatch.setitem(ALGOS, RANDOM_POLICY.name, RANDOM_POLICY)
     config = preset("quick", "gridworld", algo=RANDOM_POLICY.name, total_steps=400)
-    config = escp.config.replace(config, checkpoint_every=200, final_eval_envs=2)
+    config = escp.core.config.replace(config, checkpoint_every=200, final_eval_envs=2)
     results = escp.train(config, tmp_path / "run", progress=False)
     assert set(results) == {"stationary", "changing", "ood_changing"}
     status = json.loads((tmp_path / "run" / "status.json").read_text())
@@ -212,7 +212,7 @@ def test_a_new_suite_is_one_suite_entry(tmp_path, monkeypatch):
     escp.train(config, tmp_path / "run", progress=False)
     summary = json.loads((tmp_path / "run" / "eval.json").read_text())
     assert summary["results"]["changing"]["changes"] > 0
-    assert run_config.read_config(tmp_path / "run").suite == CHEETAH_DAMPING.name
+    assert stored.read_config(tmp_path / "run").suite == CHEETAH_DAMPING.name
 
 
 def test_an_unregistered_name_is_refused_with_the_registry_listed():
@@ -222,7 +222,7 @@ def test_an_unregistered_name_is_refused_with_the_registry_listed():
 
 def test_the_new_algorithm_honours_every_setting_it_declares_and_refuses_the_others():
     from escp.algos import make_learner
-    from escp.nets import WindowMLPEncoder
+    from escp.core.nets import WindowMLPEncoder
 
     with_mlp = {"encoder.kind": "mlp", "sac.critic_context": "latent", "precision": "fp32"}
     ALGOS[VARIANCE_ONLY.name] = VARIANCE_ONLY

@@ -17,12 +17,13 @@ from pathlib import Path
 import pytest
 
 import escp
-from escp import run_config, runs
 from escp.algos import ALGOS
+from escp.algos.presets import preset
 from escp.cli import main
 from escp.cli.settings import setting_flags
-from escp.config_io import dumps
-from escp.presets import preset
+from escp.core.config_io import dumps
+from escp.records import files
+from escp.runs import stored
 
 TINY = {
     "encoder.pre_hidden": 8,
@@ -65,10 +66,10 @@ Collector.step = step
 # How each kill point is reached: a patch, in a child process, that sends SIGKILL to itself.
 KILL_POINTS = {
     "before the first checkpoint": """
-        real = runs.save_checkpoint
+        real = files.save_checkpoint
         def save(run_dir, state):
             os.kill(os.getpid(), signal.SIGKILL)
-        runs.save_checkpoint = save
+        files.save_checkpoint = save
     """,
     "mid-episode, between checkpoints": at_collector_step(
         450, "os.kill(os.getpid(), signal.SIGKILL)"
@@ -83,7 +84,7 @@ KILL_POINTS = {
                     file.write(b"PK\\x03\\x04 partial")
                 os.kill(os.getpid(), signal.SIGKILL)
             return real(obj, path, *args, **kwargs)
-        runs.torch.save = save
+        files.torch.save = save
     """,
     "during the final evaluation": """
         def evaluate(*args, **kwargs):
@@ -96,9 +97,9 @@ DRIVER = """
 import importlib, os, signal, sys, json
 import torch
 train_module = importlib.import_module("escp.train")  # the module, not escp.train the function
-import escp.replay_trainer as replay_trainer  # where a seed evaluates
-from escp import runs
-from escp.collect import Collector
+import escp.training.replay_trainer as replay_trainer  # where a seed evaluates
+from escp.records import files
+from escp.training.collect import Collector
 from escp.algos import stored_config
 {patch}
 config = stored_config(json.loads(open(sys.argv[1]).read()))
@@ -317,8 +318,8 @@ def test_a_bad_value_names_the_flag_the_value_and_what_is_accepted(tmp_path, cap
 
 def test_a_killed_fresh_folder_is_named_and_resumes_from_zero(tmp_path, capsys):
     run = tmp_path / "run"
-    runs.write_config(run, tiny())
-    runs.write_status(run, "fresh", 0)
+    files.write_config(run, tiny())
+    files.write_status(run, "fresh", 0)
     assert main(["eval", str(run)]) == 2
     assert "fresh run" in capsys.readouterr().err
     assert main(["train", "--suite", "gridworld", "--out", str(run)]) == 2  # use --resume
@@ -354,8 +355,8 @@ def test_a_config_json_with_a_fractional_step_count_is_refused(tmp_path, referen
     data = json.loads((run / "config.json").read_text())
     data["total_steps"] = 2500.5
     (run / "config.json").write_text(json.dumps(data))
-    with pytest.raises(runs.RunError, match="total_steps must be an integer, got 2500.5"):
-        run_config.read_config(run)
+    with pytest.raises(files.RunError, match="total_steps must be an integer, got 2500.5"):
+        stored.read_config(run)
 
 
 def test_a_resume_on_another_device_type_reseeds_the_sampler_after_restoring_the_count():
@@ -383,7 +384,7 @@ def test_a_resume_on_another_device_type_reseeds_the_sampler_after_restoring_the
 )
 def test_a_config_json_of_the_wrong_shape_names_the_problem(tmp_path, capsys, text, problem):
     run = tmp_path / "run"
-    runs.write_config(run, tiny())
+    files.write_config(run, tiny())
     (run / "config.json").write_text(text)
     assert main(["train", "--resume", str(run)]) == 2
     err = capsys.readouterr().err

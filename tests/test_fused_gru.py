@@ -5,11 +5,11 @@ import pytest
 import torch
 from torch import nn
 
-from escp import fused_gru
 from escp.algos import EscpConfig
-from escp.config import replace
+from escp.core import fused_gru
+from escp.core.config import replace
+from escp.core.nets import ContextEncoder, WindowMLPEncoder, cpu_bf16_available
 from escp.errors import ConfigError
-from escp.nets import ContextEncoder, WindowMLPEncoder, cpu_bf16_available
 
 needs_kernel = pytest.mark.skipif(
     fused_gru.kernel() is None, reason=f"no fused GRU kernel: {fused_gru.kernel_unavailable()}"
@@ -102,7 +102,8 @@ def test_the_fused_recurrence_matches_at_saturated_gates(monkeypatch):
 @needs_kernel
 def test_a_nan_stays_a_nan_in_its_own_window(monkeypatch):
     """The clamp inside the kernel's exp must not turn a NaN into a finite gate: the learner
-    skips an update whose loss is not finite (sac.py), and a window's NaN must not reach others."""
+    skips an update whose loss is not finite (escp/learner/sac.py), and a window's NaN must not
+    reach others."""
     encoder, windows = _encoder(), _windows()
     windows[2, 3, 5] = float("nan")
     z_ref, _, _ = _loss_and_grads(encoder, windows, False, monkeypatch)
@@ -186,7 +187,7 @@ def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch
     import importlib
 
     from escp import algos
-    from escp.presets import preset
+    from escp.algos.presets import preset
 
     train_module = importlib.import_module("escp.train")  # the module, not escp.train()
 
@@ -207,7 +208,7 @@ def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch
 @needs_bf16
 def test_bf16_where_the_cpu_has_it_reaches_the_encoder(tmp_path, capsys):
     from escp.algos import make_trainer
-    from escp.presets import preset
+    from escp.algos.presets import preset
 
     config = replace(preset("quick", "gridworld"), precision="bf16")
     trainer = make_trainer(config, tmp_path / "run", progress=False)

@@ -6,11 +6,11 @@ import torch
 from own_settings import its_own
 
 from escp.algos import make_learner
-from escp.config_io import diff
+from escp.algos.presets import preset
+from escp.core.config_io import diff
+from escp.core.replay import ReplayBuffer
+from escp.learner.sac import td_target
 from escp.objectives import ESCP_LOSSES
-from escp.presets import preset
-from escp.replay import ReplayBuffer
-from escp.sac import td_target
 
 SMALL = {
     "encoder.pre_hidden": 16,
@@ -162,7 +162,7 @@ def test_the_authors_variant_takes_the_authors_gravity_values():
 
 
 def test_non_finite_latents_end_in_the_diverged_error_not_a_factorisation_error():
-    from escp.sac import TrainingDiverged
+    from escp.learner.sac import TrainingDiverged
 
     learner, replay = _setup()
     batch = replay.sample(32, learner.generator)

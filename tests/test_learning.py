@@ -8,7 +8,7 @@ the action difference to the optimal move on the winds the agent was trained on.
 import pytest
 
 import escp
-from escp.presets import preset
+from escp.algos.presets import preset
 
 pytestmark = pytest.mark.heavy  # each trains for minutes (tests/conftest.py runs them first)
 

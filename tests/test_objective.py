@@ -6,7 +6,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from escp.config import EscpLoss
+from escp.core.config import EscpLoss
 from escp.objectives.escp import (
     escp_authors_loss,
     escp_paper_loss,

@@ -10,15 +10,17 @@ import torch
 from own_settings import its_own
 
 import escp
-from escp import fused_gru, run_config, runs
 from escp.algos import ALGOS, make_learner
+from escp.algos.presets import preset
 from escp.cli import main
-from escp.config import replace
+from escp.core import fused_gru
+from escp.core.config import replace
+from escp.core.packing import stack_modules
+from escp.core.replay import ReplayBuffer, stack_batches
 from escp.errors import ConfigError
-from escp.packing import stack_modules
-from escp.presets import preset
-from escp.replay import ReplayBuffer, stack_batches
-from escp.seed_group import PackedSeeds, seed_slice, stack_states
+from escp.records import files
+from escp.runs import stored
+from escp.training.seed_group import PackedSeeds, seed_slice, stack_states
 
 SMALL = {
     "encoder.pre_hidden": 16,
@@ -246,7 +248,7 @@ def _run_config(total_steps=300, **changes):
 
 
 def _learner_state(run_dir):
-    return runs.load_checkpoint(run_dir)["learner"]
+    return files.load_checkpoint(run_dir)["learner"]
 
 
 def test_a_packed_run_writes_each_seed_as_the_single_run_of_that_seed(tmp_path):
@@ -255,12 +257,12 @@ def test_a_packed_run_writes_each_seed_as_the_single_run_of_that_seed(tmp_path):
     assert set(packed) == {4, 5}
     for seed in (4, 5):
         seed_dir = tmp_path / "packed" / f"seed-{seed}"
-        assert run_config.read_config(seed_dir) == replace(config, seed=seed)
+        assert stored.read_config(seed_dir) == replace(config, seed=seed)
         assert json.loads((seed_dir / "status.json").read_text())["state"] == "finished"
         single = escp.train(replace(config, seed=seed), tmp_path / f"single-{seed}", progress=False)
         saved_packed, saved_single = (
-            runs.load_checkpoint(seed_dir),
-            runs.load_checkpoint(tmp_path / f"single-{seed}"),
+            files.load_checkpoint(seed_dir),
+            files.load_checkpoint(tmp_path / f"single-{seed}"),
         )
         assert saved_packed["step"] == saved_single["step"] == 300
         # the same data: collection and replay sampling are the seed's own streams
@@ -283,7 +285,7 @@ def test_a_packed_run_resumes_exactly_and_a_seed_resumes_alone(tmp_path):
     # a packed seed's folder is a single run's: it goes on alone
     alone = tmp_path / "split" / "seed-1"
     escp.train(replace(_run_config(750), seed=1), alone, resume=True, progress=False)
-    assert runs.load_checkpoint(alone)["step"] == 750
+    assert files.load_checkpoint(alone)["step"] == 750
 
 
 def test_packed_seeds_at_different_steps_are_refused_together(tmp_path):
@@ -291,7 +293,7 @@ def test_packed_seeds_at_different_steps_are_refused_together(tmp_path):
     escp.train(
         replace(_run_config(450), seed=1), tmp_path / "run" / "seed-1", resume=True, progress=False
     )
-    with pytest.raises(runs.RunError, match="resume each seed alone"):
+    with pytest.raises(files.RunError, match="resume each seed alone"):
         escp.train(_run_config(600), tmp_path / "run", seeds=(0, 1), resume=True, progress=False)
 
 
@@ -318,7 +320,7 @@ def test_cli_trains_packed_seeds_and_resumes_them_together(tmp_path, capsys):
     assert "seed 2:" in printed and str(out / "seed-3") in printed
     assert main(["train", "--resume", str(out), "--total-steps", "450"]) == 0
     for seed in (2, 3):
-        assert runs.load_checkpoint(out / f"seed-{seed}")["step"] == 450
+        assert files.load_checkpoint(out / f"seed-{seed}")["step"] == 450
     assert (
         main(["train", *flags, "--seed", "1", "--seeds", "2", "3", "--out", str(tmp_path / "x")])
         == 2

@@ -9,8 +9,8 @@ from gymnasium.wrappers import TimeLimit
 from own_settings import its_own
 
 from escp.algos import make_learner
+from escp.algos.presets import preset
 from escp.envs import get_suite
-from escp.presets import preset
 
 EPISODE_STEPS = (7, 12, 40)  # each env's episode length: they end at different steps
 STEPS = 45

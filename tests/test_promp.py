@@ -9,11 +9,8 @@ import pytest
 import torch
 
 import escp
-from escp import runs
-from escp.cli import main
-from escp.envs import get_suite
-from escp.presets import preset
-from escp.promp import (
+from escp.algos.presets import preset
+from escp.algos.promp import (
     Episodes,
     PrompTrainer,
     advantages,
@@ -25,6 +22,9 @@ from escp.promp import (
     log_prob,
     per_task,
 )
+from escp.cli import main
+from escp.envs import get_suite
+from escp.records import files
 
 SMALL = {"promp.hidden": (16,), "final_eval_envs": 2, "threads": 1}
 
@@ -158,9 +158,9 @@ def test_promp_trains_resumes_and_evaluates_from_the_cli(tmp_path, suite):
     args += ["--promp.hidden", "16", "--final-eval-envs", "1", "--threads", "1"]
     per_iteration = 2 * 2 * get_suite(suite).episode_steps  # 2 tasks, before and after the step
     assert main([*args, "--total-steps", str(per_iteration)]) == 0
-    assert runs.load_checkpoint(out)["step"] == per_iteration
+    assert files.load_checkpoint(out)["step"] == per_iteration
     assert main(["train", "--resume", out, "--total-steps", str(2 * per_iteration)]) == 0
-    assert runs.load_checkpoint(out)["step"] == 2 * per_iteration
+    assert files.load_checkpoint(out)["step"] == 2 * per_iteration
     assert main(["eval", out, "--envs", "1"]) == 0
     results = json.loads((tmp_path / "run" / "eval.json").read_text())["results"]
     assert all(np.isfinite(results[s]["return_mean"]) for s in results)
@@ -172,7 +172,7 @@ def test_a_resumed_promp_run_matches_the_uninterrupted_one(tmp_path):
     escp.train(_config(total_steps=3 * step), tmp_path / "whole", progress=False)
     escp.train(_config(total_steps=step), tmp_path / "split", progress=False)
     escp.train(_config(total_steps=3 * step), tmp_path / "split", resume=True, progress=False)
-    whole, split = (runs.load_checkpoint(tmp_path / n)["learner"] for n in ("whole", "split"))
+    whole, split = (files.load_checkpoint(tmp_path / n)["learner"] for n in ("whole", "split"))
     assert split["iterations"] == whole["iterations"] == 3
     for a, b in zip(whole["params"], split["params"], strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)

@@ -4,9 +4,9 @@ import numpy as np
 import torch
 
 from escp.algos import make_learner
+from escp.algos.presets import preset
+from escp.core.replay import ReplayBuffer
 from escp.envs import make
-from escp.presets import preset
-from escp.replay import ReplayBuffer
 
 H = 4
 

@@ -9,8 +9,8 @@ import pytest
 
 import escp
 from escp import report
+from escp.algos.presets import preset
 from escp.cli import main
-from escp.presets import preset
 from escp.report import (
     Figures,
     Run,
@@ -56,7 +56,7 @@ def test_a_report_has_every_table_and_figure(sweep_dir, tmp_path):
     md = (out / "report.md").read_text()
     assert "| method | seeds | stationary | changing | OOD changing | IQM changing [95% CI] |" in md
     assert "seen recovery (per seed)" in md
-    escp_label = method(escp.run_config.read_config(sweep_dir / "escp-0"))
+    escp_label = method(escp.runs.stored.read_config(sweep_dir / "escp-0"))
     assert f"| `{escp_label}` | 2 |" in md  # seeds 0 and 1; seed 2 has no eval.json
     assert "escp-2: no eval.json" in md
     # the runs named as seen from the report's folder: right wherever the two move together
@@ -204,7 +204,7 @@ def test_without_rliable_the_report_leaves_out_the_intervals_only(sweep_dir, tmp
     md = (out / "report.md").read_text()
     assert "IQM intervals need rliable" in md
     assert "seen recovery (per seed)" in md and "(learning-gridworld.png)" in md
-    escp_label = method(escp.run_config.read_config(sweep_dir / "escp-0"))
+    escp_label = method(escp.runs.stored.read_config(sweep_dir / "escp-0"))
     row = next(line for line in md.splitlines() if line.startswith(f"| `{escp_label}` | 2 |"))
     assert row.endswith("| - |")  # the IQM cell, and only it, left empty
 
@@ -234,7 +234,7 @@ def test_a_report_that_fails_on_the_way_leaves_its_folder_as_it_was(
 
 def test_figures_for_a_paper_vector_formats_dpi_labels_and_captions(sweep_dir, tmp_path):
     out = tmp_path / "report"
-    full = method(escp.run_config.read_config(sweep_dir / "escp-0"))
+    full = method(escp.runs.stored.read_config(sweep_dir / "escp-0"))
     argv = ["report", str(sweep_dir), "--out", str(out), "--format", "pdf", "svg", "--dpi", "80"]
     assert main([*argv, "--label", f"{full}=ESCP (quick)"]) == 0
     for stem in ("learning-gridworld", "adaptation-gridworld", "recovery-gridworld"):

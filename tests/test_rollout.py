@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from escp.rollout import lockstep
+from escp.evaluation.rollout import lockstep
 
 
 class CountingEnv:

@@ -19,8 +19,9 @@ import pytest
 import torch
 
 import escp
-from escp import run_config, runs
 from escp.cli import main
+from escp.records import files
+from escp.runs import stored
 
 TINY = [
     "--preset", "quick", "--total-steps", "200", "--random-steps", "100",
@@ -44,7 +45,7 @@ def test_a_sweep_runs_everything_then_skips_what_is_finished(tmp_path):
     first = _outcomes(out)
     assert {r["outcome"] for r in first.values()} == {"trained"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
-        assert run_config.read_config(out / name).seed == int(name[-1])
+        assert stored.read_config(out / name).seed == int(name[-1])
         assert (out / name / "eval.json").is_file()
     stamp = (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns
     assert _sweep(out) == 0
@@ -63,7 +64,7 @@ def test_a_finished_runs_record_without_its_checkpoint_is_skipped_and_still_eval
     before = (record / "eval.json").read_bytes()
     assert _sweep(out) == 0
     assert _outcomes(out)["gridworld-sac-0"]["outcome"] == "skipped"
-    assert (record / "eval.json").read_bytes() == before and not runs.has_checkpoint(record)
+    assert (record / "eval.json").read_bytes() == before and not files.has_checkpoint(record)
     agent = escp.load_policy(record / "policy.pt")  # what the report's re-evaluation acts with
     assert agent.act(np.zeros((1, agent.obs_dim), dtype=np.float32)).shape == (1, 2)
 
@@ -73,14 +74,14 @@ def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(tmp_pat
     assert _sweep(out) == 0
     killed = out / "gridworld-sac-0"
     (killed / "eval.json").unlink()  # what a kill leaves: a checkpoint, no evaluation
-    runs.write_status(killed, "killed", 200)
+    files.write_status(killed, "killed", 200)
     assert _sweep(out) == 0
     outcomes = _outcomes(out)
     assert outcomes["gridworld-sac-0"]["outcome"] == "resumed"
     assert outcomes["gridworld-sac-1"]["outcome"] == "skipped"
     assert _sweep(out, "--total-steps", "300") == 0
     assert {r["outcome"] for r in _outcomes(out).values()} == {"resumed"}
-    assert runs.load_checkpoint(killed)["step"] == 300
+    assert files.load_checkpoint(killed)["step"] == 300
 
 
 def test_packed_seeds_sweep_into_their_own_folders_as_unpacked_ones_do(tmp_path):
@@ -89,14 +90,14 @@ def test_packed_seeds_sweep_into_their_own_folders_as_unpacked_ones_do(tmp_path)
     assert _sweep(alone, "--workers", "1") == 0
     assert {r["outcome"] for r in _outcomes(packed).values()} == {"trained"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
-        assert run_config.read_config(packed / name).seed == int(name[-1])
-        got, want = (runs.load_checkpoint(d / name)["learner"]["actor"] for d in (packed, alone))
+        assert stored.read_config(packed / name).seed == int(name[-1])
+        got, want = (files.load_checkpoint(d / name)["learner"]["actor"] for d in (packed, alone))
         for key, value in want.items():
             assert torch.allclose(got[key], value, rtol=1e-4, atol=1e-5), (name, key)
     # a pack whose seeds cannot go on together goes on seed by seed
     killed = packed / "gridworld-sac-1"
     (killed / "eval.json").unlink()
-    runs.write_status(killed, "killed", 200)
+    files.write_status(killed, "killed", 200)
     assert _sweep(packed, "--pack", "2", "--total-steps", "300") == 0
     outcomes = _outcomes(packed)
     assert (
@@ -195,7 +196,7 @@ def test_the_ray_executor_runs_the_sweep_on_a_local_head(tmp_path, ray_head):
     assert {r["outcome"] for r in _outcomes(out).values()} == {"trained"}
     assert all((out / f"gridworld-sac-{seed}" / "eval.json").is_file() for seed in (0, 1))
     # a Ray task never trains a folder that another process holds
-    from escp.safety import RunLock
+    from escp.records.safety import RunLock
 
     with RunLock(out / "gridworld-sac-0", "another sweep"):
         assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "700") == 0
@@ -206,8 +207,8 @@ def test_the_ray_executor_runs_the_sweep_on_a_local_head(tmp_path, ray_head):
 
 
 def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_path, ray_head):
-    from escp import runs
-    from escp.safety import lock_is_held
+    from escp.records import files
+    from escp.records.safety import lock_is_held
 
     out = tmp_path / "sweep"
     argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "--out"]
@@ -220,7 +221,7 @@ def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_
         env={**os.environ, "RAY_AUTH_MODE": "disabled"},
     )
     deadline = time.time() + 300
-    while not any(runs.has_checkpoint(out / f"gridworld-sac-{s}") for s in (0, 1)):
+    while not any(files.has_checkpoint(out / f"gridworld-sac-{s}") for s in (0, 1)):
         assert parent.poll() is None and time.time() < deadline, parent.stderr.read()[-2000:]
         time.sleep(0.2)
     parent.send_signal(signal.SIGTERM)
@@ -235,7 +236,7 @@ def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_
             while lock_is_held(out / name) and time.time() < deadline:
                 time.sleep(0.5)
             assert not lock_is_held(out / name)
-            assert runs.read_status(out / name)["state"] in ("interrupted", "fresh", "dead")
+            assert files.read_status(out / name)["state"] in ("interrupted", "fresh", "dead")
     assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "6000") == 0
     assert {o["outcome"] for o in _outcomes(out).values()} <= {"resumed", "trained"}
 
@@ -244,9 +245,9 @@ def test_a_pack_with_a_seed_that_failed_before_goes_on_seed_by_seed(tmp_path):
     out = tmp_path / "sweep"
     assert _sweep(out, "--pack", "2", "--total-steps", "100") == 0
     failed = out / "gridworld-sac-1"
-    runs.write_status(failed, "failed", 100, error="TrainingDiverged: a loss became non-finite")
+    files.write_status(failed, "failed", 100, error="TrainingDiverged: a loss became non-finite")
     (failed / "eval.json").unlink()
-    from escp.sweep import _start
+    from escp.runs.sweep import _start
 
     assert _start(failed, "resumable") is None  # so the pack goes on seed by seed
     assert _start(out / "gridworld-sac-0", "resumable") == ("resumable", True, 100)
@@ -254,4 +255,4 @@ def test_a_pack_with_a_seed_that_failed_before_goes_on_seed_by_seed(tmp_path):
     outcomes = _outcomes(out)
     assert {o["outcome"] for o in outcomes.values()} == {"resumed"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
-        assert runs.load_checkpoint(out / name)["step"] == 200
+        assert files.load_checkpoint(out / name)["step"] == 200

@@ -9,12 +9,13 @@ import torch
 from own_settings import its_own
 
 import escp
-from escp import run_config, runs
 from escp.algos import ALGOS
+from escp.algos.presets import preset
 from escp.cli import main
+from escp.learner.sac import TrainingDiverged
 from escp.objectives import ESCP_LOSSES
-from escp.presets import preset
-from escp.sac import TrainingDiverged
+from escp.records import files
+from escp.runs import stored
 
 TINY = {
     "encoder.pre_hidden": 16,
@@ -48,7 +49,7 @@ def test_a_run_writes_its_folder(tmp_path):
         "checkpoint.pt",
         "status.json",
     }
-    assert run_config.read_config(run) == tiny()
+    assert stored.read_config(run) == tiny()
     assert json.loads((run / "status.json").read_text())["state"] == "finished"
     summary = json.loads((run / "eval.json").read_text())
     assert set(summary["results"]) == {"stationary", "changing", "ood_changing"}
@@ -66,8 +67,8 @@ def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
     escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "whole", progress=False)
     escp.train(tiny(total_steps=600, algo=algo), tmp_path / "split", progress=False)
     escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "split", resume=True, progress=False)
-    whole = runs.load_checkpoint(tmp_path / "whole")
-    split = runs.load_checkpoint(tmp_path / "split")
+    whole = files.load_checkpoint(tmp_path / "whole")
+    split = files.load_checkpoint(tmp_path / "split")
     assert split["step"] == whole["step"] == 1200
     names = [n for n in ("encoder", "objective", "actor", "critic") if n in whole["learner"]]
     for name in names:  # the objective's own state too (dm's model, curl's key encoder)
@@ -94,7 +95,7 @@ def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
 
 def test_out_folder_that_is_not_a_run_is_refused(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(runs.RunError, match="not an empty folder or an escp run"):
+    with pytest.raises(files.RunError, match="not an empty folder or an escp run"):
         escp.train(tiny(), tmp_path, progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
@@ -102,7 +103,7 @@ def test_out_folder_that_is_not_a_run_is_refused(tmp_path):
 def test_resume_with_a_conflicting_configuration_shows_the_difference(tmp_path):
     escp.train(tiny(), tmp_path / "run", progress=False)
     before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
-    with pytest.raises(runs.RunError, match=r"sac.gamma: 0.5 -> 0.9"):
+    with pytest.raises(files.RunError, match=r"sac.gamma: 0.5 -> 0.9"):
         escp.train(tiny(**{"sac.gamma": 0.9}), tmp_path / "run", resume=True, progress=False)
     assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
 
@@ -111,13 +112,13 @@ def test_corrupt_or_foreign_checkpoints_give_an_error(tmp_path):
     escp.train(tiny(total_steps=300), tmp_path / "run", progress=False)
     path = tmp_path / "run" / "checkpoint.pt"
     path.write_bytes(b"not a checkpoint")
-    with pytest.raises(runs.RunError, match="not a readable escp checkpoint"):
+    with pytest.raises(files.RunError, match="not a readable escp checkpoint"):
         escp.load(tmp_path / "run")
     torch.save({"weights": torch.zeros(3)}, path)
-    with pytest.raises(runs.RunError, match="not an escp checkpoint"):
+    with pytest.raises(files.RunError, match="not an escp checkpoint"):
         escp.load(tmp_path / "run")
     torch.save({"format": 1, "evil": np.random.default_rng()}, path)  # needs a real unpickler
-    with pytest.raises(runs.RunError, match="not a readable escp checkpoint"):
+    with pytest.raises(files.RunError, match="not a readable escp checkpoint"):
         escp.load(tmp_path / "run")
 
 
@@ -134,7 +135,7 @@ def test_a_non_finite_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path,
         escp.train(tiny(), tmp_path / "run", progress=False)
     status = json.loads((tmp_path / "run" / "status.json").read_text())
     assert status["state"] == "failed" and "non-finite" in status["error"]
-    assert runs.load_checkpoint(tmp_path / "run")["step"] == 300  # the last good one
+    assert files.load_checkpoint(tmp_path / "run")["step"] == 300  # the last good one
 
 
 def test_invalid_settings_name_the_field_before_anything_is_written(tmp_path):
@@ -180,25 +181,25 @@ def test_cli_train_resume_and_eval(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "ood_changing" in printed and f"run folder: {out}" in printed
     assert main(["train", "--resume", out, "--total-steps", "600"]) == 0
-    assert runs.load_checkpoint(out)["step"] == 600
+    assert files.load_checkpoint(out)["step"] == 600
     assert main(["eval", out, "--envs", "2"]) == 0
     assert "stationary" in capsys.readouterr().out
     # the re-evaluation keeps the finished run's training time, every process summed
     wall = json.loads((Path(out) / "eval.json").read_text())["wall_seconds"]
     assert abs(wall - json.loads((Path(out) / "status.json").read_text())["wall_seconds"]) < 1.0
-    runs.write_status(out, "interrupted", 600, signal="SIGTERM")  # as a stopped run leaves it
-    assert runs.finished_training_seconds(out) is None
+    files.write_status(out, "interrupted", 600, signal="SIGTERM")  # as a stopped run leaves it
+    assert files.finished_training_seconds(out) is None
     assert main(["eval", out, "--envs", "2"]) == 0
     assert "wall_seconds" not in json.loads((Path(out) / "eval.json").read_text())
     assert main(["train", "--suite", "gridworld", "--out", out]) == 2  # already a run
 
 
 def test_resumed_metrics_drop_rows_logged_after_the_checkpoint(tmp_path):
-    logger = runs.MetricsLogger(tmp_path, tensorboard=False)
+    logger = files.MetricsLogger(tmp_path, tensorboard=False)
     logger.log(300, {"train/episode_return": 1.0})
     logger.log(600, {"train/episode_return": 2.0})  # after the checkpoint at 300, then killed
     logger.close()
-    logger = runs.MetricsLogger(tmp_path, tensorboard=False, resume_step=300)
+    logger = files.MetricsLogger(tmp_path, tensorboard=False, resume_step=300)
     logger.log(600, {"train/episode_return": 3.0})
     logger.close()
     rows = (tmp_path / "metrics.csv").read_text().splitlines()
@@ -216,8 +217,8 @@ def test_training_seconds_sums_the_clock_of_every_process_of_a_resumed_run(tmp_p
         "4000,30.0,eval/changing/return_mean,5\n"
         "40"  # a row cut short by a kill
     )
-    assert runs.training_seconds(tmp_path) == 55.5
-    assert runs.training_seconds(tmp_path / "none") is None
+    assert files.training_seconds(tmp_path) == 55.5
+    assert files.training_seconds(tmp_path / "none") is None
 
 
 def test_a_resumed_run_reports_the_training_time_of_all_its_processes(tmp_path):
@@ -232,11 +233,11 @@ def test_a_resumed_run_reports_the_training_time_of_all_its_processes(tmp_path):
     assert min(float(time) for step, time, *_ in rows if int(step) > 600) >= first - 1.0
     assert status["wall_seconds"] > first and status["wall_seconds"] >= seconds[-1] - 1.0
     assert json.loads((run / "eval.json").read_text())["wall_seconds"] == status["wall_seconds"]
-    assert abs(status["wall_seconds"] - runs.training_seconds(run)) < 1.0
+    assert abs(status["wall_seconds"] - files.training_seconds(run)) < 1.0
 
 
 def test_evaluation_survives_episodes_shorter_than_the_history():
-    from escp.evaluate import latent_separation
+    from escp.evaluation.evaluate import latent_separation
 
     latents = np.zeros((3, 10, 2))
     active = np.zeros((3, 10), dtype=bool)
@@ -258,7 +259,7 @@ def test_help_settings_lists_the_flags_the_parser_takes(tmp_path, capsys):
 
 
 def test_a_non_finite_action_while_collecting_ends_in_the_diverged_error(tmp_path, monkeypatch):
-    from escp.agent import Agent
+    from escp.learner.agent import Agent
 
     real_act = Agent.act
 
@@ -282,7 +283,7 @@ def test_train_tasks_sets_the_number_of_training_tasks_and_is_checked_before_wri
 
 
 def test_the_provenance_records_the_cpu_and_the_variables_that_choose_its_kernels(monkeypatch):
-    from escp.provenance import provenance
+    from escp.records.provenance import provenance
 
     # set here so that the test means the same where the machine sets either
     monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "SSE4_2")
@@ -295,35 +296,35 @@ def test_the_provenance_records_the_cpu_and_the_variables_that_choose_its_kernel
 
 
 def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path, capsys):
-    from escp.provenance import source_commit
+    from escp.records.provenance import source_commit
 
     run = tmp_path / "run"
     config = tiny(total_steps=300)
     escp.train(config, run, progress=False)
-    stored = json.loads((run / "config.json").read_text())
-    first = stored["provenance"]
+    written = json.loads((run / "config.json").read_text())
+    first = written["provenance"]
     assert first["versions"]["torch"] == torch.__version__
     assert set(first["versions"]) == {"escp", "torch", "gymnasium", "mujoco", "numpy"}
     assert first["source"] == source_commit()  # this checkout's commit, or None if installed
     assert first["cpu"]["torch_capability"] == torch.backends.cpu.get_cpu_capability()
-    assert "resumed" not in stored
+    assert "resumed" not in written
     assert (
         json.loads((run / "eval.json").read_text())["provenance"]["versions"] == first["versions"]
     )
 
-    longer = escp.config.replace(config, total_steps=400)
+    longer = escp.core.config.replace(config, total_steps=400)
     capsys.readouterr()
     escp.train(config, run, resume=True, progress=False)  # finished: evaluated again, said
     assert "had finished at step 300: nothing to train" in capsys.readouterr().err
     escp.train(longer, run, resume=True, progress=False)
     assert "had finished" not in capsys.readouterr().err
-    stored = json.loads((run / "config.json").read_text())
-    assert stored["provenance"] == first and len(stored["resumed"]) == 2  # one a re-evaluation
-    assert run_config.read_config(run) == longer
+    written = json.loads((run / "config.json").read_text())
+    assert written["provenance"] == first and len(written["resumed"]) == 2  # one a re-evaluation
+    assert stored.read_config(run) == longer
 
 
 def test_every_command_runs_at_one_torch_thread_and_version_is_printed(capsys):
-    from escp.provenance import version
+    from escp.records.provenance import version
 
     torch.set_num_threads(2)
     try:
@@ -351,7 +352,7 @@ def test_a_run_can_be_run_again_from_its_config_json_with_flags_on_top(tmp_path,
     again = tmp_path / "again"
     argv = ["train", "--config", str(first / "config.json"), "--out", str(again), "--seed", "5"]
     assert main(argv) == 0
-    assert run_config.read_config(again) == escp.config.replace(tiny(total_steps=300), seed=5)
+    assert stored.read_config(again) == escp.core.config.replace(tiny(total_steps=300), seed=5)
     capsys.readouterr()
     for argv, message in (
         (["train", "--config", str(first / "config.json")], "needs --out"),
@@ -398,7 +399,7 @@ def test_track_wandb_logs_every_scalar_offline_and_a_resume_continues_its_run(
     logged = record.read_bytes()
     for name in (b"eval/changing/return_mean", b"train/critic_loss", b"train/episode_return"):
         assert name in logged
-    escp.train(escp.config.replace(config, total_steps=400), run, resume=True, progress=False)
+    escp.train(escp.core.config.replace(config, total_steps=400), run, resume=True, progress=False)
     assert (run / "wandb-id").read_text().strip() == run_id  # the same W&B run, continued
     assert len(list(run.glob(f"wandb/offline-run-*-{run_id}"))) == 2
 

@@ -9,9 +9,9 @@ import torch
 from own_settings import its_own
 
 import escp
+from escp.algos.presets import preset
 from escp.cli import main
 from escp.envs import get_suite
-from escp.presets import preset
 
 TINY = {
     "total_steps": 300,

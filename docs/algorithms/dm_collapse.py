@@ -15,7 +15,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from escp.runs import metric_rows
+from escp.records.files import metric_rows
 
 KEYS = ("train/critic_loss", "train/q_mean", "train/episode_return")
 

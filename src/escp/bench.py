@@ -45,13 +45,13 @@ import numpy as np
 import torch
 
 from escp.algos import make_learner, make_trainer
-from escp.config import Config, EscpLoss, Values, replace
+from escp.algos.presets import preset
+from escp.core.config import Config, EscpLoss, Values, replace
+from escp.core.nets import cpu_bf16_available
+from escp.core.replay import ReplayBuffer
 from escp.envs import get_suite
 from escp.envs.suites import quiet_model_compile
 from escp.errors import ConfigError
-from escp.nets import cpu_bf16_available
-from escp.presets import preset
-from escp.replay import ReplayBuffer
 
 SUITE = "halfcheetah-gravity"
 WIDE = (256, 256)  # SB3's default SAC network, and escp's `sac` in the comparison
@@ -323,7 +323,7 @@ def study_core_hours(rates: dict[str, float], runs: tuple[str, ...] = STUDY_TIER
 
 def eval_share(budget: Budget, escp_rate: float) -> dict[str, object]:
     """Evaluation wall time of the paper preset's schedule / its training wall time."""
-    from escp.evaluate import evaluate
+    from escp.evaluation.evaluate import evaluate
 
     agent = make_trainer(_config("escp"), Path("unused"), progress=False).seats[0].eval_agent
     config = preset("paper", SUITE)  # its schedule
@@ -348,7 +348,7 @@ def peak_mb():  # VmHWM, not ru_maxrss: that one carries the parent's peak over 
 import numpy as np, torch, gymnasium as gym
 before = peak_mb()
 if sys.argv[1] == "escp":
-    from escp.replay import ReplayBuffer
+    from escp.core.replay import ReplayBuffer
     buffer = ReplayBuffer(1_000_000, 17, 6, 16)
     for tensor in (buffer.transitions, buffer.reward, buffer.terminated, buffer.task_id,
                    buffer.episode, buffer.step):

@@ -6,7 +6,7 @@ tests/test_plugins.py installs the entry points as an installed distribution's m
 from dataclasses import dataclass, field
 
 from escp.algos import AlgoSpec, make_encoder_context, make_window_encoder
-from escp.config import EscpEncoder, EscpSAC, MovingAverage, WindowEncoderConfig
+from escp.core.config import EscpEncoder, EscpSAC, MovingAverage, WindowEncoderConfig
 from escp.envs.suites import Suite
 from escp.objectives import EncoderObjective, ObjectiveOutput
 from escp.objectives.base import moving_average, per_task, task_means
@@ -61,5 +61,5 @@ SUITE = Suite(
     "HalfCheetah-v5",
     ("dof_damping_1_dim",),  # every joint's damping scaled by one factor
     description="HalfCheetah-v5 with joint damping varying",
-    preset="mujoco",  # its `paper` preset: the authors' MuJoCo budget (escp/presets.py)
+    preset="mujoco",  # its `paper` preset: the authors' MuJoCo budget (escp/algos/presets.py)
 )

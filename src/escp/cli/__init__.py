@@ -14,8 +14,8 @@ from escp.cli.report import report_command
 from escp.cli.sweep import sweep_command
 from escp.cli.train import train_command
 from escp.errors import ConfigError
-from escp.provenance import version
-from escp.safety import WriteFailed
+from escp.records.provenance import version
+from escp.records.safety import WriteFailed
 
 COMMANDS = {
     "envs": (tyro_command(envs), "list the task suites"),

@@ -10,7 +10,7 @@ import torch
 import tyro
 
 from escp.errors import ConfigError
-from escp.safety import RunLock
+from escp.records.safety import RunLock
 
 
 def eval_run(
@@ -46,10 +46,10 @@ def eval_run(
             another busy process, two threads on 2 cores evaluated 10x slower.
         out: a JSON file for the results, eval.json's layout (it must not exist).
     """
-    from escp.evaluate import evaluate, format_table
-    from escp.run_config import read_config
-    from escp.runs import eval_record, finished_training_seconds, write_eval, write_json
-    from escp.trained import load_policy_with_config, load_with_step
+    from escp.evaluation.evaluate import evaluate, format_table
+    from escp.records.files import eval_record, finished_training_seconds, write_eval, write_json
+    from escp.runs.stored import read_config
+    from escp.runs.trained import load_policy_with_config, load_with_step
 
     is_policy = path.is_file()
     _check_eval_options(is_policy, period, envs, seed, threads, out)
@@ -125,8 +125,8 @@ def status(
     Args:
         paths: one or more run folders, or folders of runs (a sweep's output).
     """
+    from escp.records.files import read_status
     from escp.report import find_runs
-    from escp.runs import read_status
 
     if not paths:
         raise ConfigError("escp status needs one or more run folders (or folders of runs)")
@@ -155,8 +155,8 @@ def describe_status(run_dir: Path, info: dict) -> str:
         return f"failed at step {step}: {info.get('error')}; after fixing it, {resume}"
     if state == "finished":
         # from metrics.csv: runs of older versions wrote only their last process's time
-        from escp.run_config import damage
-        from escp.runs import finished_training_seconds
+        from escp.records.files import finished_training_seconds
+        from escp.runs.stored import damage
 
         seconds = finished_training_seconds(run_dir)
         damaged = damage(run_dir)
@@ -179,7 +179,7 @@ def export(
         run_dir: the run folder.
         out: the file to write (it must not exist).
     """
-    from escp.trained import export_policy
+    from escp.runs.trained import export_policy
 
     written = export_policy(run_dir, out)
     print(f"written: {written} ({written.stat().st_size / 1e3:.0f} kB)")

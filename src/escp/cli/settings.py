@@ -25,7 +25,7 @@ def check_misspelt(rest: list[str], own_flags: list[str]) -> None:
 
 def setting_flags(base) -> dict[str, tuple[str, object]]:
     """Every setting as flag name -> (dotted config name, current value)."""
-    from escp.config_io import flatten, to_dict
+    from escp.core.config_io import flatten, to_dict
 
     flat = flatten(to_dict(base))
     return {"--" + name.replace("_", "-"): (name, value) for name, value in flat.items()}
@@ -34,7 +34,7 @@ def setting_flags(base) -> dict[str, tuple[str, object]]:
 def convert(flag: str, kind: str, values: list[str]) -> object:
     """One flag's value(s) as the setting's declared type (config.SETTING_TYPES), or
     ConfigError naming what is accepted (ranges are the config's own checks)."""
-    from escp.config import SETTING_TYPES
+    from escp.core.config import SETTING_TYPES
 
     setting = SETTING_TYPES[kind]
     if not setting.many and len(values) != 1:
@@ -51,7 +51,7 @@ def apply_flags(base, rest: list[str]):
     """The configuration `base` with the `--setting value ...` flags applied; every problem
     (unknown flag, missing or ill-typed value, a value out of range) is one ConfigError."""
     from escp.algos import check_settings
-    from escp.config import replace, setting_types
+    from escp.core.config import replace, setting_types
 
     known, types = setting_flags(base), setting_types(type(base))
     changes: dict[str, object] = {}
@@ -81,7 +81,7 @@ def settings_help(base) -> str:
     here and its doc."""
     import textwrap
 
-    from escp.config import setting_docs, setting_types
+    from escp.core.config import setting_docs, setting_types
 
     docs, types = setting_docs(type(base)), setting_types(type(base))
     lines = [

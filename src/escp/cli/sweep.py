@@ -8,7 +8,7 @@ from pathlib import Path
 from escp.cli.parsing import OneLineErrors
 from escp.cli.settings import apply_flags, convert
 from escp.errors import ConfigError
-from escp.safety import Interrupted
+from escp.records.safety import Interrupted
 
 SWEEP_HELP = """usage: escp sweep --suites SUITE ... --algos ALGO ... --seeds N ... --out DIR
                   [--workers 2] [--pack 1] [--executor local|ray] [--address HOST:PORT]
@@ -25,8 +25,8 @@ keeps its own folder.
 
 def sweep_command(argv: list[str]) -> None:
     """`escp sweep`: plan every run (checking every configuration first), then run them."""
-    from escp import presets as cfg
-    from escp.sweep import plan, sweep
+    from escp.algos import presets as cfg
+    from escp.runs.sweep import plan, sweep
 
     # no abbreviations: `--seed 3` (a setting) must not be read as `--seeds 3`
     parser = OneLineErrors(prog="escp sweep", add_help=False, allow_abbrev=False)

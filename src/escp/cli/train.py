@@ -10,7 +10,7 @@ from pathlib import Path
 from escp.cli.parsing import OneLineErrors
 from escp.cli.settings import apply_flags, check_misspelt, convert, settings_help
 from escp.errors import ConfigError
-from escp.safety import Interrupted, WriteFailed
+from escp.records.safety import Interrupted, WriteFailed
 
 TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--total-steps N] --out DIR
                   [--preset paper|quick] [--checkpoint-every N] [--device auto|cpu|cuda]
@@ -20,8 +20,8 @@ TRAIN_HELP = """usage: escp train --suite SUITE [--algo escp] [--seed N] [--tota
        escp train --suite SUITE --seeds 0 1 2 --out DIR [...]
 
 Train into DIR (config.json, metrics.csv, tb/, checkpoint.pt, status.json, eval.json). Every
-setting of `escp.config.Config` is a flag (nested ones as --sac.gamma, --objective.variant, ...);
-the preset gives their defaults. `escp train --suite gridworld --help-settings` lists them.
+setting of the algorithm's settings type is a flag (nested ones as --sac.gamma, ...); the preset
+gives their defaults. `escp train --suite gridworld --help-settings` lists them.
 `--config` starts a new run from another run's config.json (a re-run, a new seed), the flags on
 top.
 `--seeds` trains those seeds together in one process, their networks packed (one batched product
@@ -41,8 +41,8 @@ def _check_same(known: argparse.Namespace, base, flag: str, hint: str) -> None:
 def _train_base(known: argparse.Namespace):
     """The configuration the flags apply over: the run's own (resume), another run's
     (--config) or the preset's."""
-    from escp import presets as cfg
-    from escp.run_config import read_config, read_config_file
+    from escp.algos import presets as cfg
+    from escp.runs.stored import read_config, read_config_file
 
     if known.resume is not None and known.config is not None:
         raise ConfigError("--resume DIR continues DIR with its own settings; drop --config")
@@ -76,7 +76,7 @@ def _train_base(known: argparse.Namespace):
 
 def packed_seeds(run_dir: Path) -> tuple[int, ...]:
     """The seeds of a packed run's folder (DIR/seed-S run folders, no run of its own), or ()."""
-    from escp.runs import is_run
+    from escp.records.files import is_run
 
     if is_run(run_dir) or not run_dir.is_dir():
         return ()
@@ -122,8 +122,8 @@ def _parse_train(argv: list[str]):
 
 def train_command(argv: list[str]) -> None:
     """`escp train`: parse, train, print the evaluation table and the run folder."""
-    from escp.sac import TrainingDiverged
-    from escp.train import print_results, train
+    from escp.learner.sac import TrainingDiverged
+    from escp.runs.train import print_results, train
 
     request = _parse_train(argv)
     if request is None:
@@ -154,7 +154,7 @@ def train_command(argv: list[str]) -> None:
 
 def _what_is_left(run_dir: Path, seeds: tuple[int, ...] | None = None) -> str:
     """After a failed or stopped run: what the folder still holds and how to go on from it."""
-    from escp.runs import has_checkpoint, is_run
+    from escp.records.files import has_checkpoint, is_run
 
     if seeds is not None:  # packed: they continue together
         saved = [has_checkpoint(run_dir / f"seed-{seed}") for seed in seeds]

@@ -35,7 +35,7 @@ class Suite:
     ood_limit: float = 4.0  # OOD tasks: |u| <= L_ood with at least one component |u| > L
     period: int = 100  # steps between changes in a changing env
     description: str = ""
-    # the family of its `paper` preset in escp/presets.py (PAPER): "mujoco" (the authors'
+    # the family of its `paper` preset in escp/algos/presets.py (PAPER): "mujoco" (the authors'
     # MuJoCo budget), "gridworld", "gridworld-diagonal", or "defaults" (every setting's own);
     # `escp train --suite S --help-settings` shows what it gives
     preset: str = "defaults"

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from escp.replay import Batch
+from escp.core.replay import Batch
 
 
 class ObjectiveOutput(NamedTuple):
@@ -32,7 +32,7 @@ class EncoderObjective(nn.Module, ABC):
     """loss(z of a batch) -> ObjectiveOutput; `after_step` runs after each optimizer step.
 
     `packable`: whether its loss reads packed seeds' tensors (a leading K) seed by seed, so that
-    stacked copies of it (packing.py) train K seeds together."""
+    stacked copies of it (escp/core/packing.py) train K seeds together."""
 
     packable = True
 

@@ -13,7 +13,7 @@ import copy
 import torch
 from torch import nn
 
-from escp.nets import WindowEncoder
+from escp.core.nets import WindowEncoder
 from escp.objectives.base import EncoderObjective, ObjectiveOutput, tracked_task_latents
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from escp.nets import mlp
+from escp.core.nets import mlp
 from escp.objectives.base import EncoderObjective, ObjectiveOutput, tracked_task_latents
 
 

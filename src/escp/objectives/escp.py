@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from escp.config import EscpLoss
+from escp.core.config import EscpLoss
 from escp.objectives.base import (
     EncoderObjective,
     ObjectiveOutput,

@@ -3,7 +3,7 @@
 Each transition gives a Gaussian factor N(mu_n, var_n); the posterior is their product with the
 unit prior N(0, I), which does not depend on the order of the transitions and narrows as more
 arrive. The encoder learns through the critic's loss and a KL term to the prior. Pure functions;
-the context model that owns the factor network is `escp.contexts.PearlContext`.
+the context model that owns the factor network is `escp.learner.contexts.PearlContext`.
 Shape letters: B batch, K transitions of a context, Z latent dim.
 """
 

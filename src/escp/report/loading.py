@@ -9,11 +9,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from escp import run_config, runs
-from escp.config import Config
-from escp.config_io import flatten, to_dict
+from escp.algos.presets import preset
+from escp.core.config import Config
+from escp.core.config_io import flatten, to_dict
 from escp.errors import ConfigError
-from escp.presets import preset
+from escp.records import files
+from escp.runs import stored
 
 # the three settings of every evaluation, and their names in tables and figures
 SETTING_NAMES = {"stationary": "stationary", "changing": "changing", "ood_changing": "OOD changing"}
@@ -75,7 +76,7 @@ class Run:
     curves: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
     provenance: dict[str, Any] | None = None  # config.json's: what started the run
     eval_provenance: dict[str, Any] | None = None  # eval.json's: what evaluated it last
-    training_seconds: float | None = None  # its processes' wall time summed (runs.py)
+    training_seconds: float | None = None  # its processes' wall time summed (escp/records/files.py)
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
@@ -87,10 +88,10 @@ def find_runs(paths: list[Path]) -> list[Path]:
                 f"{path} is not a folder: give run folders, or a folder of runs such as a "
                 "sweep's --out (its folder itself, not a glob over its files)"
             )
-        if runs.is_run(path):
+        if files.is_run(path):
             found.append(path)
             continue
-        inner = sorted(p for p in path.iterdir() if p.is_dir() and runs.is_run(p))
+        inner = sorted(p for p in path.iterdir() if p.is_dir() and files.is_run(p))
         if not inner:
             raise ConfigError(f"{path} is neither an escp run nor a folder of runs")
         found += inner
@@ -98,7 +99,7 @@ def find_runs(paths: list[Path]) -> list[Path]:
 
 
 def load_run(path: Path) -> Run:
-    config = run_config.read_config(path)
+    config = stored.read_config(path)
     results, evaluated = None, None
     eval_path = path / "eval.json"
     if eval_path.is_file():
@@ -114,13 +115,13 @@ def load_run(path: Path) -> Run:
     every = config.eval_every or 1
     keys = {f"eval/{setting}/return_mean": setting for setting in SETTINGS}
     if metrics.is_file():
-        for step, _, key, value in runs.metric_rows(metrics):
+        for step, _, key, value in files.metric_rows(metrics):
             if key in keys:  # the final evaluation stays at the budget, off a multiple or not
                 step = config.total_steps if step >= config.total_steps else step // every * every
                 curves.setdefault(keys[key], []).append((step, value))
     # only a finished run's time is what it cost (one resumed towards a longer budget keeps
     # its earlier eval.json)
-    seconds = runs.finished_training_seconds(path)
+    seconds = files.finished_training_seconds(path)
     return Run(path, config, results, curves, _provenance(path), evaluated, seconds)
 
 

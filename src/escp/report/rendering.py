@@ -12,11 +12,11 @@ import tempfile
 from collections import defaultdict
 from pathlib import Path
 
-from escp import run_config
 from escp.errors import ConfigError
 from escp.report import figures, tables
 from escp.report.figures import CAPTIONS, FORMATS, Figures
 from escp.report.loading import Run, action_diff, find_runs, load_run, method, sees_true_context
+from escp.runs import stored
 
 
 def build(
@@ -38,7 +38,7 @@ def build(
     run_dirs = find_runs(paths)  # every input checked before anything is written
     loaded, damaged = [], []
     for path in run_dirs:  # a damaged run is left out and said so; the others are reported
-        problem = run_config.damage(path)
+        problem = stored.damage(path)
         if problem:
             damaged.append((path, problem))
         else:

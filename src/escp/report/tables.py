@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from escp.evaluate import recovery_against
+from escp.evaluation.evaluate import recovery_against
 from escp.report.loading import SETTING_NAMES, SETTINGS, Run, action_diff, sees_true_context
 
 BOOTSTRAP_REPS = 2000
