@@ -1,5 +1,6 @@
 """The `escp` command line: subcommands over the library's public functions, one module a
-group of them (info, train, sweep, records, report), their shared parsing beside them."""
+group of them (info, train, sweep, records, report), each parsed by argparse with the one-line
+errors of parsing.py."""
 
 from __future__ import annotations
 
@@ -7,9 +8,8 @@ import sys
 
 import torch
 
-from escp.cli.info import algos, bench, demo, envs, envs_table
-from escp.cli.parsing import tyro_command
-from escp.cli.records import eval_run, export, status
+from escp.cli.info import algos_command, bench_command, demo_command, envs_command, envs_table
+from escp.cli.records import eval_command, export_command, status_command
 from escp.cli.report import report_command
 from escp.cli.sweep import sweep_command
 from escp.cli.train import train_command
@@ -18,16 +18,16 @@ from escp.records.provenance import version
 from escp.records.safety import WriteFailed
 
 COMMANDS = {
-    "envs": (tyro_command(envs), "list the task suites"),
-    "algos": (tyro_command(algos), "list the algorithms"),
-    "demo": (tyro_command(demo), "roll out a changing env with random actions"),
+    "envs": (envs_command, "list the task suites"),
+    "algos": (algos_command, "list the algorithms"),
+    "demo": (demo_command, "roll out a changing env with random actions"),
     "train": (train_command, "train an algorithm into a run folder"),
-    "eval": (tyro_command(eval_run), "evaluate a run or an exported policy in the three settings"),
-    "status": (tyro_command(status), "say what state runs are in (running, dead, ...)"),
+    "eval": (eval_command, "evaluate a run or an exported policy in the three settings"),
+    "status": (status_command, "say what state runs are in (running, dead, ...)"),
     "sweep": (sweep_command, "train suites x algorithms x seeds, locally or on Ray"),
     "report": (report_command, "tables and figures of runs in report.md and report.html"),
-    "bench": (tyro_command(bench), "measure speed and memory against Stable-Baselines3"),
-    "export": (tyro_command(export), "write a run's trained policy alone, to act elsewhere"),
+    "bench": (bench_command, "measure speed and memory against Stable-Baselines3"),
+    "export": (export_command, "write a run's trained policy alone, to act elsewhere"),
 }
 
 

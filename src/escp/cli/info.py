@@ -1,14 +1,14 @@
 """The commands that say what there is and how fast: `escp envs`, `escp algos`, `escp demo`
-and `escp bench`."""
+and `escp bench` (each `X_command(argv)` parses, `X(...)` does the work)."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
-import tyro
 
+from escp.cli.parsing import command_parser
 from escp.envs.suites import SUITES, Suite
 from escp.errors import ConfigError
 
@@ -43,33 +43,48 @@ def envs_table() -> str:
     return "\n".join(lines)
 
 
-def envs() -> None:
-    """List the task suites."""
+def envs_command(argv: list[str]) -> None:
+    """`escp envs`."""
+    command_parser("escp envs", "List the task suites.").parse_args(argv)
     print(envs_table())
 
 
-def algos() -> None:
-    """List the algorithms."""
+def algos_command(argv: list[str]) -> None:
+    """`escp algos`."""
     from escp.algos import ALGOS
 
+    command_parser("escp algos", "List the algorithms.").parse_args(argv)
     width = max(len(name) for name in ALGOS)
     for spec in ALGOS.values():
         print(f"{spec.name:{width}s}  {spec.description}")
 
 
+def demo_command(argv: list[str]) -> None:
+    """`escp demo [--suite S] [--split SPLIT] [--steps N] [--period N] [--seed N]`."""
+    parser = command_parser(
+        "escp demo",
+        "Roll out random actions in a changing env and print each change of its context.",
+    )
+    parser.add_argument(
+        "--suite", default="halfcheetah-gravity", help=f"one of {', '.join(SUITES)} (%(default)s)"
+    )
+    parser.add_argument("--split", default="test", help="train, test, ood or ood-paper (test)")
+    parser.add_argument("--steps", type=int, default=300, help="env steps to roll out (300)")
+    parser.add_argument(
+        "--period", type=int, metavar="INT", help="steps between changes (the suite's)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the tasks, the env and the actions (0)"
+    )
+    demo(**vars(parser.parse_args(argv)))
+
+
 def demo(
-    suite: Annotated[str, tyro.conf.arg(help=f"one of {', '.join(SUITES)}")] = (
-        "halfcheetah-gravity"
-    ),
-    split: Annotated[str, tyro.conf.arg(help="train, test, ood or ood-paper")] = "test",
-    steps: Annotated[int, tyro.conf.arg(help="env steps to roll out")] = 300,
-    period: Annotated[
-        int | None,
-        tyro.conf.arg(
-            metavar="INT", help="steps between changes", help_behavior_hint="(the suite's)"
-        ),
-    ] = None,
-    seed: Annotated[int, tyro.conf.arg(help="seed of the tasks, the env and the actions")] = 0,
+    suite: str = "halfcheetah-gravity",
+    split: str = "test",
+    steps: int = 300,
+    period: int | None = None,
+    seed: int = 0,
 ) -> None:
     """Roll out random actions in a changing env and print each change of its context."""
     from escp.envs.suites import get_suite
@@ -108,20 +123,28 @@ def demo(
     env.close()
 
 
-def bench(
-    *,
-    out: Path,
-    quick: bool = False,
-    threads: int = 1,
-) -> None:
-    """Measure escp's speed and memory against Stable-Baselines3 in one run (about 5 minutes on
-    2 cores; needs the bench extra); print the table and write it as JSON.
+def bench_command(argv: list[str]) -> None:
+    """`escp bench --out FILE [--quick] [--threads N]`."""
+    parser = command_parser(
+        "escp bench",
+        "Measure escp's speed and memory against Stable-Baselines3 in one run (about 5 minutes "
+        "on 2 cores; needs the bench extra); print the table and write it as JSON.",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="the JSON file to write")
+    parser.add_argument(
+        "--quick",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="a smoke run of a few seconds (the figures mean little)",
+    )
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads of the measuring process (1)"
+    )
+    bench(**vars(parser.parse_args(argv)))
 
-    Args:
-        out: the JSON file to write.
-        quick: a smoke run of a few seconds (the figures mean little).
-        threads: torch threads of the measuring process.
-    """
+
+def bench(out: Path, quick: bool = False, threads: int = 1) -> None:
+    """Measure escp's speed and memory against Stable-Baselines3; write the table to `out`."""
     import json
 
     from escp.bench import QUICK, Budget, run_bench

@@ -2,50 +2,80 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 from pathlib import Path
-from typing import Annotated
 
 import torch
-import tyro
 
+from escp.cli.parsing import command_parser
 from escp.errors import ConfigError
 from escp.records.safety import RunLock
 
 
+def eval_command(argv: list[str]) -> None:
+    """`escp eval RUN|POLICY [--period N] [--envs N] [--seed N] [--threads N] [--paper-ood]
+    [--out FILE]`."""
+    parser = command_parser(
+        "escp eval",
+        "Evaluate a run's checkpoint, or a policy written by `escp export`, in the three "
+        "settings and print a table. A run's results go to RUN/eval.json (or to --out); a "
+        "policy file's are written only to --out.",
+    )
+    parser.add_argument(
+        "path",
+        type=Path,
+        metavar="RUN|POLICY",
+        help="the run folder, or an exported policy file (a study's runs/NAME/policy.pt)",
+    )
+    parser.add_argument(
+        "--period", type=int, metavar="INT", help="steps between changes (the suite's)"
+    )
+    parser.add_argument(
+        "--envs", type=int, metavar="INT", help="environments per setting (every task of the split)"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        metavar="INT",
+        help="the seed that draws the test tasks and the episodes (the run's); another "
+        "evaluates on other tasks, so with a run folder it needs --out (RUN/eval.json keeps the "
+        "run's own seed, which the report pairs with the oracle's)",
+    )
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (0: one per core). 1 by default, as for training: beside "
+        "another busy process, two threads on 2 cores evaluated 10x slower",
+    )
+    parser.add_argument(
+        "--paper-ood",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="also evaluate on the paper's OOD split (`ood_paper_changing`): tasks from the "
+        "whole range 33%% broader than training, most of them inside it, as in Table 1",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="FILE",
+        help="a JSON file for the results, eval.json's layout (it must not exist)",
+    )
+    eval_run(**vars(parser.parse_args(argv)))
+
+
 def eval_run(
-    path: Annotated[Path, tyro.conf.arg(metavar="RUN|POLICY")],
-    /,
-    period: Annotated[
-        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(the suite's)")
-    ] = None,
-    envs: Annotated[
-        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(every task of the split)")
-    ] = None,
-    seed: Annotated[
-        int | None, tyro.conf.arg(metavar="INT", help_behavior_hint="(the run's)")
-    ] = None,
+    path: Path,
+    period: int | None = None,
+    envs: int | None = None,
+    seed: int | None = None,
     threads: int = 1,
     paper_ood: bool = False,
-    out: Annotated[Path | None, tyro.conf.arg(metavar="FILE")] = None,
+    out: Path | None = None,
 ) -> None:
-    """Evaluate a run's checkpoint, or a policy written by `escp export`, in the three settings
-    and print a table. A run's results go to RUN/eval.json (or to --out); a policy file's are
-    written only to --out.
-
-    Args:
-        path: the run folder, or an exported policy file (a study's runs/NAME/policy.pt).
-        period: steps between changes.
-        envs: environments per setting.
-        seed: the seed that draws the test tasks and the episodes; another than the run's
-            evaluates on other tasks, so with a run folder it needs --out (RUN/eval.json keeps
-            the run's own seed, which the report pairs with the oracle's).
-        paper_ood: also evaluate on the paper's OOD split (`ood_paper_changing`): tasks from
-            the whole range 33% broader than training, most of them inside it, as in Table 1.
-        threads: torch CPU threads (0: one per core). 1 by default, as for training: beside
-            another busy process, two threads on 2 cores evaluated 10x slower.
-        out: a JSON file for the results, eval.json's layout (it must not exist).
-    """
+    """Evaluate a run's checkpoint, or an exported policy, in the three settings; print a table
+    and write the results (RUN/eval.json, or `out`)."""
     from escp.evaluation.evaluate import evaluate, format_table
     from escp.records.files import eval_record, finished_training_seconds, write_eval, write_json
     from escp.runs.stored import read_config
@@ -114,17 +144,24 @@ def _check_eval_options(
         )
 
 
-def status(
-    paths: Annotated[
-        tuple[Path, ...], tyro.conf.arg(metavar="RUN...", help_behavior_hint="(required)")
-    ],
-    /,
-) -> None:
-    """Say what state each run is in, telling a dead "running" run from a live one.
+def status_command(argv: list[str]) -> None:
+    """`escp status RUN...`."""
+    parser = command_parser(
+        "escp status",
+        'Say what state each run is in, telling a dead "running" run from a live one.',
+    )
+    parser.add_argument(
+        "paths",
+        type=Path,
+        nargs="*",
+        metavar="RUN",
+        help="one or more run folders, or folders of runs (a sweep's output)",
+    )
+    status(parser.parse_args(argv).paths)
 
-    Args:
-        paths: one or more run folders, or folders of runs (a sweep's output).
-    """
+
+def status(paths: list[Path]) -> None:
+    """Print the state of each run of `paths` (run folders, or folders of runs)."""
     from escp.records.files import read_status
     from escp.report import find_runs
 
@@ -167,18 +204,27 @@ def describe_status(run_dir: Path, info: dict) -> str:
     return f"no readable status.json; {resume}"
 
 
-def export(
-    run_dir: Annotated[Path, tyro.conf.arg(metavar="RUN")],
-    /,
-    out: Annotated[Path, tyro.conf.arg(metavar="OUT")],
-) -> None:
-    """Write a run's trained policy alone (actor and encoder, no replay or optimizer) to OUT,
-    for `escp.load_policy(OUT)`.
+def export_command(argv: list[str]) -> None:
+    """`escp export RUN --out OUT`."""
+    parser = command_parser(
+        "escp export",
+        "Write a run's trained policy alone (actor and encoder, no replay or optimizer) to OUT, "
+        "for `escp.load_policy(OUT)`.",
+    )
+    parser.add_argument("run_dir", type=Path, metavar="RUN", help="the run folder")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="OUT",
+        help="the file to write (it must not exist)",
+    )
+    args = parser.parse_args(argv)
+    export(args.run_dir, args.out)
 
-    Args:
-        run_dir: the run folder.
-        out: the file to write (it must not exist).
-    """
+
+def export(run_dir: Path, out: Path) -> None:
+    """Write the trained policy of `run_dir` alone to `out` and say where."""
     from escp.runs.trained import export_policy
 
     written = export_policy(run_dir, out)
