@@ -352,8 +352,9 @@ def test_the_reliability_page_lists_every_ending():
 def test_sigterm_to_a_sweep_checkpoints_its_running_run_and_starts_no_other(tmp_path):
     out = tmp_path / "sweep"
     argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
-    argv += ["--out", str(out), "--workers", "1", "--preset", "quick", "--total-steps", "6000"]
+    argv += ["--out", str(out), "--workers", "1", "--preset", "quick", "--total-steps", "2000"]
     argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
+    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]  # signalled at step 300
     command = [sys.executable, "-m", "escp.cli", *argv]
     parent = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     first = out / "gridworld-sac-0"

@@ -37,6 +37,7 @@ TINY = {
     "checkpoint_every": 300,
     "eval_every": 0,
     "eval_envs": 2,
+    "final_eval_envs": 2,  # the final evaluation too: its figures are compared, not read
     "replay_capacity": 2_000,
     "threads": 1,
     "objective.min_transitions": 0,
@@ -96,7 +97,7 @@ KILL_POINTS = {
 DRIVER = """
 import importlib, os, signal, sys, json
 import torch
-train_module = importlib.import_module("escp.train")  # the module, not escp.train the function
+import escp.runs.train as train_module
 import escp.training.replay_trainer as replay_trainer  # where a seed evaluates
 from escp.records import files
 from escp.training.collect import Collector

@@ -184,14 +184,11 @@ def test_precision_accepts_fp32_and_bf16_only():
 
 
 def test_bf16_on_a_cpu_without_bf16_units_says_so_and_trains_in_fp32(monkeypatch, tmp_path, capsys):
-    import importlib
-
-    from escp import algos
+    import escp.runs.train as train_module
+    from escp.algos import encoders
     from escp.algos.presets import preset
 
-    train_module = importlib.import_module("escp.train")  # the module, not escp.train()
-
-    monkeypatch.setattr(algos, "cpu_bf16_available", lambda: False)
+    monkeypatch.setattr(encoders, "cpu_bf16_available", lambda: False)
     built, real = [], train_module.make_trainer
 
     def make_trainer(*args):

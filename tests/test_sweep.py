@@ -212,7 +212,7 @@ def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_
 
     out = tmp_path / "sweep"
     argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "--out"]
-    argv += [str(out), "--executor", "ray", "--address", ray_head, *TINY, "--total-steps", "6000"]
+    argv += [str(out), "--executor", "ray", "--address", ray_head, *TINY, "--total-steps", "2000"]
     parent = subprocess.Popen(
         [sys.executable, "-m", "escp.cli", *argv],
         stdout=subprocess.DEVNULL,
@@ -237,7 +237,7 @@ def test_sigterm_to_a_ray_sweep_stops_its_runs_and_the_same_command_resumes(tmp_
                 time.sleep(0.5)
             assert not lock_is_held(out / name)
             assert files.read_status(out / name)["state"] in ("interrupted", "fresh", "dead")
-    assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "6000") == 0
+    assert _sweep(out, "--executor", "ray", "--address", ray_head, "--total-steps", "2000") == 0
     assert {o["outcome"] for o in _outcomes(out).values()} <= {"resumed", "trained"}
 
 

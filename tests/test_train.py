@@ -64,12 +64,15 @@ def test_a_run_writes_its_folder(tmp_path):
 
 @pytest.mark.parametrize("algo", [n for n, spec in ALGOS.items() if not spec.on_policy])
 def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
-    escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "whole", progress=False)
-    escp.train(tiny(total_steps=600, algo=algo), tmp_path / "split", progress=False)
-    escp.train(tiny(total_steps=1200, algo=algo), tmp_path / "split", resume=True, progress=False)
+    # updates from step 100, so that both halves of the split run train; split at the end of
+    # the first episode; the final evaluation on one env (it does not touch the weights)
+    early = {"algo": algo, "random_steps": 100, "learning_starts": 100, "final_eval_envs": 1}
+    escp.train(tiny(total_steps=600, **early), tmp_path / "whole", progress=False)
+    escp.train(tiny(total_steps=300, **early), tmp_path / "split", progress=False)
+    escp.train(tiny(total_steps=600, **early), tmp_path / "split", resume=True, progress=False)
     whole = files.load_checkpoint(tmp_path / "whole")
     split = files.load_checkpoint(tmp_path / "split")
-    assert split["step"] == whole["step"] == 1200
+    assert split["step"] == whole["step"] == 600
     names = [n for n in ("encoder", "objective", "actor", "critic") if n in whole["learner"]]
     for name in names:  # the objective's own state too (dm's model, curl's key encoder)
         for key, value in whole["learner"][name].items():
