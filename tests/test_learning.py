@@ -58,7 +58,8 @@ def test_osi_and_dm_beat_a_wind_blind_policy_after_a_change(tmp_path, algo):
 
 
 def test_escp_dyn_beats_a_wind_blind_policy_after_a_change(tmp_path):
-    # The grid world's paper preset, 10,000 steps, seeds 0, 1, 2, one thread each: 0.071,
-    # 0.156, 0.063 (docs/algorithms/escp-dyn.md).
-    results = _train(tmp_path, "escp-dyn", 10_000, "paper", eval_every=0)
+    # The grid world's paper preset, seeds 0, 1, 2, one thread each: at 6000 steps 0.075, 0.261,
+    # 0.200 (2026-12-22, beside the HalfCheetah study); at 10,000 0.071, 0.156, 0.063
+    # (docs/escp.md, "The decision").
+    results = _train(tmp_path, "escp-dyn", 6_000, "paper", eval_every=0)
     assert _seen_settled(results) < BLIND
