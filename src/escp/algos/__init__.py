@@ -7,7 +7,8 @@ loop. Each entry has a module of its own here (`escp.py`, `osi.py`, ...: its set
 composed of the sections of escp/core/config.py it reads, its context model and its `SPEC`): a
 setting it does not have is refused (never a silent no-op), and its builder reads nothing else.
 `spec.py` says what an entry is, `encoders.py` holds what entries share, `registry.py` looks
-them up, `stored.py` reads stored configurations back and `presets.py` holds every preset value.
+them up, `upgrades.py` reads stored configurations of every earlier form and `presets.py` holds
+every preset value.
 """
 
 from escp.algos.dm import DmConfig, DmEncoder
@@ -35,7 +36,7 @@ from escp.algos.registry import (
 )
 from escp.algos.sac_rnn import SacRnnConfig, SacRnnEncoder
 from escp.algos.spec import AlgoSpec
-from escp.algos.stored import CRITIC_READS_LATENT, stored_config, upgrade_stored_config
+from escp.algos.upgrades import CRITIC_READS_LATENT, stored_config, upgrade_stored_config
 
 __all__ = [
     "ALGOS",

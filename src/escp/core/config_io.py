@@ -22,7 +22,7 @@ def to_dict(config: Config) -> dict[str, Any]:
 
 def from_dict(data: dict[str, Any], cls: type[Config]) -> Config:
     """Rebuild a config of the settings type `cls` from `to_dict` output; unknown or ill-typed
-    keys raise ConfigError (algos.stored_config picks the type of a stored one)."""
+    keys raise ConfigError (algos.upgrades_config picks the type of a stored one)."""
     if not isinstance(data, dict):
         raise ConfigError(f"a configuration must be a JSON object, got {type(data).__name__}")
     try:

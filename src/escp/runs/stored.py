@@ -1,5 +1,5 @@
 """A run folder's configuration, read back and checked: config.json (or a checkpoint's copy)
-in today's names with its algorithm known to the registry (algos.stored_config), against what a
+in today's names with its algorithm known to the registry (algos.upgrades_config), against what a
 command asks for (a resume, a checkpoint copied from another run).
 
 It sits above the registry because reading a stored configuration needs it; the folder's files
