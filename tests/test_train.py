@@ -1,6 +1,7 @@
 """Runs: CLI, checkpoints, exact resume, loading, and bad input; tiny networks and budgets."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -38,9 +39,22 @@ def tiny(total_steps=600, **overrides):
     return preset("quick", "gridworld", total_steps=total_steps, **settings)
 
 
-def test_a_run_writes_its_folder(tmp_path):
-    results = escp.train(tiny(), tmp_path / "run", progress=False)
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One finished tiny run and its results, for the tests that read a run (each copies it
+    before changing anything)."""
+    run = tmp_path_factory.mktemp("trained") / "run"
+    return run, escp.train(tiny(), run, progress=False)
+
+
+def _copy(trained, tmp_path) -> Path:
     run = tmp_path / "run"
+    shutil.copytree(trained[0], run)
+    return run
+
+
+def test_a_run_writes_its_folder(trained):
+    run, results = trained
     assert {p.name for p in run.iterdir()} >= {
         "config.json",
         "metrics.csv",
@@ -82,9 +96,8 @@ def test_resume_reaches_the_same_result_as_an_uninterrupted_run(tmp_path, algo):
         torch.testing.assert_close(split["learner"]["zbar"], whole["learner"]["zbar"])
 
 
-def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
-    escp.train(tiny(), tmp_path / "run", progress=False)
-    first, second = escp.load(tmp_path / "run"), escp.load(tmp_path / "run")
+def test_checkpoint_round_trip_gives_identical_actions(trained):
+    first, second = escp.load(trained[0]), escp.load(trained[0])
     env = escp.envs.make("gridworld", split="test", changing=True, period=20)
     obs, _ = env.reset(seed=3)
     first.reset()
@@ -103,17 +116,16 @@ def test_out_folder_that_is_not_a_run_is_refused(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
-def test_resume_with_a_conflicting_configuration_shows_the_difference(tmp_path):
-    escp.train(tiny(), tmp_path / "run", progress=False)
-    before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
+def test_resume_with_a_conflicting_configuration_shows_the_difference(trained, tmp_path):
+    run = _copy(trained, tmp_path)
+    before = (run / "checkpoint.pt").read_bytes()
     with pytest.raises(files.RunError, match=r"sac.gamma: 0.5 -> 0.9"):
-        escp.train(tiny(**{"sac.gamma": 0.9}), tmp_path / "run", resume=True, progress=False)
-    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
+        escp.train(tiny(**{"sac.gamma": 0.9}), run, resume=True, progress=False)
+    assert (run / "checkpoint.pt").read_bytes() == before
 
 
-def test_corrupt_or_foreign_checkpoints_give_an_error(tmp_path):
-    escp.train(tiny(total_steps=300), tmp_path / "run", progress=False)
-    path = tmp_path / "run" / "checkpoint.pt"
+def test_corrupt_or_foreign_checkpoints_give_an_error(trained, tmp_path):
+    path = _copy(trained, tmp_path) / "checkpoint.pt"
     path.write_bytes(b"not a checkpoint")
     with pytest.raises(files.RunError, match="not a readable escp checkpoint"):
         escp.load(tmp_path / "run")
