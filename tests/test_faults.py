@@ -95,7 +95,7 @@ KILL_POINTS = {
 }
 
 DRIVER = """
-import importlib, os, signal, sys, json
+import os, signal, sys, json
 import torch
 import escp.runs.train as train_module
 import escp.training.replay_trainer as replay_trainer  # where a seed evaluates

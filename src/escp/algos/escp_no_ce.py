@@ -37,8 +37,9 @@ class EscpNoCeConfig(WindowEncoderConfig):
 def context_model(config: EscpNoCeConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
     encoder = make_window_encoder(config, obs_dim, act_dim)
     objective = NoObjective(config.objective.ema)  # the actor's loss trains the encoder
-    context = make_encoder_context
-    return context(config, encoder, objective, task_contexts, device, actor_gradient=True)
+    return make_encoder_context(
+        config, encoder, objective, task_contexts, device, actor_gradient=True
+    )
 
 
 SPEC = AlgoSpec(

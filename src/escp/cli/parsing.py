@@ -11,7 +11,6 @@ from escp.errors import ConfigError
 # argparse's own messages for a value that does not parse, said as the flag, the value and
 # what it accepts: "--envs got 'abc'; expected INT"
 _INVALID = re.compile(r"argument ([^:]+): invalid (\w+) value: (.*)$")
-_CHOICE = re.compile(r"argument ([^:]+): invalid choice: (.*?) \(choose from (.*)\)$")
 _TYPES = {"int": "INT", "float": "FLOAT"}
 
 
@@ -24,11 +23,6 @@ class OneLineErrors(argparse.ArgumentParser):
 
 
 def _said(message: str) -> str:
-    choice = _CHOICE.match(message)
-    if choice:
-        flag, value, accepted = choice.groups()
-        accepted = accepted.replace("'", "")
-        return f"{flag.split('/')[0]} got {value}; expected one of {accepted}"
     invalid = _INVALID.match(message)
     if invalid:
         flag, kind, value = invalid.groups()
