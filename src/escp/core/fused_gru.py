@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 import sys
 import warnings
 from pathlib import Path
@@ -36,12 +37,21 @@ FLAGS = [
     "-fopenmp-simd",
     "-fno-trapping-math",  # lets the gate loops vectorise (gru_kernel.cpp: vexp)
 ]
-# one build per source and flags: checkouts of other versions would otherwise rebuild the same
-# cache entry back and forth, each process that switches compiling inside its training
+# one build per source, flags and torch: checkouts of other versions would otherwise rebuild the
+# same cache entry back and forth, each process that switches compiling inside its training
 NAME = (
     "escp_gru_kernel_"
-    + hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode()).hexdigest()[:10]
+    + hashlib.sha256(
+        SOURCE.read_bytes() + " ".join([*FLAGS, torch.__version__]).encode()
+    ).hexdigest()[:10]
 )
+
+
+def _import(path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(NAME, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @functools.cache
@@ -50,7 +60,18 @@ def _build() -> tuple[ModuleType | None, str]:
     try:
         from torch.utils.cpp_extension import _get_build_directory, load
 
-        if not (Path(_get_build_directory(NAME, verbose=False)) / f"{NAME}.so").exists():
+        folder = Path(_get_build_directory(NAME, verbose=False))
+        built = folder / f"{NAME}.so"
+        # A finished build of this source, these flags and this torch, whichever checkout or
+        # environment made it, is loaded as it is: torch's load() asks ninja first (a second or
+        # two in every process), and rebuilds for any other path to the same headers (each new
+        # clone's .venv). Its lock file stands while a build is under way.
+        if built.exists() and not (folder / "lock").exists():
+            try:
+                return _import(built), ""
+            except ImportError:  # a damaged file: build it again
+                pass
+        else:
             print(
                 "escp: building the fused GRU kernel for this machine (once, about a minute)",
                 file=sys.stderr,
