@@ -42,41 +42,57 @@ def _escp(args, env, cwd):
     )
 
 
+# One fresh process (each costs seconds of imports) that makes the plugin's environment through
+# gymnasium after `import escp` alone, then runs each command as `escp COMMAND` would, and
+# prints what each returned and wrote.
+EVERY_COMMAND = """
+import contextlib, io, json, sys
+import gymnasium as gym, escp
+env = gym.make("escp/halfcheetah-damping-v0", split="test", changing=True)
+made = str(env.reset(seed=0)[1]["context"].shape)
+from escp.cli import main
+said = []
+for argv in json.loads(sys.argv[1]):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    said.append({"code": code, "out": out.getvalue(), "err": err.getvalue()})
+print(json.dumps({"made": made, "said": said}))
+"""
+
+
 def test_a_plugins_algorithm_and_suite_are_seen_by_every_command(tmp_path):
-    env = _site(tmp_path, PLUGIN)
-    listed = _escp(["algos"], env, tmp_path)
-    assert listed.returncode == 0 and "escp-variance-only" in listed.stdout, listed.stderr
-    suites = _escp(["envs"], env, tmp_path)
-    assert "halfcheetah-damping" in suites.stdout, suites.stderr
     run = tmp_path / "run"
     small = ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16", "--sac.batch-size", "16"]
     small += ["--encoder.pre-hidden", "8", "--encoder.gru-hidden", "8", "--encoder.history", "4"]
     small += ["--random-steps", "100", "--learning-starts", "100", "--final-eval-envs", "1"]
     args = ["train", "--suite", "gridworld", "--algo", "escp-variance-only", "--preset", "quick"]
-    trained = _escp([*args, *small, "--total-steps", "400", "--out", str(run)], env, tmp_path)
-    assert trained.returncode == 0, trained.stderr
-    assert "train/variance_only" in (run / "metrics.csv").read_text()
-    assert _escp(["eval", str(run), "--envs", "1"], env, tmp_path).returncode == 0
-    refused = _escp(
-        [*args, "--objective.rbf-alpha", "3", "--out", str(tmp_path / "x")], env, tmp_path
-    )
-    assert (
-        refused.returncode == 2 and "not a setting of --algo escp-variance-only" in refused.stderr
-    )
-    made = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            "import gymnasium as gym, escp; "
-            "env = gym.make('escp/halfcheetah-damping-v0', split='test', changing=True); "
-            "print(env.reset(seed=0)[1]['context'].shape)",
-        ],
-        env=env,
+    commands = [
+        ["algos"],
+        ["envs"],
+        [*args, *small, "--total-steps", "400", "--out", str(run)],
+        ["eval", str(run), "--envs", "1"],
+        [*args, "--objective.rbf-alpha", "3", "--out", str(tmp_path / "x")],
+    ]
+    child = subprocess.run(
+        [sys.executable, "-c", EVERY_COMMAND, json.dumps(commands)],
+        env=_site(tmp_path, PLUGIN),
+        cwd=tmp_path,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=600,
     )
-    assert made.returncode == 0 and made.stdout.strip() == "(1,)", made.stderr
+    assert child.returncode == 0, child.stderr[-2000:]
+    result = json.loads(child.stdout.strip().splitlines()[-1])
+    assert result["made"] == "(1,)"
+    listed, suites, trained, evaluated, refused = result["said"]
+    assert listed["code"] == 0 and "escp-variance-only" in listed["out"], listed["err"]
+    assert "halfcheetah-damping" in suites["out"], suites["err"]
+    assert trained["code"] == 0, trained["err"]
+    assert "train/variance_only" in (run / "metrics.csv").read_text()
+    assert evaluated["code"] == 0, evaluated["err"]
+    assert refused["code"] == 2 and "not a setting of --algo escp-variance-only" in refused["err"]
+    assert not (tmp_path / "x").exists()
     assert json.loads((run / "config.json").read_text())["algo"] == "escp-variance-only"
 
 
