@@ -27,19 +27,23 @@ WIND_LIMIT = 2  # training and test winds: both components in {-2..2}
 OOD_WIND_LIMIT = 3  # OOD winds: at least one component of magnitude 3
 
 
+def _clip(x: np.ndarray, low: int, high: int) -> np.ndarray:
+    """np.clip's values; np.clip costs ~25 us on a 2-vector, three times a step (a third of the
+    grid world's step time, measured)."""
+    return np.minimum(np.maximum(x, low), high)
+
+
 def action_to_move(action: np.ndarray) -> np.ndarray:
     """Per axis clip(trunc(4a), -3, 3): the authors' uneven bins (0 covers (-0.25, 0.25))."""
-    return np.clip(
-        np.trunc(4.0 * np.asarray(action, dtype=np.float64)), -MAX_MOVE, MAX_MOVE
-    ).astype(np.int64)
+    return _clip(np.trunc(4.0 * np.asarray(action, dtype=np.float64)), -MAX_MOVE, MAX_MOVE).astype(
+        np.int64
+    )
 
 
 def optimal_move(cell: np.ndarray, wind: np.ndarray) -> np.ndarray:
     """The move that lands closest to the centre. Greedy is optimal: the reward depends only on
     the distance after the move, per axis, and a move of 3 always outweighs a wind of up to 3."""
-    return np.clip(CENTRE - np.asarray(cell) - np.asarray(wind), -MAX_MOVE, MAX_MOVE).astype(
-        np.int64
-    )
+    return _clip(CENTRE - np.asarray(cell) - np.asarray(wind), -MAX_MOVE, MAX_MOVE).astype(np.int64)
 
 
 def cell_reward(cell: np.ndarray) -> float:
@@ -85,7 +89,7 @@ class GridWorldEnv(gym.Env):
     def step(self, action):
         move = action_to_move(action)
         best = optimal_move(self.cell, self.wind)
-        self.cell = np.clip(self.cell + move + self.wind, 0, SIZE - 1)
+        self.cell = _clip(self.cell + move + self.wind, 0, SIZE - 1)
         info = {"move": move, "optimal_action": best}
         return self._obs(), cell_reward(self.cell), False, False, info
 
