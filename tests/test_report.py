@@ -303,6 +303,7 @@ def test_the_studys_report_on_halfcheetah_runs_evaluated_as_its_watcher_does(tmp
     root, labels = tmp_path / "runs", []
     for algo in ("escp", "osi", "oracle"):
         settings = {k: v for k, v in TINY.items() if algo != "oracle" or "encoder" not in k}
+        settings["final_eval_envs"] = 1  # `eval --paper-ood` below writes the eval.json read
         config = preset("paper", "halfcheetah-gravity", algo=algo, seed=0, **settings)
         run = root / f"halfcheetah-gravity-{algo}-0"
         escp.train(config, run, progress=False)
