@@ -1,6 +1,8 @@
 """The fused GRU recurrence: the numbers of torch.nn.GRU, bf16 within its rounding, and the
 fallback where it cannot be built."""
 
+from pathlib import Path
+
 import pytest
 import torch
 from torch import nn
@@ -211,3 +213,27 @@ def test_bf16_where_the_cpu_has_it_reaches_the_encoder(tmp_path, capsys):
     trainer = make_trainer(config, tmp_path / "run", progress=False)
     assert capsys.readouterr().err == ""
     assert trainer.learner.context.encoder.bf16 is True
+
+
+@needs_kernel
+def test_a_finished_build_is_loaded_as_it_is_without_torchs_builder(monkeypatch):
+    """A new clone's .venv finds the build another checkout made: torch's load() would ask ninja,
+    and rebuild for headers at another path (a minute); a build under way (its lock) waits."""
+    import torch.utils.cpp_extension as cpp_extension
+
+    def builder(**kwargs):
+        raise RuntimeError("torch's load() was called")
+
+    monkeypatch.setattr(cpp_extension, "load", builder)
+    fused_gru._build.cache_clear()
+    try:
+        module, reason = fused_gru._build()
+        assert module is not None and reason == "", reason
+        assert Path(module.__file__).name == f"{fused_gru.NAME}.so"
+        folder = Path(module.__file__).parent
+        monkeypatch.setattr(Path, "exists", lambda p: p == folder / "lock" or p.suffix == ".so")
+        fused_gru._build.cache_clear()
+        assert fused_gru._build() == (None, 'RuntimeError: ["torch\'s load() was called"]')
+    finally:
+        monkeypatch.undo()
+        fused_gru._build.cache_clear()
