@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import importlib.util
 import sys
 import warnings
 from pathlib import Path
@@ -47,18 +46,15 @@ NAME = (
 )
 
 
-def _import(path: Path) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(NAME, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @functools.cache
 def _build() -> tuple[ModuleType | None, str]:
     """The compiled kernel, or None and the reason it could not be built."""
     try:
-        from torch.utils.cpp_extension import _get_build_directory, load
+        from torch.utils.cpp_extension import (
+            _get_build_directory,
+            _import_module_from_library,
+            load,
+        )
 
         folder = Path(_get_build_directory(NAME, verbose=False))
         built = folder / f"{NAME}.so"
@@ -68,7 +64,7 @@ def _build() -> tuple[ModuleType | None, str]:
         # clone's .venv). Its lock file stands while a build is under way.
         if built.exists() and not (folder / "lock").exists():
             try:
-                return _import(built), ""
+                return _import_module_from_library(NAME, str(folder), True), ""
             except ImportError:  # a damaged file: build it again
                 pass
         else:
