@@ -6,6 +6,7 @@
 # checkpoints. finish_one.sh (with CODE=code-tier1b TIER=tier1b) evaluates each when it ends.
 #   ./run_tier1b.sh 0 1      # seed 0, one worker
 #   ./run_tier1b.sh "0 1" 2  # seeds 0 and 1 side by side
+# THREADS=2: one run alone on both cores (amendment 10); 1 when unset.
 # On an AMD CPU, MKL's AVX2 kernels through libmkl_amd.so (amendment 5, docs/speed.md).
 set -uo pipefail
 cd "$(dirname "$0")"
@@ -20,4 +21,4 @@ fi
 # shellcheck disable=SC2086  # the list is meant to split
 code-tier1b/.venv/bin/escp sweep --suites halfcheetah-gravity --algos escp \
     --seeds $seeds --total-steps 300000 --precision fp32 --objective.variant authors \
-    --out tier1b --workers "$workers"
+    --out tier1b --workers "$workers" --threads "${THREADS:-1}"

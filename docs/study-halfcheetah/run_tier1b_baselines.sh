@@ -6,6 +6,7 @@
 # again to resume: the sweep skips finished runs and resumes the others from their checkpoints.
 # finish_one.sh (with CODE=code-tier1b-baselines TIER=tier1b) evaluates each when it ends.
 #   ./run_tier1b_baselines.sh osi 0 1    # osi seed 0, one worker
+# THREADS=2: one run alone on both cores (amendment 10); 1 when unset.
 # On an AMD CPU, MKL's AVX2 kernels through libmkl_amd.so (amendment 5, docs/speed.md).
 set -uo pipefail
 cd "$(dirname "$0")"
@@ -20,4 +21,5 @@ if grep -q AuthenticAMD /proc/cpuinfo; then
 fi
 # shellcheck disable=SC2086  # the lists are meant to split
 code-tier1b-baselines/.venv/bin/escp sweep --suites halfcheetah-gravity --algos $algos \
-    --seeds $seeds --total-steps 300000 --precision fp32 --out tier1b --workers "$workers"
+    --seeds $seeds --total-steps 300000 --precision fp32 --out tier1b --workers "$workers" \
+    --threads "${THREADS:-1}"
