@@ -1,6 +1,9 @@
 """Replay windows at episode starts, ends and ring wrap, and the same window at acting time."""
 
+import io
+
 import numpy as np
+import pytest
 import torch
 
 from escp.algos import make_learner
@@ -93,14 +96,14 @@ def test_acting_window_equals_the_training_window_for_the_same_step():
 
 def test_a_halfcheetah_row_costs_180_bytes_and_int64_checkpoints_still_load():
     replay = ReplayBuffer(10, 17, 6, 16)  # HalfCheetah: 1M rows in 180 MB
-    tensors = [v for v in replay.state_dict().values() if isinstance(v, torch.Tensor)]
-    assert sum(t.element_size() * t.numel() for t in tensors) == 180 * 10
     rng = np.random.default_rng(0)
     for t in range(13):
         obs, next_obs = rng.normal(size=17), rng.normal(size=17)
         replay.add(
             obs, rng.uniform(-1, 1, 6), 1.0, next_obs, False, task_id=t // 6, first=t % 6 == 0
         )
+    tensors = [v for v in replay.state_dict().values() if isinstance(v, torch.Tensor)]
+    assert sum(t.element_size() * t.numel() for t in tensors) == 180 * 10  # the ring is full
     old = {  # a checkpoint written when the ids were int64
         k: v.long() if isinstance(v, torch.Tensor) and not v.is_floating_point() else v
         for k, v in replay.state_dict().items()
@@ -124,3 +127,52 @@ def test_a_halfcheetah_row_costs_180_bytes_and_int64_checkpoints_still_load():
         1,
         1,
     ]  # 13 into 10 rows
+
+
+def _tensors(replay):
+    names = ("transitions", "reward", "terminated", "task_id", "episode", "step", "memory")
+    return {name: getattr(replay, name) for name in names}
+
+
+def test_a_checkpoint_holds_only_the_written_rows_and_resumes_exactly():
+    def replay():
+        return ReplayBuffer(100_000, 2, 1, H, memory_dim=3)
+
+    def add(buffer, lengths, offset):
+        for e, length in enumerate(lengths):
+            for t in range(length):
+                obs = np.array([e + offset, t], dtype=float)
+                memory = np.full(3, e + offset + t / 10)
+                buffer.add(obs, [0.5], 1.0, obs + 1, False, e, first=t == 0, memory=memory)
+
+    written = replay()
+    add(written, [5, 9, 3], 1)
+    state = written.state_dict()
+    rows = {k: v.shape[0] for k, v in state.items() if isinstance(v, torch.Tensor)}
+    assert set(rows.values()) == {17}, rows  # not the 100,000 of its capacity
+    saved = io.BytesIO()
+    torch.save(state, saved)
+    assert len(saved.getvalue()) < 20_000  # the whole ring would be about 5.6 MB
+    saved.seek(0)
+    restored = replay()
+    restored.load_state_dict(torch.load(saved))
+    old_form = replay()  # checkpoints written before: every row of the capacity
+    old_form.load_state_dict({k: v for k, v in written.state_dict().items()} | _tensors(written))
+    for resumed in (restored, old_form):
+        for name, tensor in _tensors(written).items():
+            assert torch.equal(getattr(resumed, name), tensor), name
+        add(resumed, [4, 2], 7)
+    add(written, [4, 2], 7)
+    for resumed in (restored, old_form):
+        one, other = (r.sample(64, torch.Generator().manual_seed(3)) for r in (written, resumed))
+        for a, b in zip(one, other, strict=True):
+            assert (a is None and b is None) or torch.equal(a, b)
+
+
+def test_a_damaged_replay_checkpoint_is_refused_with_the_field_it_breaks():
+    replay = ReplayBuffer(50, 2, 1, H)
+    _fill(replay, [6, 4])
+    state = replay.state_dict()
+    state["reward"] = state["reward"][:-1]
+    with pytest.raises(ValueError, match=r"replay field reward has shape \(9,\) for 10 stored"):
+        ReplayBuffer(50, 2, 1, H).load_state_dict(state)

@@ -184,30 +184,40 @@ class ReplayBuffer:
             memory_start_BM=memory,
         )
 
+    def _rows(self) -> dict[str, torch.Tensor]:
+        """The per-row tensors, by their checkpoint names."""
+        names = ("transitions", "reward", "terminated", "task_id", "episode", "step")
+        rows = {name: getattr(self, name) for name in names}
+        return rows | ({"memory": self.memory} if self.memory is not None else {})
+
     def state_dict(self) -> dict:
-        return {
-            "transitions": self.transitions,
-            "reward": self.reward,
-            "terminated": self.terminated,
-            "task_id": self.task_id,
-            "episode": self.episode,
-            "step": self.step,
+        # Only the rows written: until the ring is full they are the first `size`, so a
+        # checkpoint of a 25,000-step run holds 25,000 rows, not the million of its capacity.
+        # A slice is cloned, since torch.save writes a view's whole storage.
+        full = self.size == self.capacity
+        rows = {k: v if full else v[: self.size].clone() for k, v in self._rows().items()}
+        return rows | {
             "size": self.size,
             "cursor": self.cursor,
             "episodes": self.episodes,
             "next_step": self._next_step,
-        } | ({"memory": self.memory} if self.memory is not None else {})
+        }
 
     def load_state_dict(self, state: dict) -> None:
-        names = ["transitions", "reward", "terminated", "task_id", "episode", "step"]
-        for name in names + (["memory"] if self.memory is not None else []):
-            target = getattr(self, name)
-            if state[name].shape != target.shape:
+        """Restore a checkpoint: its first `size` rows (or, as written before 2026-12-25, every
+        row of the capacity); the rows after them are unwritten."""
+        size = int(state["size"])
+        for name, target in self._rows().items():
+            stored = state[name]
+            rows = stored.shape[0] if stored.dim() else -1
+            fits = size <= self.capacity and rows in (size, self.capacity)
+            if not fits or stored.shape[1:] != target.shape[1:]:
                 raise ValueError(
-                    f"replay field {name} has shape {tuple(state[name].shape)}, "
-                    f"expected {tuple(target.shape)}"
+                    f"replay field {name} has shape {tuple(stored.shape)} for {size} stored "
+                    f"rows, expected {(size, *target.shape[1:])} or {tuple(target.shape)}"
                 )
-            target.copy_(state[name])
+            target[:rows].copy_(stored)
+            target[rows:] = -1 if name == "episode" else 0  # as a new buffer's
         self.size, self.cursor, self.episodes, self._next_step = (
             int(state[k]) for k in ("size", "cursor", "episodes", "next_step")
         )
