@@ -22,6 +22,7 @@ import escp
 from escp.cli import main
 from escp.records import files
 from escp.runs import stored
+from escp.runs import sweep as sweep_module
 
 TINY = [
     "--preset", "quick", "--total-steps", "200", "--random-steps", "100",
@@ -39,24 +40,43 @@ def _outcomes(out):
     return {r["name"]: r for r in json.loads((out / "sweep.json").read_text())["runs"]}
 
 
-def test_a_sweep_runs_everything_then_skips_what_is_finished(tmp_path):
-    out = tmp_path / "sweep"
+@pytest.fixture(scope="module")
+def first_sweep(tmp_path_factory):
+    """One sweep of two seeds from an empty folder; tests go on from copies of it."""
+    out = tmp_path_factory.mktemp("first") / "sweep"
     assert _sweep(out) == 0
+    return out
+
+
+@pytest.fixture
+def swept(first_sweep, tmp_path):
+    """A copy of the first sweep's folder, for a test to go on from (a run's folder is not
+    tied to its path: what a new machine copies back is one)."""
+    return shutil.copytree(first_sweep, tmp_path / "sweep")
+
+
+def test_a_sweep_runs_everything_then_skips_what_is_finished(swept, monkeypatch):
+    out = swept
     first = _outcomes(out)
     assert {r["outcome"] for r in first.values()} == {"trained"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
         assert stored.read_config(out / name).seed == int(name[-1])
         assert (out / name / "eval.json").is_file()
     stamp = (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns
+    given = []  # what the workers are given: nothing, every run being finished
+    real = sweep_module._local
+    monkeypatch.setattr(
+        sweep_module, "_local", lambda tasks, *a: given.extend(tasks) or real(tasks, *a)
+    )
     assert _sweep(out) == 0
+    assert given == []
     assert {r["outcome"] for r in _outcomes(out).values()} == {"skipped"}
     assert (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns == stamp
 
 
-def test_a_finished_runs_record_without_its_checkpoint_is_skipped_and_still_evaluates(tmp_path):
+def test_a_finished_runs_record_without_its_checkpoint_is_skipped_and_still_evaluates(swept):
     # what docs/study-halfcheetah/save_records.sh keeps of a run and a new machine copies back
-    out = tmp_path / "sweep"
-    assert _sweep(out) == 0
+    out = swept
     record = out / "gridworld-sac-0"
     assert main(["export", str(record), "--out", str(record / "policy.pt")]) == 0
     (record / "checkpoint.pt").unlink()
@@ -69,9 +89,8 @@ def test_a_finished_runs_record_without_its_checkpoint_is_skipped_and_still_eval
     assert agent.act(np.zeros((1, agent.obs_dim), dtype=np.float32)).shape == (1, 2)
 
 
-def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(tmp_path):
-    out = tmp_path / "sweep"
-    assert _sweep(out) == 0
+def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(swept):
+    out = swept
     killed = out / "gridworld-sac-0"
     (killed / "eval.json").unlink()  # what a kill leaves: a checkpoint, no evaluation
     files.write_status(killed, "killed", 200)
@@ -84,10 +103,9 @@ def test_a_killed_run_resumes_and_a_longer_budget_extends_a_finished_one(tmp_pat
     assert files.load_checkpoint(killed)["step"] == 300
 
 
-def test_packed_seeds_sweep_into_their_own_folders_as_unpacked_ones_do(tmp_path):
-    packed, alone = tmp_path / "packed", tmp_path / "alone"
+def test_packed_seeds_sweep_into_their_own_folders_as_unpacked_ones_do(tmp_path, first_sweep):
+    packed, alone = tmp_path / "packed", first_sweep  # alone: read, not changed
     assert _sweep(packed, "--pack", "2", "--workers", "1") == 0
-    assert _sweep(alone, "--workers", "1") == 0
     assert {r["outcome"] for r in _outcomes(packed).values()} == {"trained"}
     for name in ("gridworld-sac-0", "gridworld-sac-1"):
         assert stored.read_config(packed / name).seed == int(name[-1])
@@ -115,9 +133,8 @@ def test_pack_refuses_an_entry_that_cannot_be_packed_before_writing(tmp_path, ca
     assert not out.exists()
 
 
-def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys):
-    out = tmp_path / "sweep"
-    assert _sweep(out) == 0
+def test_a_failing_run_is_recorded_and_the_others_finish(swept, capsys):
+    out = swept
     broken = out / "gridworld-sac-1"
     (broken / "status.json").unlink()  # not finished, and its checkpoint is damaged
     (broken / "checkpoint.pt").write_bytes(b"not a checkpoint")

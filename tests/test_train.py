@@ -188,6 +188,8 @@ def test_cli_train_resume_and_eval(tmp_path, capsys):
         "quick",
         "--total-steps",
         "300",
+        "--final-eval-envs",  # what this test reads is printed for one env as for all
+        "1",
         "--out",
         out,
         *settings,
@@ -238,9 +240,9 @@ def test_training_seconds_sums_the_clock_of_every_process_of_a_resumed_run(tmp_p
 
 def test_a_resumed_run_reports_the_training_time_of_all_its_processes(tmp_path):
     run = tmp_path / "run"
-    escp.train(tiny(total_steps=600), run, progress=False)
+    escp.train(tiny(total_steps=600, final_eval_envs=1), run, progress=False)
     first = json.loads((run / "status.json").read_text())["wall_seconds"]
-    escp.train(tiny(total_steps=1200), run, resume=True, progress=False)
+    escp.train(tiny(total_steps=1200, final_eval_envs=1), run, resume=True, progress=False)
     status = json.loads((run / "status.json").read_text())
     rows = [line.split(",") for line in (run / "metrics.csv").read_text().splitlines()[1:]]
     seconds = [float(time) for _, time, *_ in rows]
@@ -314,7 +316,7 @@ def test_config_and_eval_json_record_what_produced_them_and_each_resume(tmp_path
     from escp.records.provenance import source_commit
 
     run = tmp_path / "run"
-    config = tiny(total_steps=300)
+    config = tiny(total_steps=300, final_eval_envs=1)
     escp.train(config, run, progress=False)
     written = json.loads((run / "config.json").read_text())
     first = written["provenance"]
@@ -363,11 +365,13 @@ def test_help_settings_needs_no_out_and_shows_only_what_the_algorithm_reads(caps
 
 def test_a_run_can_be_run_again_from_its_config_json_with_flags_on_top(tmp_path, capsys):
     first = tmp_path / "first"
-    escp.train(tiny(total_steps=300), first, progress=False)
+    escp.train(tiny(total_steps=300, final_eval_envs=1), first, progress=False)
     again = tmp_path / "again"
     argv = ["train", "--config", str(first / "config.json"), "--out", str(again), "--seed", "5"]
     assert main(argv) == 0
-    assert stored.read_config(again) == escp.core.config.replace(tiny(total_steps=300), seed=5)
+    assert stored.read_config(again) == escp.core.config.replace(
+        tiny(total_steps=300, final_eval_envs=1), seed=5
+    )
     capsys.readouterr()
     for argv, message in (
         (["train", "--config", str(first / "config.json")], "needs --out"),
@@ -390,7 +394,7 @@ def test_tensorboard_gets_every_evaluation_the_final_one_included_and_the_hparam
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run = tmp_path / "run"
-    escp.train(tiny(total_steps=400, eval_every=200), run, progress=False)
+    escp.train(tiny(total_steps=400, eval_every=200, final_eval_envs=1), run, progress=False)
     events = EventAccumulator(str(run / "tb"))
     events.Reload()
     steps = [event.step for event in events.Scalars("eval/changing/return_mean")]
@@ -407,7 +411,7 @@ def test_track_wandb_logs_every_scalar_offline_and_a_resume_continues_its_run(
     monkeypatch.setenv("WANDB_MODE", "offline")  # no network: the run is kept on disk
     monkeypatch.setenv("WANDB_SILENT", "true")
     run = tmp_path / "run"
-    config = tiny(total_steps=300, track="wandb", track_project="escp-test")
+    config = tiny(total_steps=300, track="wandb", track_project="escp-test", final_eval_envs=1)
     escp.train(config, run, progress=False)
     run_id = (run / "wandb-id").read_text().strip()
     (record,) = run.glob(f"wandb/offline-run-*-{run_id}/run-{run_id}.wandb")
@@ -434,8 +438,9 @@ def test_track_wandb_without_the_package_is_refused_before_anything_is_written(
 
 
 def test_a_budget_that_ends_before_the_first_update_is_said(tmp_path, capsys):
-    escp.train(tiny(total_steps=300, learning_starts=300), tmp_path / "run", progress=False)
+    quick = {"learning_starts": 300, "final_eval_envs": 1}
+    escp.train(tiny(total_steps=300, **quick), tmp_path / "run", progress=False)
     err = capsys.readouterr().err
     assert "learning_starts 300 >= total_steps 300: this run makes no gradient update" in err
-    escp.train(tiny(total_steps=400, learning_starts=300), tmp_path / "run2", progress=False)
+    escp.train(tiny(total_steps=400, **quick), tmp_path / "run2", progress=False)
     assert "no gradient update" not in capsys.readouterr().err

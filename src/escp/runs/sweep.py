@@ -89,6 +89,31 @@ def _state(run_dir: Path, config: Config) -> str:
     return "fresh"
 
 
+Task = tuple[list[str], list[dict], str]  # run_pack's arguments: names, configs, the sweep's folder
+SKIPPED = {"outcome": "skipped", "detail": "already finished"}
+
+
+def _all_finished(group: list[SweepRun], out: Path) -> bool:
+    """Whether every run of a pack is finished; a folder that cannot be read is left to the
+    worker, which records why."""
+    try:
+        return all(_state(out / run.name, run.config) == "finished" for run in group)
+    except Exception:
+        return False
+
+
+def _tasks(planned: list[SweepRun], pack: int, out: Path) -> tuple[list[Task], list[dict]]:
+    """The packs to run, as run_pack's arguments, and the outcomes of those already finished:
+    no worker is started for them (run_pack would skip them too)."""
+    tasks, skipped = [], []
+    for group in packs(planned, pack):
+        if _all_finished(group, out):
+            skipped += [{"name": run.name, **SKIPPED} for run in group]
+        else:
+            tasks.append(([r.name for r in group], [to_dict(r.config) for r in group], str(out)))
+    return tasks, skipped
+
+
 def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> list[dict]:
     """Train runs that differ only by seed together, packed in this process (one run: alone);
     each run's outcome, never raising. Arguments are plain data so that any executor can ship
@@ -108,7 +133,7 @@ def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> 
     except Exception as error:
         return [_failed(name, error, started) for name in names]
     outcomes = {
-        n: {"name": n, "outcome": "skipped", "detail": "already finished"}
+        n: {"name": n, **SKIPPED}
         for n, state in zip(names, states, strict=True)
         if state == "finished"
     }
@@ -195,9 +220,6 @@ def packs(planned: list[SweepRun], size: int) -> list[list[SweepRun]]:
     ordered = [chunk for chunks in groups.values() for chunk in chunks]
     first = {run.name: i for i, run in enumerate(planned)}
     return sorted(ordered, key=lambda chunk: first[chunk[0].name])
-
-
-Task = tuple[list[str], list[dict], str]  # run_pack's arguments: names, configs, the sweep's folder
 
 
 def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal):
@@ -331,13 +353,13 @@ def sweep(
     on_start()
     out.mkdir(parents=True, exist_ok=True)
     (out / STOP_MARK).unlink(missing_ok=True)  # of an earlier sweep that was stopped
-    tasks = [
-        ([run.name for run in group], [to_dict(run.config) for run in group], str(out))
-        for group in packs(planned, pack)
-    ]
+    tasks, skipped = _tasks(planned, pack, out)
+    for outcome in skipped:
+        report(outcome)
 
     with StopOnSignal() as stop:  # the executors pass a signal on to their runs
         outcomes = _ray(ray, tasks, report, stop) if ray else _local(tasks, workers, report, stop)
+    outcomes += skipped
     order = {run.name: i for i, run in enumerate(planned)}
     outcomes.sort(key=lambda outcome: order[outcome["name"]])
     files.write_json(out / "sweep.json", {"runs": outcomes})
