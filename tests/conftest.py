@@ -21,3 +21,17 @@ def pytest_configure(config):
     import torch
 
     torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def reference(tmp_path_factory):
+    """An uninterrupted run of test_faults.tiny(): what every interrupted run of test_faults
+    and test_endings must end with. One for both modules: they read or copy it, never change
+    it."""
+    from test_faults import tiny
+
+    import escp
+
+    run = tmp_path_factory.mktemp("reference") / "run"
+    escp.train(tiny(), run, progress=False)
+    return run

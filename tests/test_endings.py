@@ -28,15 +28,6 @@ from escp.runs import stored
 from escp.runs.sweep import run_pack
 from escp.training.collect import Collector
 
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """An uninterrupted run: what a run stopped at an episode boundary must end with."""
-    run = tmp_path_factory.mktemp("reference") / "run"
-    escp.train(tiny(), run, progress=False)
-    return run
-
-
 # A child that trains a fresh folder with `escp train --resume` (so its exit code is the CLI's)
 # after a patch that sends itself signals at one point of the run.
 DRIVER = """

@@ -108,14 +108,6 @@ train_module.train(config, sys.argv[2], progress=False)
 """
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """An uninterrupted run: what every interrupted one must end with."""
-    run = tmp_path_factory.mktemp("reference") / "run"
-    escp.train(tiny(), run, progress=False)
-    return run
-
-
 def _results(run: Path) -> dict:
     return json.loads((run / "eval.json").read_text())["results"]
 
