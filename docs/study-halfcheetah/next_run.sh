@@ -4,10 +4,12 @@
 # runs-tier1b/ beside this script; builds its clone at the amendment's commit (with its .venv)
 # if this machine lacks it, copies the run scripts into the study folder, and starts the run
 # with THREADS=2 and its watcher (finish_one.sh, which evaluates, exports and saves the record).
-# A run folder already there (the same machine back) is resumed from its checkpoint. Refuses
-# while a study process runs. The run log entry is still written by hand.
+# A run folder already there (the same machine back) is resumed from its checkpoint, at the
+# thread count it was started with (--resume refuses another). Refuses while a study process
+# or another training runs. The run log entry is still written by hand.
 #   docs/study-halfcheetah/next_run.sh [STUDY_FOLDER]   # /work/studies/halfcheetah by default
-#   DRY=1 docs/study-halfcheetah/next_run.sh            # say what it would start, start nothing
+#   DRY=1 docs/study-halfcheetah/next_run.sh            # DRY set to anything: say what it
+#                                                       # would start, start nothing
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 checkout="$(cd "$here/../.." && pwd)"
@@ -27,13 +29,19 @@ else
     script=run_tier1b_baselines.sh args=("$algo" "$seed" 1)
 fi
 name=halfcheetah-gravity-$next
-state="from step 0"
-[ -f "$study/tier1b/$name/status.json" ] && state="resumed from its checkpoint"
-echo "next: $name ($state), from $code/ at ${commit:0:7}: THREADS=2 ./$script ${args[*]}"
+threads=2 state="from step 0"
+if [ -f "$study/tier1b/$name/checkpoint.pt" ]; then
+    threads="" state="resumed from its checkpoint, at its own thread count"
+    grep -q '"finished"' "$study/tier1b/$name/status.json" 2>/dev/null &&
+        state="trained; its watcher evaluates and saves it"
+fi
+echo "next: $name ($state), from $code/ at ${commit:0:7}: THREADS=$threads ./$script ${args[*]}"
 [ -n "${DRY:-}" ] && exit 0
-if pgrep -f "escp sweep --suites halfcheetah-gravity|finish_one.sh" > /dev/null; then
-    echo "a study process is running already:" >&2
-    pgrep -af "escp sweep --suites halfcheetah-gravity|finish_one.sh" >&2
+busy="escp (sweep|train|eval|export)|finish_one\.sh|evaluate_tier1\.sh|chain[0-9]*\.sh|"
+busy+="recorded_sweep\.sh|run_tier1b"
+if pgrep -f "$busy" > /dev/null; then
+    echo "a study process or another training is running already:" >&2
+    pgrep -af "$busy" >&2 || true
     exit 1
 fi
 mkdir -p "$study"
@@ -47,7 +55,7 @@ fi
 [ "$(git -C "$code" rev-parse HEAD)" = "$commit" ] || { echo "$code is not at $commit" >&2; exit 1; }
 echo "$commit" > "COMMIT-${code#code-}"
 cp "$here"/{run_tier1b.sh,run_tier1b_baselines.sh,finish_one.sh,pause.sh,save_records.sh} .
-THREADS=2 setsid nohup "./$script" "${args[@]}" >> "tier1b-$next.log" 2>&1 < /dev/null &
+THREADS=$threads setsid nohup "./$script" "${args[@]}" >> "tier1b-$next.log" 2>&1 < /dev/null &
 TIER=tier1b CODE=$code setsid nohup ./finish_one.sh "$name" >> "finish-tier1b-$next.log" 2>&1 \
     < /dev/null &
 echo "started $(date -u +%H:%M) UTC; logs: $study/tier1b-$next.log, finish-tier1b-$next.log"

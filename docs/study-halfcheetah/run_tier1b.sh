@@ -6,13 +6,23 @@
 # checkpoints. finish_one.sh (with CODE=code-tier1b TIER=tier1b) evaluates each when it ends.
 #   ./run_tier1b.sh 0 1      # seed 0, one worker
 #   ./run_tier1b.sh "0 1" 2  # seeds 0 and 1 side by side
-# THREADS=2: one run alone on both cores (amendment 10); 1 when unset.
+# THREADS=2: one run alone on both cores (amendment 10); unset: the count its folder was
+# started with, or 1.
 # On an AMD CPU, MKL's AVX2 kernels through libmkl_amd.so (amendment 5, docs/speed.md).
 set -uo pipefail
 cd "$(dirname "$0")"
 export TORCH_EXTENSIONS_DIR="$PWD/torch_extensions-tier1b"
 seeds=${1:-0 1 2}
 workers=${2:-2}
+# The thread count: THREADS, else the one the run's folder was started with (a resume must keep
+# it: --resume refuses another), else 1.
+threads=${THREADS:-}
+for seed in $seeds; do
+    [ -n "$threads" ] && break
+    threads=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["threads"])' \
+        "tier1b/halfcheetah-gravity-escp-$seed/config.json" 2>/dev/null) || threads=""
+done
+threads=${threads:-1}
 if grep -q AuthenticAMD /proc/cpuinfo; then
     [ -f libmkl_amd.so ] || { echo 'int mkl_serv_intel_cpu_true(void) { return 1; }' > mkl_amd.c
         gcc -shared -fPIC -O2 -o libmkl_amd.so mkl_amd.c; }
@@ -21,4 +31,4 @@ fi
 # shellcheck disable=SC2086  # the list is meant to split
 code-tier1b/.venv/bin/escp sweep --suites halfcheetah-gravity --algos escp \
     --seeds $seeds --total-steps 300000 --precision fp32 --objective.variant authors \
-    --out tier1b --workers "$workers" --threads "${THREADS:-1}"
+    --out tier1b --workers "$workers" --threads "$threads"

@@ -6,7 +6,8 @@
 # again to resume: the sweep skips finished runs and resumes the others from their checkpoints.
 # finish_one.sh (with CODE=code-tier1b-baselines TIER=tier1b) evaluates each when it ends.
 #   ./run_tier1b_baselines.sh osi 0 1    # osi seed 0, one worker
-# THREADS=2: one run alone on both cores (amendment 10); 1 when unset.
+# THREADS=2: one run alone on both cores (amendment 10); unset: the count its folder was
+# started with, or 1.
 # On an AMD CPU, MKL's AVX2 kernels through libmkl_amd.so (amendment 5, docs/speed.md).
 set -uo pipefail
 cd "$(dirname "$0")"
@@ -14,6 +15,15 @@ export TORCH_EXTENSIONS_DIR="$PWD/torch_extensions-tier1b-baselines"
 algos=${1:?usage: run_tier1b_baselines.sh "osi dm" "0 1 2" WORKERS}
 seeds=${2:-0 1 2}
 workers=${3:-1}
+# The thread count: THREADS, else the one the run's folder was started with (a resume must keep
+# it: --resume refuses another), else 1.
+threads=${THREADS:-}
+for seed in $seeds; do
+    [ -n "$threads" ] && break
+    threads=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["threads"])' \
+        "tier1b/halfcheetah-gravity-${algos%% *}-$seed/config.json" 2>/dev/null) || threads=""
+done
+threads=${threads:-1}
 if grep -q AuthenticAMD /proc/cpuinfo; then
     [ -f libmkl_amd.so ] || { echo 'int mkl_serv_intel_cpu_true(void) { return 1; }' > mkl_amd.c
         gcc -shared -fPIC -O2 -o libmkl_amd.so mkl_amd.c; }
@@ -22,4 +32,4 @@ fi
 # shellcheck disable=SC2086  # the lists are meant to split
 code-tier1b-baselines/.venv/bin/escp sweep --suites halfcheetah-gravity --algos $algos \
     --seeds $seeds --total-steps 300000 --precision fp32 --out tier1b --workers "$workers" \
-    --threads "${THREADS:-1}"
+    --threads "$threads"
