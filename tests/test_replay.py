@@ -134,39 +134,54 @@ def _tensors(replay):
     return {name: getattr(replay, name) for name in names}
 
 
+def _stream(replay, start, stop):
+    """Transitions start .. stop-1 of one fixed stream of 6-step episodes."""
+    for k in range(start, stop):
+        obs = np.array([k, k % 6], dtype=float)
+        memory = np.full(3, k / 10)
+        replay.add(obs, [0.5], 1.0, obs + 1, False, (k // 6) % 3, first=k % 6 == 0, memory=memory)
+    return replay
+
+
+def _ring(capacity=20):
+    return ReplayBuffer(capacity, 2, 1, H, memory_dim=3)
+
+
 def test_a_checkpoint_holds_only_the_written_rows_and_resumes_exactly():
-    def replay():
-        return ReplayBuffer(100_000, 2, 1, H, memory_dim=3)
-
-    def add(buffer, lengths, offset):
-        for e, length in enumerate(lengths):
-            for t in range(length):
-                obs = np.array([e + offset, t], dtype=float)
-                memory = np.full(3, e + offset + t / 10)
-                buffer.add(obs, [0.5], 1.0, obs + 1, False, e, first=t == 0, memory=memory)
-
-    written = replay()
-    add(written, [5, 9, 3], 1)
-    state = written.state_dict()
-    rows = {k: v.shape[0] for k, v in state.items() if isinstance(v, torch.Tensor)}
-    assert set(rows.values()) == {17}, rows  # not the 100,000 of its capacity
+    for written in (17, 27):  # a ring not yet full, and one that has wrapped
+        state = _stream(_ring(), 0, written).state_dict()
+        rows = {k: v.shape[0] for k, v in state.items() if isinstance(v, torch.Tensor)}
+        assert set(rows.values()) == {min(written, 20)}, rows  # not the capacity until full
+        saved = io.BytesIO()
+        torch.save(state, saved)
+        used = _stream(_ring(), 100, 125)  # a buffer that held other rows: none of them stays
+        for resumed in (_ring(), used):
+            saved.seek(0)
+            resumed.load_state_dict(torch.load(saved))
+            for more in (0, 10):  # as loaded, then 10 more added (over the ring's start)
+                whole = _stream(_ring(), 0, written + more)
+                if more:
+                    _stream(resumed, written, written + more)
+                for name, tensor in _tensors(whole).items():
+                    assert torch.equal(getattr(resumed, name), tensor), (written, more, name)
+                one, other = (
+                    r.sample(64, torch.Generator().manual_seed(3)) for r in (whole, resumed)
+                )
+                for a, b in zip(one, other, strict=True):
+                    assert (a is None and b is None) or torch.equal(a, b)
+    empty = _ring(100_000).state_dict()
     saved = io.BytesIO()
-    torch.save(state, saved)
+    torch.save(_stream(_ring(100_000), 0, 17).state_dict(), saved)
     assert len(saved.getvalue()) < 20_000  # the whole ring would be about 5.6 MB
-    saved.seek(0)
-    restored = replay()
-    restored.load_state_dict(torch.load(saved))
-    old_form = replay()  # checkpoints written before: every row of the capacity
-    old_form.load_state_dict({k: v for k, v in written.state_dict().items()} | _tensors(written))
-    for resumed in (restored, old_form):
-        for name, tensor in _tensors(written).items():
-            assert torch.equal(getattr(resumed, name), tensor), name
-        add(resumed, [4, 2], 7)
-    add(written, [4, 2], 7)
-    for resumed in (restored, old_form):
-        one, other = (r.sample(64, torch.Generator().manual_seed(3)) for r in (written, resumed))
-        for a, b in zip(one, other, strict=True):
-            assert (a is None and b is None) or torch.equal(a, b)
+    assert all(v.shape[0] == 0 for v in empty.values() if isinstance(v, torch.Tensor))
+
+
+def test_a_checkpoint_of_the_old_form_every_row_of_the_capacity_still_loads():
+    written = _stream(_ring(), 0, 17)
+    restored = _ring()
+    restored.load_state_dict(written.state_dict() | _tensors(written))
+    for name, tensor in _tensors(written).items():
+        assert torch.equal(getattr(restored, name), tensor), name
 
 
 def test_a_damaged_replay_checkpoint_is_refused_with_the_field_it_breaks():
@@ -176,3 +191,6 @@ def test_a_damaged_replay_checkpoint_is_refused_with_the_field_it_breaks():
     state["reward"] = state["reward"][:-1]
     with pytest.raises(ValueError, match=r"replay field reward has shape \(9,\) for 10 stored"):
         ReplayBuffer(50, 2, 1, H).load_state_dict(state)
+    bigger = _stream(_ring(30), 0, 35).state_dict()  # a full ring of 30 rows does not fit 40
+    with pytest.raises(ValueError, match="replay of 30 rows with its cursor at 5 does not fit"):
+        _ring(40).load_state_dict(bigger)

@@ -193,7 +193,8 @@ class ReplayBuffer:
     def state_dict(self) -> dict:
         # Only the rows written: until the ring is full they are the first `size`, so a
         # checkpoint of a 25,000-step run holds 25,000 rows, not the million of its capacity.
-        # A slice is cloned, since torch.save writes a view's whole storage.
+        # A slice is cloned (a passing copy of the written rows), since torch.save writes a
+        # view's whole storage.
         full = self.size == self.capacity
         rows = {k: v if full else v[: self.size].clone() for k, v in self._rows().items()}
         return rows | {
@@ -206,12 +207,19 @@ class ReplayBuffer:
     def load_state_dict(self, state: dict) -> None:
         """Restore a checkpoint: its first `size` rows (or, as written before 2026-12-25, every
         row of the capacity); the rows after them are unwritten."""
-        size = int(state["size"])
+        size, cursor = int(state["size"]), int(state["cursor"])
+        # a ring not yet full has written rows 0 .. size-1 and goes on at `size`
+        if not (0 <= size <= self.capacity and 0 <= cursor < self.capacity) or (
+            size < self.capacity and cursor != size
+        ):
+            raise ValueError(
+                f"replay of {size} rows with its cursor at {cursor} does not fit a buffer of "
+                f"{self.capacity} rows"
+            )
         for name, target in self._rows().items():
             stored = state[name]
             rows = stored.shape[0] if stored.dim() else -1
-            fits = size <= self.capacity and rows in (size, self.capacity)
-            if not fits or stored.shape[1:] != target.shape[1:]:
+            if rows not in (size, self.capacity) or stored.shape[1:] != target.shape[1:]:
                 raise ValueError(
                     f"replay field {name} has shape {tuple(stored.shape)} for {size} stored "
                     f"rows, expected {(size, *target.shape[1:])} or {tuple(target.shape)}"

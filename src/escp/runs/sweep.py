@@ -332,7 +332,8 @@ def sweep(
 ) -> list[dict[str, Any]]:
     """Run every planned run into out/NAME and write out/sweep.json: each run's outcome
     (trained, resumed, skipped, in use by another process, interrupted by a signal, or failed
-    with its error), in plan order. `pack` K: up to K seeds of a (suite, algo) train together
+    with its error), in plan order; `report` hears the skipped ones first, then each as it
+    ends. `pack` K: up to K seeds of a (suite, algo) train together
     in one worker (see the module's note). `on_start` is called once every option has been
     checked, before anything is written."""
     if executor not in EXECUTORS:
