@@ -60,7 +60,9 @@ def test_an_exported_policy_acts_exactly_as_the_loaded_run(tmp_path, algo):
         np.testing.assert_array_equal(a, b)
     record = torch.load(out, weights_only=True)  # plain tensors and containers only
     assert "replay" not in str(record.keys()) and "opt" not in str(record)
-    assert out.stat().st_size < (run / "checkpoint.pt").stat().st_size / 5
+    # the checkpoint also holds the critics, their targets and the optimizers' moments (its
+    # replay only the rows written: 300 here)
+    assert out.stat().st_size < (run / "checkpoint.pt").stat().st_size / 2
 
 
 def test_export_from_the_command_line_refuses_to_overwrite(tmp_path, capsys):
