@@ -54,7 +54,7 @@ if [ ! -x "$code/.venv/bin/escp" ]; then
 fi
 [ "$(git -C "$code" rev-parse HEAD)" = "$commit" ] || { echo "$code is not at $commit" >&2; exit 1; }
 echo "$commit" > "COMMIT-${code#code-}"
-cp "$here"/{run_tier1b.sh,run_tier1b_baselines.sh,finish_one.sh,pause.sh,save_records.sh} .
+cp "$here"/{run_tier1b.sh,run_tier1b_baselines.sh,threads.sh,finish_one.sh,pause.sh,save_records.sh} .
 THREADS=$threads setsid nohup "./$script" "${args[@]}" >> "tier1b-$next.log" 2>&1 < /dev/null &
 TIER=tier1b CODE=$code setsid nohup ./finish_one.sh "$name" >> "finish-tier1b-$next.log" 2>&1 \
     < /dev/null &

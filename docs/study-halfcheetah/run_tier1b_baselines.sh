@@ -15,15 +15,10 @@ export TORCH_EXTENSIONS_DIR="$PWD/torch_extensions-tier1b-baselines"
 algos=${1:?usage: run_tier1b_baselines.sh "osi dm" "0 1 2" WORKERS}
 seeds=${2:-0 1 2}
 workers=${3:-1}
-# The thread count: THREADS, else the one the run's folder was started with (a resume must keep
-# it: --resume refuses another), else 1.
-threads=${THREADS:-}
-for seed in $seeds; do
-    [ -n "$threads" ] && break
-    threads=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["threads"])' \
-        "tier1b/halfcheetah-gravity-${algos%% *}-$seed/config.json" 2>/dev/null) || threads=""
-done
-threads=${threads:-1}
+# shellcheck source=threads.sh
+source ./threads.sh
+# shellcheck disable=SC2086  # the list is meant to split
+threads=$(run_threads "${algos%% *}" $seeds)
 if grep -q AuthenticAMD /proc/cpuinfo; then
     [ -f libmkl_amd.so ] || { echo 'int mkl_serv_intel_cpu_true(void) { return 1; }' > mkl_amd.c
         gcc -shared -fPIC -O2 -o libmkl_amd.so mkl_amd.c; }
