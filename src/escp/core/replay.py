@@ -226,6 +226,5 @@ class ReplayBuffer:
                 )
             target[:rows].copy_(stored)
             target[rows:] = -1 if name == "episode" else 0  # as a new buffer's
-        self.size, self.cursor, self.episodes, self._next_step = (
-            int(state[k]) for k in ("size", "cursor", "episodes", "next_step")
-        )
+        self.size, self.cursor = size, cursor
+        self.episodes, self._next_step = int(state["episodes"]), int(state["next_step"])
