@@ -6,6 +6,7 @@ Every case is also a row of docs/reliability.md (the last test checks that the p
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -364,3 +365,41 @@ def test_sigterm_to_a_sweep_checkpoints_its_running_run_and_starts_no_other(tmp_
     assert not (out / "gridworld-sac-1").exists() and not (out / ".stopping").exists()
     assert main([*argv[:7], "--out", str(out), *argv[11:]]) == 0  # the same, seed 0 alone
     assert _status(first)["state"] == "finished"
+
+
+def test_sigterm_to_a_sweep_with_an_idle_worker_checkpoints_the_running_run(tmp_path):
+    # Seed 1's folder is held by this test, so its worker answers "in use" at once and waits
+    # idle while seed 0 trains: the signal passed on to an idle worker must not break the pool.
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1"]
+    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "20000"]
+    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
+    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
+    first = out / "gridworld-sac-0"
+    with RunLock(out / "gridworld-sac-1", "this test"):
+        command = [sys.executable, "-m", "escp.cli", *argv]
+        parent = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        try:
+            while "gridworld-sac-1: in use" not in (line := parent.stdout.readline()):
+                assert line, parent.stderr.read()[-2000:]  # the sweep ended before saying it
+            deadline = time.time() + 300
+            while not files.has_checkpoint(first):
+                assert parent.poll() is None and time.time() < deadline, parent.stderr.read()
+                time.sleep(0.2)
+            parent.send_signal(signal.SIGTERM)
+            err = parent.communicate(timeout=120)[1]  # it hung here on an idle worker's death
+        finally:  # the sweep and its workers, whatever happened
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(parent.pid, signal.SIGKILL)
+    assert parent.returncode == 128 + signal.SIGTERM, err[-2000:]
+    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    assert outcomes["gridworld-sac-1"]["outcome"] == "in use"
+    assert outcomes["gridworld-sac-0"]["outcome"] == "interrupted", outcomes["gridworld-sac-0"]
+    assert "worker died" not in err, err[-2000:]
+    assert _status(first)["state"] == "interrupted" and not lock_is_held(first)

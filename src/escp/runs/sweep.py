@@ -24,6 +24,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import torch
@@ -225,7 +226,7 @@ def packs(planned: list[SweepRun], size: int) -> list[list[SweepRun]]:
 def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal):
     # spawn: a fresh interpreter per worker, no torch state forked mid-use
     spawn = get_context("spawn")
-    with ProcessPoolExecutor(workers, spawn, initializer=_deaf_to_ctrl_c) as pool:
+    with ProcessPoolExecutor(workers, spawn, initializer=_worker_signals) as pool:
         futures = {pool.submit(run_pack, *task): task[0] for task in tasks}
 
         def pass_on(signum: int) -> None:
@@ -253,10 +254,19 @@ def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal):
         return outcomes
 
 
-def _deaf_to_ctrl_c() -> None:
+def _worker_signals() -> None:
     """In each worker: Ctrl-C in a terminal reaches every process of the group; the parent
-    alone takes it and passes SIGTERM on, so each run is asked once."""
+    alone takes it and passes SIGTERM on, so each run is asked once. Between runs SIGTERM is
+    let pass: a worker waiting for work holds the pool's queue lock, and killed there it would
+    break the pool (the running runs reported as dead) and leave the others unable to read
+    their stop, so the sweep would hang. The running run stops at its own handler; the parent
+    then ends the pool."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _between_runs)
+
+
+def _between_runs(signum: int, frame: FrameType | None) -> None:
+    """A worker's SIGTERM handler while no run is active: nothing to stop or save."""
 
 
 def _mark_stopping(tasks: list[Task]) -> None:
