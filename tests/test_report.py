@@ -266,6 +266,19 @@ def test_bad_figure_options_are_refused_before_anything_is_written(sweep_dir, tm
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_seed_given_twice_is_refused_naming_both_runs(sweep_dir, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "other-sweep" / "escp-0"
+    shutil.copytree(sweep_dir / "escp-0", copy)  # the same run kept in a second sweep's folder
+    out = tmp_path / "report"
+    assert main(["report", str(sweep_dir), str(copy.parent), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(sweep_dir / "escp-0") in err and str(copy) in err and "seed 0" in err
+    assert not out.exists()
+    assert main(["report", str(sweep_dir / "sac-0"), str(copy), "--out", str(out)]) == 0
+
+
 def test_a_file_among_the_paths_is_refused_saying_what_is_taken(tmp_path):
     (tmp_path / "sweep.json").write_text("{}")  # what `escp status runs/grid/*` also names
     with pytest.raises(escp.ConfigError, match="is not a folder: give run folders"):

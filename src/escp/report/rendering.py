@@ -53,6 +53,7 @@ def build(
     if unknown:
         known = ", ".join(sorted(names))
         raise ConfigError(f"--label names {unknown[0]!r}, which no run is; the methods: {known}")
+    _refuse_a_seed_twice(loaded, labels)
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
@@ -64,6 +65,25 @@ def build(
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     return [out / path.name for path in written]
+
+
+def _refuse_a_seed_twice(loaded: list[Run], labels: dict[str, str]) -> None:
+    """A seed counts once in a method's mean and standard error: two evaluated runs of one
+    suite, method (as labelled) and seed, e.g. the same run kept in two sweeps' folders, are
+    refused, naming both."""
+    seen: dict[tuple[str, str, int], Path] = {}
+    for run in loaded:
+        if not run.results:  # left out of the tables anyway
+            continue
+        name = method(run.config)
+        key = (run.config.suite, labels.get(name, name), run.config.seed)
+        if key in seen:
+            raise ConfigError(
+                f"{seen[key]} and {run.path} are both {key[0]}, `{key[1]}`, seed {key[2]}; a "
+                "seed counts once in a method's figures: give one of them (name run folders "
+                "instead of their sweep's folder to leave one out)"
+            )
+        seen[key] = run.path
 
 
 def _as_seen_from(folder: Path, path: Path) -> str:
