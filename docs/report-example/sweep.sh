@@ -4,7 +4,7 @@
 # finished run's record kept in runs/ beside this script (docs/recorded_sweep.sh).
 #
 #   docs/report-example/sweep.sh WORK [COMMIT] [WORKERS]   # from the checkout's root; resumable
-#   escp report docs/report-example/runs --out docs/report-example --format png pdf  # all 33 saved
+#   docs/report-example/report.sh   # the report, once all 33 are saved (with the paper form's rows)
 #
 # Its 33 runs trained at commit 7c0e007, where `osi` and `dm` were ESCP's window form; at a
 # later commit the same names train the paper's form (docs/algorithms/osi.md).
