@@ -403,3 +403,62 @@ def test_sigterm_to_a_sweep_with_an_idle_worker_checkpoints_the_running_run(tmp_
     assert outcomes["gridworld-sac-0"]["outcome"] == "interrupted", outcomes["gridworld-sac-0"]
     assert "worker died" not in err, err[-2000:]
     assert _status(first)["state"] == "interrupted" and not lock_is_held(first)
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process runs (a zombie, dead but not yet reaped, does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _workers_of(parent: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            pid, rest = stat.read_text().split(" ", 1)
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if rest.rsplit(")", 1)[1].split()[1] == str(parent) and b"spawn_main" in cmdline:
+            found.append(int(pid))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
+    # Between runs a worker lets SIGTERM pass only while its sweep lives: once the sweep is
+    # killed (SIGKILL, the OOM killer), the signal that cleans up its orphans must end them.
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1"]
+    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "20000"]
+    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
+    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
+    command = [sys.executable, "-m", "escp.cli", *argv]
+    with RunLock(out / "gridworld-sac-1", "this test"):
+        parent = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            start_new_session=True,
+        )
+        try:
+            while "gridworld-sac-1: in use" not in (line := parent.stdout.readline()):
+                assert line, "the sweep ended before saying it"
+            workers = _workers_of(parent.pid)
+            assert len(workers) == 2, workers
+            parent.kill()
+            parent.wait()
+            deadline = time.time() + 120
+            while any(_alive(pid) for pid in workers):  # the one training stops at a second
+                assert time.time() < deadline, [pid for pid in workers if _alive(pid)]
+                for pid in workers:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGTERM)
+                time.sleep(1.5)  # past the window in which a repeat counts as the same request
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(parent.pid, signal.SIGKILL)

@@ -257,16 +257,20 @@ def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal):
 def _worker_signals() -> None:
     """In each worker: Ctrl-C in a terminal reaches every process of the group; the parent
     alone takes it and passes SIGTERM on, so each run is asked once. Between runs SIGTERM is
-    let pass: a worker waiting for work holds the pool's queue lock, and killed there it would
-    break the pool (the running runs reported as dead) and leave the others unable to read
-    their stop, so the sweep would hang. The running run stops at its own handler; the parent
-    then ends the pool."""
+    let pass while the sweep lives: a worker waiting for work holds the pool's queue lock, and
+    killed there it would break the pool (the running runs reported as dead) and leave the
+    others unable to read their stop, so the sweep would hang. The running run stops at its own
+    handler; the parent then ends the pool. A worker whose sweep is gone (killed outright) has
+    nobody to end it, and dies of the signal as it would by default."""
+    sweep_pid = os.getppid()
+
+    def between_runs(signum: int, frame: FrameType | None) -> None:
+        if os.getppid() != sweep_pid:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _between_runs)
-
-
-def _between_runs(signum: int, frame: FrameType | None) -> None:
-    """A worker's SIGTERM handler while no run is active: nothing to stop or save."""
+    signal.signal(signal.SIGTERM, between_runs)
 
 
 def _mark_stopping(tasks: list[Task]) -> None:
