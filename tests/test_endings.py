@@ -429,8 +429,8 @@ def _workers_of(parent: int) -> list[int]:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
-    # Between runs a worker lets SIGTERM pass only while its sweep lives: once the sweep is
-    # killed (SIGKILL, the OOM killer), the signal that cleans up its orphans must end them.
+    # Once the sweep is killed outright (SIGKILL, the OOM killer), the signal that cleans up
+    # its orphaned processes must end them (the one training after its checkpoint).
     out = tmp_path / "sweep"
     argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1"]
     argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "20000"]
@@ -448,8 +448,8 @@ def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
         try:
             while "gridworld-sac-1: in use" not in (line := parent.stdout.readline()):
                 assert line, "the sweep ended before saying it"
-            workers = _workers_of(parent.pid)
-            assert len(workers) == 2, workers
+            workers = _workers_of(parent.pid)  # the one training (the other has ended)
+            assert workers
             parent.kill()
             parent.wait()
             deadline = time.time() + 120
@@ -462,3 +462,40 @@ def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
         finally:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(parent.pid, signal.SIGKILL)
+
+
+def test_a_sweep_process_killed_outright_fails_its_own_run_only(tmp_path):
+    # The out-of-memory killer takes one run's process: that run is recorded as failed, the
+    # others train to their end, and the same command again resumes the killed one.
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
+    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "1500"]
+    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
+    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
+    command = [sys.executable, "-m", "escp.cli", *argv]
+    parent = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    first = out / "gridworld-sac-0"
+    try:
+        deadline = time.time() + 300
+        while not files.has_checkpoint(first):
+            assert parent.poll() is None and time.time() < deadline, parent.stderr.read()
+            time.sleep(0.1)
+        holder = json.loads((first / LOCK_NAME).read_text())["pid"]  # the run's own process
+        assert holder != parent.pid
+        os.kill(holder, signal.SIGKILL)
+        err = parent.communicate(timeout=300)[1]
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(parent.pid, signal.SIGKILL)
+    assert parent.returncode == 1, err[-2000:]  # a run failed
+    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    assert outcomes["gridworld-sac-0"]["outcome"] == "failed"
+    assert "worker died: killed by SIGKILL" in outcomes["gridworld-sac-0"]["error"]
+    assert [outcomes[f"gridworld-sac-{s}"]["outcome"] for s in (1, 2)] == ["trained"] * 2
+    assert not lock_is_held(first)
+    assert main(argv) == 0  # the same command: seed 0 resumes, the others are skipped
+    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    assert outcomes["gridworld-sac-0"]["outcome"] == "resumed"
+    assert _status(first)["state"] == "finished"

@@ -20,11 +20,10 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
+from multiprocessing.connection import wait
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import torch
@@ -223,54 +222,101 @@ def packs(planned: list[SweepRun], size: int) -> list[list[SweepRun]]:
     return sorted(ordered, key=lambda chunk: first[chunk[0].name])
 
 
-def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal):
-    # spawn: a fresh interpreter per worker, no torch state forked mid-use
-    spawn = get_context("spawn")
-    with ProcessPoolExecutor(workers, spawn, initializer=_worker_signals) as pool:
-        futures = {pool.submit(run_pack, *task): task[0] for task in tasks}
+def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal) -> list[dict]:
+    """Each pack in a process of its own, up to `workers` at a time. No process waits idle
+    between packs, so a signal finds each one in its run; a process that dies (the
+    out-of-memory killer) fails its own runs only, and the sweep goes on."""
+    queued, outcomes, packs = list(tasks), [], _PackProcesses()
 
-        def pass_on(signum: int) -> None:
-            # In the signal handler: nothing that takes a lock the interrupted loop may hold.
-            # Each running run checkpoints on SIGTERM; the queued ones see the mark and return.
-            _mark_stopping(tasks)
-            try:
-                workers = list(getattr(pool, "_processes", {}).values())
-            except RuntimeError:  # the pool changed its table meanwhile: ask again in a moment
-                workers = []
-            for process in workers:
-                with contextlib.suppress(OSError):
-                    os.kill(process.pid, signal.SIGTERM)
+    def pass_on(signum: int) -> None:
+        # In the signal handler. Each running run checkpoints on SIGTERM; a process started a
+        # moment ago finds the mark before its run begins; none starts after this.
+        _mark_stopping(tasks)
+        packs.signal_all()
 
-        stop.on_first = pass_on
-        outcomes = []
-        for future in as_completed(futures):
-            try:
-                done = future.result()
-            except Exception as error:  # the worker died (memory, a signal): record it
-                done = [_crashed(name, error) for name in futures[future]]
-            for outcome in done:
+    stop.on_first = pass_on
+    try:
+        while queued or packs.running:
+            while queued and len(packs.running) < workers and stop.signum is None:
+                packs.start(queued.pop(0))
+            if not packs.running:  # stopped before the rest could start
+                break
+            for outcome in packs.wait_any(stop):
                 outcomes.append(outcome)
                 report(outcome)
+    except BaseException:  # a second signal: each run stops at once (it has checkpointed)
+        packs.signal_all()
+        packs.join_all()
+        raise
+    stopped = [
+        {"name": name, "outcome": "not started", "detail": "the sweep was stopped"}
+        for task in queued
+        for name in task[0]
+    ]
+    for outcome in stopped:
+        report(outcome)
+    return outcomes + stopped
+
+
+class _PackProcesses:
+    """The running packs of a local sweep, a process each (spawn: a fresh interpreter, no torch
+    state forked mid-use and nothing left from an earlier run), and their answers."""
+
+    def __init__(self) -> None:
+        self.spawn = get_context("spawn")
+        self.running: dict[Any, tuple[Any, Task]] = {}  # the end it answers on -> (it, its pack)
+
+    def start(self, task: Task) -> None:
+        answer, send = self.spawn.Pipe(duplex=False)
+        process = self.spawn.Process(target=_pack_process, args=(task, send), daemon=False)
+        process.start()
+        send.close()  # the process holds the other copy: its end closes the pipe
+        self.running[answer] = (process, task)
+
+    def signal_all(self) -> None:
+        for process, _ in list(self.running.values()):
+            with contextlib.suppress(OSError):
+                os.kill(process.pid, signal.SIGTERM)
+
+    def wait_any(self, stop: StopOnSignal) -> list[dict]:
+        """The outcomes of the packs that end next (at least one)."""
+        outcomes = []
+        for answer in wait(list(self.running)):
+            process, task = self.running.pop(answer)
+            try:
+                done = answer.recv()
+            except EOFError:  # it died before it could answer
+                done = None
+            answer.close()
+            process.join()
+            outcomes += done or [_died(name, process.exitcode, stop.signum) for name in task[0]]
         return outcomes
 
+    def join_all(self) -> None:
+        for process, _ in self.running.values():
+            process.join()
 
-def _worker_signals() -> None:
-    """In each worker: Ctrl-C in a terminal reaches every process of the group; the parent
-    alone takes it and passes SIGTERM on, so each run is asked once. Between runs SIGTERM is
-    let pass while the sweep lives: a worker waiting for work holds the pool's queue lock, and
-    killed there it would break the pool (the running runs reported as dead) and leave the
-    others unable to read their stop, so the sweep would hang. The running run stops at its own
-    handler; the parent then ends the pool. A worker whose sweep is gone (killed outright) has
-    nobody to end it, and dies of the signal as it would by default."""
-    sweep_pid = os.getppid()
 
-    def between_runs(signum: int, frame: FrameType | None) -> None:
-        if os.getppid() != sweep_pid:
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
-
+def _pack_process(task: Task, answer) -> None:
+    """A sweep's process for one pack: its runs' outcomes sent back on `answer`. Ctrl-C in a
+    terminal reaches every process of the group; the sweep alone takes it and passes SIGTERM
+    on, so each run is asked once."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, between_runs)
+    answer.send(run_pack(*task))
+    answer.close()
+
+
+def _died(name: str, exitcode: int | None, signalled: int | None) -> dict[str, Any]:
+    """The outcome of a run whose process ended without answering."""
+    if signalled is not None and exitcode == -signal.SIGTERM:  # before its run took the signal
+        return {"name": name, "outcome": "interrupted", "signal": "SIGTERM"}
+    if exitcode is not None and exitcode < 0:
+        how = f"killed by {signal.Signals(-exitcode).name}"
+        if exitcode == -signal.SIGKILL:
+            how += " (the out-of-memory killer sends it)"
+    else:
+        how = f"exit code {exitcode}"
+    return {"name": name, "outcome": "failed", "error": f"worker died: {how}"}
 
 
 def _mark_stopping(tasks: list[Task]) -> None:
