@@ -436,6 +436,7 @@ def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
     argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "20000"]
     argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
     argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
+    first = out / "gridworld-sac-0"
     command = [sys.executable, "-m", "escp.cli", *argv]
     with RunLock(out / "gridworld-sac-1", "this test"):
         parent = subprocess.Popen(
@@ -448,6 +449,10 @@ def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
         try:
             while "gridworld-sac-1: in use" not in (line := parent.stdout.readline()):
                 assert line, "the sweep ended before saying it"
+            deadline = time.time() + 300
+            while not files.has_checkpoint(first):
+                assert parent.poll() is None and time.time() < deadline
+                time.sleep(0.1)
             workers = _workers_of(parent.pid)  # the one training (the other has ended)
             assert workers
             parent.kill()
@@ -462,6 +467,8 @@ def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
         finally:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(parent.pid, signal.SIGKILL)
+    assert _status(first)["state"] == "interrupted" and files.has_checkpoint(first)
+    assert not lock_is_held(first)
 
 
 def test_a_sweep_process_killed_outright_fails_its_own_run_only(tmp_path):
@@ -469,7 +476,7 @@ def test_a_sweep_process_killed_outright_fails_its_own_run_only(tmp_path):
     # others train to their end, and the same command again resumes the killed one.
     out = tmp_path / "sweep"
     argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
-    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "1500"]
+    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "3000"]
     argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
     argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
     command = [sys.executable, "-m", "escp.cli", *argv]
@@ -499,3 +506,29 @@ def test_a_sweep_process_killed_outright_fails_its_own_run_only(tmp_path):
     outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
     assert outcomes["gridworld-sac-0"]["outcome"] == "resumed"
     assert _status(first)["state"] == "finished"
+
+
+def test_ctrl_c_while_a_sweeps_processes_start_fails_no_run(tmp_path):
+    # Ctrl-C in a terminal reaches every process of the group, here while each pack's process
+    # still imports: the sweep alone takes it, and no run is recorded as failed.
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
+    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "2000"]
+    command = [sys.executable, "-m", "escp.cli", *argv]
+    parent = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        deadline = time.time() + 60
+        while len(_workers_of(parent.pid)) < 2:
+            assert parent.poll() is None and time.time() < deadline, parent.stderr.read()
+            time.sleep(0.02)
+        os.killpg(parent.pid, signal.SIGINT)
+        err = parent.communicate(timeout=120)[1]
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(parent.pid, signal.SIGKILL)
+    assert parent.returncode == 128 + signal.SIGINT, err[-2000:]
+    outcomes = [o["outcome"] for o in json.loads((out / "sweep.json").read_text())["runs"]]
+    assert outcomes == ["not started"] * 3, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]

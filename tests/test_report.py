@@ -277,6 +277,7 @@ def test_a_seed_given_twice_is_refused_naming_both_runs(sweep_dir, tmp_path, cap
     assert str(sweep_dir / "escp-0") in err and str(copy) in err and "seed 0" in err
     assert not out.exists()
     assert main(["report", str(sweep_dir / "sac-0"), str(copy), "--out", str(out)]) == 0
+    assert find_runs([sweep_dir, sweep_dir / "escp-0"]) == find_runs([sweep_dir])  # one run
 
 
 def test_a_file_among_the_paths_is_refused_saying_what_is_taken(tmp_path):

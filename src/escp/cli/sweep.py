@@ -56,7 +56,10 @@ def sweep_command(argv: list[str]) -> None:
 
     planned = plan(known.suites, known.algos, seeds, make_config)
 
+    heard: list[dict] = []
+
     def report(outcome: dict) -> None:
+        heard.append(outcome)
         detail = outcome.get("error") or outcome.get("detail") or ""
         wall = f" in {outcome['wall_seconds']:.0f} s" if "wall_seconds" in outcome else ""
         print(f"{outcome['name']}: {outcome['outcome']}{wall} {detail}".rstrip(), flush=True)
@@ -73,9 +76,12 @@ def sweep_command(argv: list[str]) -> None:
             on_start=lambda: print(f"{len(planned)} runs into {known.out}", flush=True),
         )
     except Interrupted as stop:
+        stopped = sum(o["outcome"] == "interrupted" for o in heard)
+        waiting = sum(o["outcome"] == "not started" for o in heard)
         print(
-            f"interrupted by {stop.name}: the running runs checkpointed, the others did not "
-            f"start; the same command again continues ({known.out / 'sweep.json'})",
+            f"interrupted by {stop.name}: {stopped} running run(s) stopped at their last "
+            f"checkpoint, {waiting} not started; the same command again continues "
+            f"({known.out / 'sweep.json'})",
             file=sys.stderr,
         )
         raise SystemExit(stop.exit_code) from None

@@ -80,7 +80,8 @@ class Run:
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
-    """Each path a run folder or a folder holding run folders (a sweep's output)."""
+    """Each path a run folder or a folder holding run folders (a sweep's output); a run named
+    twice, as itself and within its sweep's folder, is found once."""
     found = []
     for path in paths:
         if not path.is_dir():  # e.g. the sweep.json that `runs/grid/*` also names
@@ -95,7 +96,12 @@ def find_runs(paths: list[Path]) -> list[Path]:
         if not inner:
             raise ConfigError(f"{path} is neither an escp run nor a folder of runs")
         found += inner
-    return found
+    unique, seen = [], set()  # a run named twice (its folder and its sweep's) counts once
+    for path in found:
+        if path.resolve() not in seen:
+            seen.add(path.resolve())
+            unique.append(path)
+    return unique
 
 
 def load_run(path: Path) -> Run:

@@ -15,15 +15,17 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import pickle
 import signal
 import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import get_context, resource_tracker
 from multiprocessing.connection import wait
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import torch
@@ -38,6 +40,7 @@ from escp.runs import stored
 
 EXECUTORS = ("local", "ray")
 STOP_MARK = ".stopping"  # in the sweep's folder while a signalled sweep winds down
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,7 @@ def _state(run_dir: Path, config: Config) -> str:
 
 Task = tuple[list[str], list[dict], str]  # run_pack's arguments: names, configs, the sweep's folder
 SKIPPED = {"outcome": "skipped", "detail": "already finished"}
+NOT_STARTED = {"outcome": "not started", "detail": "the sweep was stopped"}
 
 
 def _all_finished(group: list[SweepRun], out: Path) -> bool:
@@ -114,68 +118,86 @@ def _tasks(planned: list[SweepRun], pack: int, out: Path) -> tuple[list[Task], l
     return tasks, skipped
 
 
-def run_pack(names: list[str], configs_data: list[dict[str, Any]], out: str) -> list[dict]:
+def run_pack(
+    names: list[str],
+    configs_data: list[dict[str, Any]],
+    out: str,
+    tell: Callable[[dict[str, Any]], None] = lambda outcome: None,
+) -> list[dict]:
     """Train runs that differ only by seed together, packed in this process (one run: alone);
     each run's outcome, never raising. Arguments are plain data so that any executor can ship
-    them. A finished run is skipped; the rest train together when
-    they can (all fresh, or all resumable), else each alone."""
-    from escp.runs.train import train
+    them. A finished run is skipped; the rest train together when they can (all fresh, or all
+    resumable), else each alone. Each outcome is also passed to `tell` as soon as it is known:
+    a local sweep's process sends it on at once, so that its death later loses none."""
+    outcomes: dict[str, dict[str, Any]] = {}
 
-    if (Path(out) / STOP_MARK).exists():  # the sweep was stopped before this pack's turn
-        return [
-            {"name": n, "outcome": "not started", "detail": "the sweep was stopped"} for n in names
-        ]
+    def record(new: list[dict[str, Any]]) -> None:
+        for outcome in new:
+            outcomes[outcome["name"]] = outcome
+            tell(outcome)
+
     started = time.time()
     try:
         configs = [stored_config(data) for data in configs_data]
         run_dirs = [Path(out) / name for name in names]
         states = [_state(d, c) for d, c in zip(run_dirs, configs, strict=True)]
     except Exception as error:
-        return [_failed(name, error, started) for name in names]
-    outcomes = {
-        n: {"name": n, **SKIPPED}
-        for n, state in zip(names, states, strict=True)
-        if state == "finished"
-    }
+        record([_failed(name, error, started) for name in names])
+        return [outcomes[name] for name in names]
+    record([{"name": n, **SKIPPED} for n, s in zip(names, states, strict=True) if s == "finished"])
+    for group in _groups(run_dirs, states):
+        if (Path(out) / STOP_MARK).exists():  # the sweep was stopped: no run starts now
+            break
+        done = _train_group(
+            [names[i] for i in group],
+            [configs[i] for i in group],
+            [run_dirs[i] for i in group],
+            [states[i] for i in group],
+            started,
+        )
+        record(done)
+        if any(outcome["outcome"] == "interrupted" for outcome in done):
+            break  # the rest of the pack waits for the next sweep
+    record([{"name": name, **NOT_STARTED} for name in names if name not in outcomes])
+    return [outcomes[name] for name in names]
+
+
+def _groups(run_dirs: list[Path], states: list[str]) -> list[list[int]]:
+    """The runs left to train, as groups that train together: all of them where they are all
+    fresh, or all with checkpoints of one step (a pack continues in lockstep), and none failed
+    before (a divergence or a failed write: those go on seed by seed); else one by one."""
     left = [i for i, state in enumerate(states) if state != "finished"]
-    # together: all fresh, or all with checkpoints of one step (a pack continues in lockstep),
-    # and none that failed before (a divergence or a failed write: those go on seed by seed)
     starts = {_start(run_dirs[i], states[i]) for i in left}
     together = len(left) > 1 and len(starts) == 1 and None not in starts
-    groups = [left] if together else [[i] for i in left]
-    for group in groups:
-        group_names = [names[i] for i in group]
-        try:
-            # A run killed before its first checkpoint starts over, as `escp train --resume` does.
-            resume = any(files.is_run(run_dirs[i]) for i in group)  # together: all or none
-            if len(group) == 1:
-                train(configs[group[0]], run_dirs[group[0]], resume=resume, progress=False)
-            else:
-                seeds = tuple(configs[i].seed for i in group)
-                dirs = [run_dirs[i] for i in group]
-                train(configs[group[0]], Path(out), resume, False, seeds, dirs)
-            for i in group:
-                outcome = "resumed" if states[i] == "resumable" else "trained"
-                wall = round(time.time() - started, 1)
-                outcomes[names[i]] = {"name": names[i], "outcome": outcome, "wall_seconds": wall}
-        except RunInUse as error:  # another process trains it: leave it to that one
-            outcomes.update(
-                {n: {"name": n, "outcome": "in use", "detail": str(error)} for n in group_names}
-            )
-        except KeyboardInterrupt as stop:  # a signal, or Ray's cancel: the next sweep resumes it
-            signal_name = stop.name if isinstance(stop, Interrupted) else "SIGINT"
-            outcomes.update(
-                {
-                    n: {"name": n, "outcome": "interrupted", "signal": signal_name}
-                    for n in group_names
-                }
-            )
-            break
-        except Exception as error:  # isolate it: the sweep goes on
-            outcomes.update({n: _failed(n, error, started) for n in group_names})
-    for name in names:  # after a signal, the rest of the pack waits for the next sweep
-        outcomes.setdefault(name, {"name": name, "outcome": "not started", "detail": "stopped"})
-    return [outcomes[name] for name in names]
+    return [left] if together else [[i] for i in left]
+
+
+def _train_group(
+    names: list[str], configs: list[Config], run_dirs: list[Path], states: list[str], started: float
+) -> list[dict[str, Any]]:
+    """Train one group (one run, or seeds packed in this process); each run's outcome."""
+    from escp.runs.train import train
+
+    try:
+        # A run killed before its first checkpoint starts over, as `escp train --resume` does.
+        resume = any(files.is_run(d) for d in run_dirs)  # together: all or none
+        if len(names) == 1:
+            train(configs[0], run_dirs[0], resume=resume, progress=False)
+        else:
+            seeds = tuple(config.seed for config in configs)
+            train(configs[0], run_dirs[0].parent, resume, False, seeds, run_dirs)
+    except RunInUse as error:  # another process trains it: leave it to that one
+        return [{"name": n, "outcome": "in use", "detail": str(error)} for n in names]
+    except KeyboardInterrupt as stop:  # a signal, or Ray's cancel: the next sweep resumes it
+        signal_name = stop.name if isinstance(stop, Interrupted) else "SIGINT"
+        return [{"name": n, "outcome": "interrupted", "signal": signal_name} for n in names]
+    except Exception as error:  # isolate it: the sweep goes on
+        return [_failed(n, error, started) for n in names]
+    wall = round(time.time() - started, 1)
+    return [
+        {"name": n, "outcome": "resumed" if s == "resumable" else "trained", "wall_seconds": wall}
+        for n, s in zip(names, states, strict=True)
+    ]
 
 
 def _start(run_dir: Path, state: str) -> tuple[str, bool, int] | None:
@@ -223,14 +245,19 @@ def packs(planned: list[SweepRun], size: int) -> list[list[SweepRun]]:
 
 
 def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal) -> list[dict]:
-    """Each pack in a process of its own, up to `workers` at a time. No process waits idle
-    between packs, so a signal finds each one in its run; a process that dies (the
-    out-of-memory killer) fails its own runs only, and the sweep goes on."""
+    """Each pack in a process of its own, up to `workers` at a time: no process waits idle
+    between packs for a signal to find, and one that dies (the out-of-memory killer) loses only
+    the outcomes it had not sent yet; the sweep goes on."""
     queued, outcomes, packs = list(tasks), [], _PackProcesses()
 
+    def record(new: list[dict]) -> None:
+        for outcome in new:
+            outcomes.append(outcome)
+            report(outcome)
+
     def pass_on(signum: int) -> None:
-        # In the signal handler. Each running run checkpoints on SIGTERM; a process started a
-        # moment ago finds the mark before its run begins; none starts after this.
+        # In the signal handler. Each running run checkpoints on SIGTERM; a process between or
+        # before its runs finds the mark and starts none; no process starts after this.
         _mark_stopping(tasks)
         packs.signal_all()
 
@@ -238,80 +265,117 @@ def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal) -> list[
     try:
         while queued or packs.running:
             while queued and len(packs.running) < workers and stop.signum is None:
-                packs.start(queued.pop(0))
+                record(packs.start(queued.pop(0)))
             if not packs.running:  # stopped before the rest could start
                 break
-            for outcome in packs.wait_any(stop):
-                outcomes.append(outcome)
-                report(outcome)
-    except BaseException:  # a second signal: each run stops at once (it has checkpointed)
+            record(packs.wait_any(stop))
+    except Interrupted:  # a second signal: each run stops at once, keeping its last checkpoint
         packs.signal_all()
-        packs.join_all()
-        raise
-    stopped = [
-        {"name": name, "outcome": "not started", "detail": "the sweep was stopped"}
-        for task in queued
-        for name in task[0]
-    ]
-    for outcome in stopped:
-        report(outcome)
-    return outcomes + stopped
+        while packs.running:
+            record(packs.wait_any(stop))
+    record([{"name": name, **NOT_STARTED} for task in queued for name in task[0]])
+    return outcomes
+
+
+@dataclass
+class _Pack:
+    process: Any  # multiprocessing's Process
+    names: list[str]
+    told: set[str]  # the runs whose outcome it has sent
 
 
 class _PackProcesses:
     """The running packs of a local sweep, a process each (spawn: a fresh interpreter, no torch
-    state forked mid-use and nothing left from an earlier run), and their answers."""
+    state forked mid-use and nothing left from an earlier run), and the outcomes they send."""
 
     def __init__(self) -> None:
         self.spawn = get_context("spawn")
-        self.running: dict[Any, tuple[Any, Task]] = {}  # the end it answers on -> (it, its pack)
+        self.running: dict[Any, _Pack] = {}  # the end it sends on -> the pack
 
-    def start(self, task: Task) -> None:
+    def start(self, task: Task) -> list[dict]:
+        """Start a pack's process; the outcomes of its runs if it cannot start."""
         answer, send = self.spawn.Pipe(duplex=False)
-        process = self.spawn.Process(target=_pack_process, args=(task, send), daemon=False)
-        process.start()
-        send.close()  # the process holds the other copy: its end closes the pipe
-        self.running[answer] = (process, task)
+        process = self.spawn.Process(target=_pack_process, args=(task, send, os.getpid()))
+        # Signals wait until the process is in the table (pass_on reaches it), and, in the
+        # process, until its own handlers are set: its start-up imports take seconds. The
+        # resource tracker is started first: starting it unblocks them.
+        resource_tracker.ensure_running()
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            process.start()
+            self.running[answer] = _Pack(process, task[0], set())
+        except OSError as error:  # no memory or no process left for it
+            answer.close()
+            return [_failed(name, error, time.time()) for name in task[0]]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+            send.close()  # the process holds the other copy: its end closes the pipe
+        return []
 
     def signal_all(self) -> None:
-        for process, _ in list(self.running.values()):
-            with contextlib.suppress(OSError):
-                os.kill(process.pid, signal.SIGTERM)
+        for pack in list(self.running.values()):
+            pack.process.terminate()  # SIGTERM, unless it has been reaped already
 
     def wait_any(self, stop: StopOnSignal) -> list[dict]:
-        """The outcomes of the packs that end next (at least one)."""
+        """The outcomes that come next (blocks until one comes or a process ends)."""
         outcomes = []
         for answer in wait(list(self.running)):
-            process, task = self.running.pop(answer)
+            pack = self.running[answer]
             try:
-                done = answer.recv()
-            except EOFError:  # it died before it could answer
-                done = None
-            answer.close()
-            process.join()
-            outcomes += done or [_died(name, process.exitcode, stop.signum) for name in task[0]]
+                outcome = answer.recv()
+            except (EOFError, OSError, pickle.UnpicklingError):  # it has ended
+                del self.running[answer]
+                answer.close()
+                pack.process.join()
+                code = pack.process.exitcode
+                outcomes += [_died(n, code, stop.signum) for n in pack.names if n not in pack.told]
+                continue
+            pack.told.add(outcome["name"])
+            outcomes.append(outcome)
         return outcomes
 
-    def join_all(self) -> None:
-        for process, _ in self.running.values():
-            process.join()
 
+def _pack_process(task: Task, answer, sweep_pid: int) -> None:
+    """A sweep's process for one pack, sending each run's outcome on `answer` as it is known.
+    Ctrl-C in a terminal reaches every process of the group: the sweep alone takes it and
+    passes SIGTERM on, so each run is asked once. Outside a run SIGTERM is the sweep's to act
+    on (it marks the folder first, and the pack starts no run after the mark); a process whose
+    sweep is gone (killed outright) has nobody to stop it, and ends on it."""
 
-def _pack_process(task: Task, answer) -> None:
-    """A sweep's process for one pack: its runs' outcomes sent back on `answer`. Ctrl-C in a
-    terminal reaches every process of the group; the sweep alone takes it and passes SIGTERM
-    on, so each run is asked once."""
+    def outside_a_run(signum: int, frame: FrameType | None) -> None:
+        if os.getppid() != sweep_pid:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    answer.send(run_pack(*task))
-    answer.close()
+    signal.signal(signal.SIGTERM, outside_a_run)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the sweep at start
+    told: set[str] = set()
+
+    def tell(outcome: dict[str, Any]) -> None:
+        answer.send(outcome)
+        told.add(outcome["name"])
+
+    try:
+        run_pack(*task, tell=tell)
+    except BaseException as error:  # outside every run's own handling: each run not told fails
+        with contextlib.suppress(OSError):  # the sweep is gone: nobody to tell
+            for name in task[0]:
+                if name not in told:
+                    tell(_failed(name, error, time.time()))
+    finally:
+        answer.close()
 
 
 def _died(name: str, exitcode: int | None, signalled: int | None) -> dict[str, Any]:
-    """The outcome of a run whose process ended without answering."""
-    if signalled is not None and exitcode == -signal.SIGTERM:  # before its run took the signal
+    """The outcome of a run whose process ended without sending it."""
+    if signalled is not None and exitcode == -signal.SIGTERM:
         return {"name": name, "outcome": "interrupted", "signal": "SIGTERM"}
     if exitcode is not None and exitcode < 0:
-        how = f"killed by {signal.Signals(-exitcode).name}"
+        try:
+            how = f"killed by {signal.Signals(-exitcode).name}"
+        except ValueError:  # a real-time signal
+            how = f"killed by signal {-exitcode}"
         if exitcode == -signal.SIGKILL:
             how += " (the out-of-memory killer sends it)"
     else:
