@@ -341,64 +341,87 @@ def test_the_reliability_page_lists_every_ending():
     assert "escp status" in page
 
 
-def test_sigterm_to_a_sweep_checkpoints_its_running_run_and_starts_no_other(tmp_path):
-    out = tmp_path / "sweep"
-    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
-    argv += ["--out", str(out), "--workers", "1", "--preset", "quick", "--total-steps", "2000"]
-    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
-    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]  # signalled at step 300
+def _sweep_argv(out: Path, seeds: list[int], workers: int, total_steps: int) -> list[str]:
+    """A local sweep of tiny `sac` runs on the grid world, checkpointed every 300 steps."""
+    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", *map(str, seeds)]
+    argv += ["--out", str(out), "--workers", str(workers), "--preset", "quick"]
+    argv += ["--total-steps", str(total_steps), "--checkpoint-every", "300"]
+    argv += ["--final-eval-envs", "1", "--sac.batch-size", "16"]
+    return [*argv, "--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
+
+
+def _start_sweep(argv: list[str]) -> subprocess.Popen:
+    """The sweep in a process group of its own, which the test signals or kills whole."""
     command = [sys.executable, "-m", "escp.cli", *argv]
-    parent = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    first = out / "gridworld-sac-0"
+    pipe = subprocess.PIPE
+    return subprocess.Popen(command, stdout=pipe, stderr=pipe, text=True, start_new_session=True)
+
+
+def _wait_for_checkpoint(parent: subprocess.Popen, run: Path) -> None:
     deadline = time.time() + 300
-    while not files.has_checkpoint(first):
+    while not files.has_checkpoint(run):
         assert parent.poll() is None and time.time() < deadline, parent.stderr.read()[-2000:]
-        time.sleep(0.2)
-    parent.send_signal(signal.SIGTERM)
-    err = parent.communicate(timeout=300)[1]
+        time.sleep(0.1)
+
+
+def _wait_for_line(parent: subprocess.Popen, text: str) -> None:
+    while text not in (line := parent.stdout.readline()):
+        assert line, parent.stderr.read()[-2000:]  # the sweep ended before saying it
+
+
+@contextlib.contextmanager
+def _reaped(parent: subprocess.Popen):
+    """The sweep and its processes are killed at the end, whatever happened."""
+    try:
+        yield parent
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(parent.pid, signal.SIGKILL)
+
+
+def _outcomes(out: Path) -> dict[str, dict]:
+    return {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+
+
+def test_sigterm_to_a_sweep_checkpoints_its_running_run_and_starts_no_other(tmp_path):
+    out, first = tmp_path / "sweep", tmp_path / "sweep" / "gridworld-sac-0"
+    argv = _sweep_argv(out, [0, 1, 2], workers=1, total_steps=2000)  # signalled at step 300
+    with _reaped(_start_sweep(argv)) as parent:
+        _wait_for_checkpoint(parent, first)
+        parent.send_signal(signal.SIGTERM)
+        err = parent.communicate(timeout=300)[1]
     assert parent.returncode == 128 + signal.SIGTERM, err[-2000:]
     assert "interrupted by SIGTERM" in err and "the same command again continues" in err
-    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    outcomes = _outcomes(out)
     assert outcomes["gridworld-sac-0"]["outcome"] == "interrupted"
     assert [outcomes[f"gridworld-sac-{s}"]["outcome"] for s in (1, 2)] == ["not started"] * 2
     assert _status(first)["state"] == "interrupted" and not lock_is_held(first)
     assert not (out / "gridworld-sac-1").exists() and not (out / ".stopping").exists()
-    assert main([*argv[:7], "--out", str(out), *argv[11:]]) == 0  # the same, seed 0 alone
+    assert main(_sweep_argv(out, [0], workers=1, total_steps=2000)) == 0  # seed 0 alone
     assert _status(first)["state"] == "finished"
 
 
+@contextlib.contextmanager
+def _seed_0_training_beside_seed_1_in_use(out: Path):
+    """A sweep of seeds 0 and 1 on two processes, seed 1's folder held by this test (its
+    process answers "in use" and ends), yielded once seed 0 has a checkpoint."""
+    argv = _sweep_argv(out, [0, 1], workers=2, total_steps=20000)
+    with RunLock(out / "gridworld-sac-1", "this test"), _reaped(_start_sweep(argv)) as parent:
+        _wait_for_line(parent, "gridworld-sac-1: in use")
+        _wait_for_checkpoint(parent, out / "gridworld-sac-0")
+        yield parent
+
+
 def test_sigterm_to_a_sweep_with_an_idle_worker_checkpoints_the_running_run(tmp_path):
-    # Seed 1's folder is held by this test, so its worker answers "in use" at once and waits
-    # idle while seed 0 trains: the signal passed on to an idle worker must not break the pool.
-    out = tmp_path / "sweep"
-    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1"]
-    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "20000"]
-    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
-    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
-    first = out / "gridworld-sac-0"
-    with RunLock(out / "gridworld-sac-1", "this test"):
-        command = [sys.executable, "-m", "escp.cli", *argv]
-        parent = subprocess.Popen(
-            command,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
-        )
-        try:
-            while "gridworld-sac-1: in use" not in (line := parent.stdout.readline()):
-                assert line, parent.stderr.read()[-2000:]  # the sweep ended before saying it
-            deadline = time.time() + 300
-            while not files.has_checkpoint(first):
-                assert parent.poll() is None and time.time() < deadline, parent.stderr.read()
-                time.sleep(0.2)
-            parent.send_signal(signal.SIGTERM)
-            err = parent.communicate(timeout=120)[1]  # it hung here on an idle worker's death
-        finally:  # the sweep and its workers, whatever happened
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(parent.pid, signal.SIGKILL)
+    # Seed 1's folder is held by this test, so its process answers "in use" at once while seed
+    # 0 trains (with a pool of long-lived workers, it then waited idle, and the signal passed
+    # on to it broke the pool: the running run reported as dead, the sweep hung).
+    out, first = tmp_path / "sweep", tmp_path / "sweep" / "gridworld-sac-0"
+    with _seed_0_training_beside_seed_1_in_use(out) as parent:
+        parent.send_signal(signal.SIGTERM)
+        err = parent.communicate(timeout=120)[1]  # it hung here on an idle worker's death
     assert parent.returncode == 128 + signal.SIGTERM, err[-2000:]
-    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    outcomes = _outcomes(out)
     assert outcomes["gridworld-sac-1"]["outcome"] == "in use"
     assert outcomes["gridworld-sac-0"]["outcome"] == "interrupted", outcomes["gridworld-sac-0"]
     assert "worker died" not in err, err[-2000:]
@@ -431,42 +454,19 @@ def _workers_of(parent: int) -> list[int]:
 def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
     # Once the sweep is killed outright (SIGKILL, the OOM killer), the signal that cleans up
     # its orphaned processes must end them (the one training after its checkpoint).
-    out = tmp_path / "sweep"
-    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1"]
-    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "20000"]
-    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
-    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
-    first = out / "gridworld-sac-0"
-    command = [sys.executable, "-m", "escp.cli", *argv]
-    with RunLock(out / "gridworld-sac-1", "this test"):
-        parent = subprocess.Popen(
-            command,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            start_new_session=True,
-        )
-        try:
-            while "gridworld-sac-1: in use" not in (line := parent.stdout.readline()):
-                assert line, "the sweep ended before saying it"
-            deadline = time.time() + 300
-            while not files.has_checkpoint(first):
-                assert parent.poll() is None and time.time() < deadline
-                time.sleep(0.1)
-            workers = _workers_of(parent.pid)  # the one training (the other has ended)
-            assert workers
-            parent.kill()
-            parent.wait()
-            deadline = time.time() + 120
-            while any(_alive(pid) for pid in workers):  # the one training stops at a second
-                assert time.time() < deadline, [pid for pid in workers if _alive(pid)]
-                for pid in workers:
-                    with contextlib.suppress(ProcessLookupError):
-                        os.kill(pid, signal.SIGTERM)
-                time.sleep(1.5)  # past the window in which a repeat counts as the same request
-        finally:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(parent.pid, signal.SIGKILL)
+    out, first = tmp_path / "sweep", tmp_path / "sweep" / "gridworld-sac-0"
+    with _seed_0_training_beside_seed_1_in_use(out) as parent:
+        workers = _workers_of(parent.pid)  # the one training (the other has ended)
+        assert workers
+        parent.kill()
+        parent.wait()
+        deadline = time.time() + 120
+        while any(_alive(pid) for pid in workers):
+            assert time.time() < deadline, [pid for pid in workers if _alive(pid)]
+            for pid in workers:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGTERM)
+            time.sleep(1.5)  # past the window in which a repeat counts as the same request
     assert _status(first)["state"] == "interrupted" and files.has_checkpoint(first)
     assert not lock_is_held(first)
 
@@ -474,61 +474,37 @@ def test_workers_of_a_sweep_killed_outright_still_end_on_sigterm(tmp_path):
 def test_a_sweep_process_killed_outright_fails_its_own_run_only(tmp_path):
     # The out-of-memory killer takes one run's process: that run is recorded as failed, the
     # others train to their end, and the same command again resumes the killed one.
-    out = tmp_path / "sweep"
-    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
-    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "3000"]
-    argv += ["--checkpoint-every", "300", "--final-eval-envs", "1", "--sac.batch-size", "16"]
-    argv += ["--sac.actor-hidden", "16", "--sac.critic-hidden", "16"]
-    command = [sys.executable, "-m", "escp.cli", *argv]
-    parent = subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
-    first = out / "gridworld-sac-0"
-    try:
-        deadline = time.time() + 300
-        while not files.has_checkpoint(first):
-            assert parent.poll() is None and time.time() < deadline, parent.stderr.read()
-            time.sleep(0.1)
+    out, first = tmp_path / "sweep", tmp_path / "sweep" / "gridworld-sac-0"
+    argv = _sweep_argv(out, [0, 1, 2], workers=2, total_steps=3000)
+    with _reaped(_start_sweep(argv)) as parent:
+        _wait_for_checkpoint(parent, first)
         holder = json.loads((first / LOCK_NAME).read_text())["pid"]  # the run's own process
         assert holder != parent.pid
         os.kill(holder, signal.SIGKILL)
         err = parent.communicate(timeout=300)[1]
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(parent.pid, signal.SIGKILL)
     assert parent.returncode == 1, err[-2000:]  # a run failed
-    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
+    outcomes = _outcomes(out)
     assert outcomes["gridworld-sac-0"]["outcome"] == "failed"
     assert "worker died: killed by SIGKILL" in outcomes["gridworld-sac-0"]["error"]
     assert [outcomes[f"gridworld-sac-{s}"]["outcome"] for s in (1, 2)] == ["trained"] * 2
     assert not lock_is_held(first)
     assert main(argv) == 0  # the same command: seed 0 resumes, the others are skipped
-    outcomes = {o["name"]: o for o in json.loads((out / "sweep.json").read_text())["runs"]}
-    assert outcomes["gridworld-sac-0"]["outcome"] == "resumed"
+    assert _outcomes(out)["gridworld-sac-0"]["outcome"] == "resumed"
     assert _status(first)["state"] == "finished"
 
 
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_ctrl_c_while_a_sweeps_processes_start_fails_no_run(tmp_path):
     # Ctrl-C in a terminal reaches every process of the group, here while each pack's process
     # still imports: the sweep alone takes it, and no run is recorded as failed.
     out = tmp_path / "sweep"
-    argv = ["sweep", "--suites", "gridworld", "--algos", "sac", "--seeds", "0", "1", "2"]
-    argv += ["--out", str(out), "--workers", "2", "--preset", "quick", "--total-steps", "2000"]
-    command = [sys.executable, "-m", "escp.cli", *argv]
-    parent = subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
-    try:
+    with _reaped(_start_sweep(_sweep_argv(out, [0, 1, 2], workers=2, total_steps=2000))) as parent:
         deadline = time.time() + 60
         while len(_workers_of(parent.pid)) < 2:
             assert parent.poll() is None and time.time() < deadline, parent.stderr.read()
             time.sleep(0.02)
         os.killpg(parent.pid, signal.SIGINT)
         err = parent.communicate(timeout=120)[1]
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(parent.pid, signal.SIGKILL)
     assert parent.returncode == 128 + signal.SIGINT, err[-2000:]
-    outcomes = [o["outcome"] for o in json.loads((out / "sweep.json").read_text())["runs"]]
-    assert outcomes == ["not started"] * 3, err[-2000:]
+    assert [o["outcome"] for o in _outcomes(out).values()] == ["not started"] * 3, err[-2000:]
     assert "Traceback" not in err, err[-2000:]
