@@ -351,10 +351,19 @@ def _sweep_argv(out: Path, seeds: list[int], workers: int, total_steps: int) -> 
 
 
 def _start_sweep(argv: list[str]) -> subprocess.Popen:
-    """The sweep in a process group of its own, which the test signals or kills whole."""
+    """The sweep in a process group of its own, which the test signals or kills whole, taking
+    SIGINT as a terminal's foreground job does (a test run started in the background, `cmd &`,
+    passes SIGINT on ignored)."""
     command = [sys.executable, "-m", "escp.cli", *argv]
     pipe = subprocess.PIPE
-    return subprocess.Popen(command, stdout=pipe, stderr=pipe, text=True, start_new_session=True)
+    return subprocess.Popen(
+        command,
+        stdout=pipe,
+        stderr=pipe,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def _wait_for_checkpoint(parent: subprocess.Popen, run: Path) -> None:
