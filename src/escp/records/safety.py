@@ -213,6 +213,7 @@ class StopOnSignal:
         self.signum: int | None = None
         self.at_once = False
         self.on_first = on_first  # called with the first signal (a sweep passes it on)
+        self.on_again: Callable[[int], None] | None = None  # set: called instead of raising
         self._first_at = 0.0
         self._previous: dict[int, Any] = {}
 
@@ -224,6 +225,9 @@ class StopOnSignal:
             return
         again = self.signum is not None
         self.signum, self._first_at = signum, now
+        if again and self.on_again is not None:  # a sweep: it passes "at once" on, and ends
+            self.on_again(signum)
+            return
         if again or self.at_once:
             raise Interrupted(signum)
         if self.on_first is not None:

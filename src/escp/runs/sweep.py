@@ -262,17 +262,15 @@ def _local(tasks: list[Task], workers: int, report, stop: StopOnSignal) -> list[
         packs.signal_all()
 
     stop.on_first = pass_on
-    try:
-        while queued or packs.running:
-            while queued and len(packs.running) < workers and stop.signum is None:
-                record(packs.start(queued.pop(0)))
-            if not packs.running:  # stopped before the rest could start
-                break
-            record(packs.wait_any(stop))
-    except Interrupted:  # a second signal: each run stops at once, keeping its last checkpoint
-        packs.signal_all()
-        while packs.running:
-            record(packs.wait_any(stop))
+    # A second signal: each run stops at once, keeping its last checkpoint; the sweep still
+    # gathers every outcome and writes sweep.json.
+    stop.on_again = lambda signum: packs.signal_all()
+    while queued or packs.running:
+        while queued and len(packs.running) < workers and stop.signum is None:
+            record(packs.start(queued.pop(0)))
+        if not packs.running:  # stopped before the rest could start
+            break
+        record(packs.wait_any(stop))
     record([{"name": name, **NOT_STARTED} for task in queued for name in task[0]])
     return outcomes
 
@@ -308,8 +306,8 @@ class _PackProcesses:
             answer.close()
             return [_failed(name, error, time.time()) for name in task[0]]
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
             send.close()  # the process holds the other copy: its end closes the pipe
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)  # pending handlers run here
         return []
 
     def signal_all(self) -> None:
@@ -338,28 +336,38 @@ class _PackProcesses:
 def _pack_process(task: Task, answer, sweep_pid: int) -> None:
     """A sweep's process for one pack, sending each run's outcome on `answer` as it is known.
     Ctrl-C in a terminal reaches every process of the group: the sweep alone takes it and
-    passes SIGTERM on, so each run is asked once. Outside a run SIGTERM is the sweep's to act
-    on (it marks the folder first, and the pack starts no run after the mark); a process whose
-    sweep is gone (killed outright) has nobody to stop it, and ends on it."""
+    passes SIGTERM on, so each run is asked once. Outside a run's own handler SIGTERM stops the
+    pack where it lands: a run being set up is interrupted, and no other starts (the sweep has
+    marked the folder); a process whose sweep is gone (killed outright) ends on it."""
 
     def outside_a_run(signum: int, frame: FrameType | None) -> None:
         if os.getppid() != sweep_pid:
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
+        raise Interrupted(signum)  # a run being set up records it as interrupted
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, outside_a_run)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the sweep at start
     told: set[str] = set()
 
     def tell(outcome: dict[str, Any]) -> None:
-        answer.send(outcome)
-        told.add(outcome["name"])
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)  # a whole message
+        try:
+            answer.send(outcome)
+            told.add(outcome["name"])
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
     try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the sweep at start
         run_pack(*task, tell=tell)
-    except BaseException as error:  # outside every run's own handling: each run not told fails
+    except KeyboardInterrupt:  # the sweep's stop, before any run of the pack began
+        unstarted = [{"name": n, **NOT_STARTED} for n in task[0] if n not in told]
         with contextlib.suppress(OSError):  # the sweep is gone: nobody to tell
+            for outcome in unstarted:
+                tell(outcome)
+    except BaseException as error:  # outside every run's own handling: each run not told fails
+        with contextlib.suppress(OSError):
             for name in task[0]:
                 if name not in told:
                     tell(_failed(name, error, time.time()))
