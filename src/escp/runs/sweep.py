@@ -361,16 +361,12 @@ def _pack_process(task: Task, answer, sweep_pid: int) -> None:
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # blocked by the sweep at start
         run_pack(*task, tell=tell)
-    except KeyboardInterrupt:  # the sweep's stop, before any run of the pack began
-        unstarted = [{"name": n, **NOT_STARTED} for n in task[0] if n not in told]
+    except BaseException as error:  # outside every run's own handling
+        stopped = isinstance(error, KeyboardInterrupt)  # the sweep's stop: not started
         with contextlib.suppress(OSError):  # the sweep is gone: nobody to tell
-            for outcome in unstarted:
-                tell(outcome)
-    except BaseException as error:  # outside every run's own handling: each run not told fails
-        with contextlib.suppress(OSError):
-            for name in task[0]:
-                if name not in told:
-                    tell(_failed(name, error, time.time()))
+            for name in (n for n in task[0] if n not in told):
+                failed = _failed(name, error, time.time())
+                tell({"name": name, **NOT_STARTED} if stopped else failed)
     finally:
         answer.close()
 
@@ -388,7 +384,7 @@ def _died(name: str, exitcode: int | None, signalled: int | None) -> dict[str, A
             how += " (the out-of-memory killer sends it)"
     else:
         how = f"exit code {exitcode}"
-    return {"name": name, "outcome": "failed", "error": f"worker died: {how}"}
+    return _worker_died(name, how)
 
 
 def _mark_stopping(tasks: list[Task]) -> None:
@@ -399,7 +395,11 @@ def _mark_stopping(tasks: list[Task]) -> None:
 
 
 def _crashed(name: str, error: BaseException) -> dict[str, Any]:
-    return {"name": name, "outcome": "failed", "error": f"worker died: {error!r}"}
+    return _worker_died(name, repr(error))
+
+
+def _worker_died(name: str, how: str) -> dict[str, Any]:
+    return {"name": name, "outcome": "failed", "error": f"worker died: {how}"}
 
 
 def _connect_ray(address: str):
