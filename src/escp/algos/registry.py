@@ -10,8 +10,17 @@ from typing import Any
 
 import torch
 
-from escp.algos import dm, escp_curl, escp_dyn, escp_no_ce, oracle, osi, pearl, promp, sac, sac_rnn
-from escp.algos import escp as escp_entry
+import escp.algos.dm as dm
+import escp.algos.escp as escp_entry
+import escp.algos.escp_curl as escp_curl
+import escp.algos.escp_dyn as escp_dyn
+import escp.algos.escp_no_ce as escp_no_ce
+import escp.algos.oracle as oracle
+import escp.algos.osi as osi
+import escp.algos.pearl as pearl
+import escp.algos.promp as promp
+import escp.algos.sac as sac
+import escp.algos.sac_rnn as sac_rnn
 from escp.core.config import Config, check_choice
 from escp.errors import ConfigError
 from escp.training.loop import TrainingLoop

@@ -29,7 +29,7 @@ from escp.runs import stored
 
 
 class Seat(Protocol):
-    """What a folder reads of the run it records (trainer_base.Checkpointed)."""
+    """What a folder reads of the run it records (training/loop.py's Checkpointed)."""
 
     step: int
 

@@ -3,7 +3,7 @@
 passed as `escp.train(config, run_dir, callbacks=[...])` (Stable-Baselines3's callbacks,
 Tianshou's test_fn and stop_fn).
 
-A hook sees the loop (trainer_base.TrainingLoop): `loop.step`, `loop.config`, `loop.seats` (the
+A hook sees the loop (loop.py's TrainingLoop): `loop.step`, `loop.config`, `loop.seats` (the
 runs it writes: one, or packed seeds, each with `run_dir`, `config`, `step`). `on_step` and
 `on_evaluation` may return True to end training early: the runs then checkpoint, are evaluated
 over every test task as at their budget, and finish at that step (status.json says which

@@ -8,7 +8,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import torch
 
@@ -22,8 +22,16 @@ from escp.records import files
 from escp.records.safety import StopOnSignal
 from escp.training.callbacks import Callback, Checkpointing, Evaluation, Logging, Progress
 
-if TYPE_CHECKING:
-    from escp.runs.folder import RunFolder
+
+class Record(Protocol):
+    """What the loop writes into a run's record while it trains (escp/runs/folder.py's
+    `RunFolder` is the one; the loop sits below it and knows it by this alone)."""
+
+    def log(self, step: int, values: dict[str, float]) -> None: ...
+
+    def checkpoint(self) -> None: ...
+
+    def checkpoint_unless_saved(self) -> None: ...
 
 
 def resolve_device(name: str) -> torch.device:
@@ -123,7 +131,7 @@ class TrainingLoop(ABC):
     device: torch.device
     step: int  # the env step every seat has reached (they advance together)
     stopped_by: str | None = None  # the callback that ended training early, if one did
-    folders: list[RunFolder]  # the seats' records, one each, while `run` runs
+    folders: list[Record]  # the seats' records, one each, while `run` runs
 
     @property
     @abstractmethod
@@ -153,12 +161,12 @@ class TrainingLoop(ABC):
 
     def run(
         self,
-        folders: Sequence[RunFolder],
+        folders: Sequence[Record],
         stop: StopOnSignal,
         callbacks: Sequence[Callback] = (),
     ) -> list[dict]:
         """Train to total_steps, or until a callback ends it; each run's final evaluation, in
-        the order of `seats`, whose records `folders` (run_folder.RunFolder, opened: one per
+        the order of `seats`, whose records `folders` (runs/folder.py's RunFolder, opened: one per
         seat) write. After each unit of work the loop's own hooks run (its rows, the progress
         bar, the periodic evaluation, the checkpoint: callbacks.py), then the user's
         `callbacks`, in their order."""
