@@ -252,6 +252,25 @@ def test_figures_for_a_paper_vector_formats_dpi_labels_and_captions(sweep_dir, t
     assert matplotlib.image.imread(wide / "learning-gridworld.png").shape[1] > small.shape[1]
 
 
+def test_rows_follow_the_order_of_the_label_flags(sweep_dir, tmp_path):
+    escp_name = method(escp.runs.stored.read_config(sweep_dir / "escp-0"))
+    sac_name = method(escp.runs.stored.read_config(sweep_dir / "sac-0"))
+
+    def rows(*labels: str) -> list[str]:
+        out = tmp_path / f"report-{len(labels)}"
+        argv = ["report", str(sweep_dir), "--out", str(out)]
+        assert main([*argv, *(arg for label in labels for arg in ("--label", label))]) == 0
+        md = (out / "report.md").read_text()
+        table = md[md.index("| method | seeds | stationary") :].split("\n\n")[0]
+        return [line.split("`")[1] for line in table.splitlines()[2:]]
+
+    assert rows() == [escp_name, sac_name]  # the order the runs are found in (their folders)
+    assert rows(f"{sac_name}=SAC", f"{escp_name}=ESCP") == ["SAC", "ESCP"]
+    assert rows(f"{sac_name}=SAC") == ["SAC", escp_name]  # the unlabelled ones after
+    assert rows(f"{sac_name}={sac_name}") == [sac_name, escp_name]  # a label that only orders
+    assert "## Labels" not in (tmp_path / "report-1" / "report.md").read_text()
+
+
 def test_bad_figure_options_are_refused_before_anything_is_written(sweep_dir, tmp_path, capsys):
     out = tmp_path / "report"
     for extra, message in (

@@ -9,7 +9,13 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 out=${1:-$here}
 paper="$here/../paper-baselines/runs/baselines"
+window="--encoder.full-history False --sac.target-latent reused"
+# the rows in the README's order: a label that keeps a method's name only orders it
+labels=()
+for name in escp escp-dyn oracle sac osi \
+    "osi $window --objective.osi-target context=osi (ESCP's window)" dm \
+    "dm $window=dm (ESCP's window)" sac-rnn pearl promp escp-no-ce escp-curl; do
+    case $name in *=*) labels+=(--label "$name") ;; *) labels+=(--label "$name=$name") ;; esac
+done
 escp report "$here/runs" "$paper"/gridworld-osi-{0,1,2} "$paper"/gridworld-dm-{0,1,2} \
-    --out "$out" --format png pdf \
-    --label "osi --encoder.full-history False --sac.target-latent reused --objective.osi-target context=osi (ESCP's window)" \
-    --label "dm --encoder.full-history False --sac.target-latent reused=dm (ESCP's window)"
+    --out "$out" --format png pdf "${labels[@]}"

@@ -28,26 +28,32 @@ if [ ${#missing[@]} -gt 0 ]; then
     exit 1
 fi
 export OMP_NUM_THREADS=1
-labels=(--label "escp --total-steps 300000 --precision fp32=escp")
+# the methods' full names (escp report's) and their rows' labels; the rows follow the order of
+# the --label flags
+budget="--total-steps 300000 --precision fp32"
+escp_row=(--label "escp $budget=escp")
+bounds=()
 for algo in sac oracle; do  # no encoder: --precision is not theirs (their configs said fp32)
-    labels+=(--label "$algo --total-steps 300000=$algo")
+    bounds+=(--label "$algo --total-steps 300000=$algo")
 done
 # tier 1's osi and dm read ESCP's window (their records load as that form since the paper's
 # form became the default, 2026-12-21: docs/algorithms/osi.md)
-window="--total-steps 300000 --precision fp32 --encoder.full-history False --sac.target-latent reused"
-labels+=(--label "osi $window --objective.osi-target context=osi (ESCP's window)")
-labels+=(--label "dm $window=dm (ESCP's window)")
+window="$budget --encoder.full-history False --sac.target-latent reused"
+osi_window=(--label "osi $window --objective.osi-target context=osi (ESCP's window)")
+dm_window=(--label "dm $window=dm (ESCP's window)")
 if [ "$tier" = 1 ]; then
     "$py" "$here/decide.py" "$here/runs" > "$here/decisions.md"
-    "$escp" report "$here/runs" --out "$here/report" --format png pdf "${labels[@]}"
+    "$escp" report "$here/runs" --out "$here/report" --format png pdf \
+        "${escp_row[@]}" "${bounds[@]}" "${osi_window[@]}" "${dm_window[@]}"
     echo "written: $here/decisions.md and $here/report/"
     exit 0
 fi
 # tier 1b (amendments 8-10): the authors' gravity configuration of escp, and osi and dm in the
-# paper's form under their plain names, beside every row of tier 1
+# paper's form under their plain names, each beside its tier-1 row, the bounds last
 "$py" "$here/decide.py" "$here/runs" --rows "$here/runs-tier1b" > "$here/decisions-tier1b.md"
-labels+=(--label "escp --total-steps 300000 --precision fp32 --objective.variant authors=escp (the authors' gravity configuration)")
-labels+=(--label "osi --total-steps 300000 --precision fp32=osi")
-labels+=(--label "dm --total-steps 300000 --precision fp32=dm")
-"$escp" report "$here/runs" "$here/runs-tier1b" --out "$here/report-tier1b" --format png pdf "${labels[@]}"
+"$escp" report "$here/runs" "$here/runs-tier1b" --out "$here/report-tier1b" --format png pdf \
+    "${escp_row[@]}" \
+    --label "escp $budget --objective.variant authors=escp (the authors' gravity configuration)" \
+    --label "osi $budget=osi" "${osi_window[@]}" --label "dm $budget=dm" "${dm_window[@]}" \
+    "${bounds[@]}"
 echo "written: $here/decisions-tier1b.md and $here/report-tier1b/"

@@ -32,7 +32,9 @@ def report_command(argv: list[str]) -> None:
         action="append",
         default=[],
         metavar="METHOD=SHORT",
-        help="name a method (its full name as the report shows it) by a short label",
+        help="name a method (its full name as the report shows it) by a short label; the "
+        "labelled methods lead each table, in the order of these flags (METHOD=METHOD "
+        "only orders)",
     )
     args = parser.parse_args(argv)
     if args.out.exists() and not args.out.is_dir():

@@ -124,18 +124,27 @@ def _write(
     ]
     drawn: list[Path] = []
     for suite, groups in sorted(by_suite.items()):
-        lines, made, missing = _suite_section(suite, groups, figures_to)
+        lines, made, missing = _suite_section(suite, _in_label_order(groups, labels), figures_to)
         md += lines
         drawn += [file for png in made for file in figures_to.files(png)]
         notes += missing
-    if labels:
-        md += ["## Labels", "", *[f"- `{short}`: `{name}`" for name, short in labels.items()], ""]
+    renamed = {name: short for name, short in labels.items() if short != name}  # not the order
+    if renamed:
+        md += ["## Labels", "", *[f"- `{short}`: `{name}`" for name, short in renamed.items()], ""]
     md += ["## Provenance", "", *tables.provenance_lines(loaded), ""]
     if notes:
         md += ["## Missing", "", *notes, ""]
     (out / "report.md").write_text("\n".join(md) + "\n", encoding="utf-8")
     (out / "report.html").write_text(_html(md, out), encoding="utf-8")
     return [out / "report.md", out / "report.html", *drawn]
+
+
+def _in_label_order(groups: dict[str, list[Run]], labels: dict[str, str]) -> dict[str, list[Run]]:
+    """A suite's methods in the order their --label flags were given, the unlabelled ones after
+    in the order their runs were found: a comparison reads in the order its author chose."""
+    order = {short: i for i, short in enumerate(dict.fromkeys(labels.values()))}
+    names = sorted(groups, key=lambda name: order.get(name, len(order)))  # stable: found order
+    return {name: groups[name] for name in names}
 
 
 def _suite_section(
