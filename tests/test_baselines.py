@@ -82,6 +82,15 @@ def test_the_fast_encoder_trains_resumes_and_evaluates_from_the_cli(tmp_path, ca
     assert stored.read_config(out).encoder.kind == "mlp"
 
 
+@pytest.mark.parametrize("algo", ["osi", "dm"])
+def test_the_windows_second_pass_is_refused_over_the_whole_episode(tmp_path, capsys, algo):
+    out = tmp_path / "run"
+    args = ["train", "--suite", "gridworld", "--algo", algo, "--out", str(out), *CLI_SMALL]
+    assert main([*args, "--encoder.exact-next-latent", "True", "--total-steps", "200"]) == 2
+    assert "pass --encoder.full-history False" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_written(
     tmp_path, capsys
 ):

@@ -82,6 +82,12 @@ def baseline_encoder(
             "cannot carry a state over the episode: with it, pass --encoder.full-history False "
             f"(--algo {config.algo} then reads ESCP's window)"
         )
+    if config.encoder.full_history and config.encoder.exact_next_latent:
+        raise ConfigError(
+            "--encoder.exact-next-latent is the window's second pass; over the whole episode "
+            "z' is already the state after one more transition: with it, pass "
+            f"--encoder.full-history False (--algo {config.algo} then reads ESCP's window)"
+        )
     return make_window_encoder(config, obs_dim, act_dim, latent_dim, bounded)
 
 

@@ -1,8 +1,10 @@
 """OSI (Yu et al. 2017): the encoder regresses the true context of the transition's task.
 
-The target is the training task's `info["context"]` (normalised so the training range is [-1, 1]
-per component), read from the table of training contexts by the batch's task ids: the supervised
-signal that only this baseline is allowed to see.
+The target is a table of the training tasks, chosen by the entry (escp/algos/osi.py,
+`objective.osi_target`): each varying parameter min-max normalised to [0, 1] over the training
+range, as the authors' code (the paper's form), or `info["context"]` (u / L, [-1, 1] over the
+training range: ESCP's window form). It is read by the batch's task ids: the supervised signal
+that only this baseline is allowed to see.
 """
 
 from __future__ import annotations
