@@ -420,3 +420,32 @@ def test_the_papers_osi_regresses_the_parameters_normalised_as_the_authors_throu
     plain = make_learner(context, 17, 6, contexts[:3], torch.device("cpu"))
     torch.testing.assert_close(plain.context.objective.targets, torch.tensor(contexts[:3]).float())
     assert not plain.context.encoder.bounded
+
+
+def test_the_stored_state_measure_finds_no_gap_where_the_encoder_never_changed(
+    tmp_path, capsys, monkeypatch
+):
+    """docs/algorithms/stored_state.py against a run without updates: every stored state is the
+    one its episode's transitions give from a zero state, so the fresh states match them."""
+    import importlib.util
+
+    script = Path(__file__).parents[1] / "docs" / "algorithms" / "stored_state.py"
+    spec = importlib.util.spec_from_file_location("stored_state", script)
+    measure = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(measure)
+    out = tmp_path / "run"
+    args = ["train", "--suite", "gridworld", "--algo", "osi", "--out", str(out), *CLI_SMALL]
+    assert main([*args, "--learning-starts", "1000", "--total-steps", "300"]) == 0
+    replay = files.load_checkpoint(out)["replay"]
+    assert files.load_checkpoint(out)["learner"]["updates"] == 0
+    learner_encoder = escp.load(out).context_model.encoder
+    n = int(replay["size"])
+    with torch.no_grad():
+        fresh = measure.fresh_states(
+            learner_encoder, replay["transitions"][:n], replay["episode"][:n], replay["step"][:n]
+        )
+    assert fresh.abs().max() > 0.1  # states that carry something
+    torch.testing.assert_close(fresh, replay["memory"][:n], atol=1e-5, rtol=0)
+    monkeypatch.setattr("sys.argv", ["stored_state.py", str(out), "--samples", "64"])
+    measure.main()
+    assert "mean 0.0000" in capsys.readouterr().out
