@@ -8,7 +8,7 @@
 # About 4 core-hours on these 2-core machines (sac-rnn 17-19 min a run, the GRU entries 6-11).
 #
 #   docs/paper-baselines/sweep.sh WORK [COMMIT] [WORKERS]   # from the checkout's root; resumable
-#   escp report docs/paper-baselines/runs/* --out docs/paper-baselines
+#   escp report docs/paper-baselines/runs/* --out reports/paper-baselines   # a report of them
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 work=${1:?usage: sweep.sh WORK [COMMIT] [WORKERS]}
