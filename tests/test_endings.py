@@ -26,7 +26,7 @@ from escp.core.config_io import to_dict
 from escp.records import files
 from escp.records.safety import LOCK_NAME, RunLock, lock_is_held
 from escp.runs import stored
-from escp.runs.sweep import run_pack
+from escp.runs.pack import run_pack
 from escp.training.collect import Collector
 
 # A child that trains a fresh folder with `escp train --resume` (so its exit code is the CLI's)

@@ -21,8 +21,7 @@ import torch
 import escp
 from escp.cli import main
 from escp.records import files
-from escp.runs import stored
-from escp.runs import sweep as sweep_module
+from escp.runs import executors, stored
 
 TINY = [
     "--preset", "quick", "--total-steps", "200", "--random-steps", "100",
@@ -64,9 +63,9 @@ def test_a_sweep_runs_everything_then_skips_what_is_finished(swept, monkeypatch)
         assert (out / name / "eval.json").is_file()
     stamp = (out / "gridworld-sac-0" / "checkpoint.pt").stat().st_mtime_ns
     given = []  # what the workers are given: nothing, every run being finished
-    real = sweep_module._local
+    real = executors.run_local
     monkeypatch.setattr(
-        sweep_module, "_local", lambda tasks, *a: given.extend(tasks) or real(tasks, *a)
+        executors, "run_local", lambda tasks, *a: given.extend(tasks) or real(tasks, *a)
     )
     assert _sweep(out) == 0
     assert given == []
@@ -264,7 +263,7 @@ def test_a_pack_with_a_seed_that_failed_before_goes_on_seed_by_seed(tmp_path):
     failed = out / "gridworld-sac-1"
     files.write_status(failed, "failed", 100, error="TrainingDiverged: a loss became non-finite")
     (failed / "eval.json").unlink()
-    from escp.runs.sweep import _start
+    from escp.runs.pack import _start
 
     assert _start(failed, "resumable") is None  # so the pack goes on seed by seed
     assert _start(out / "gridworld-sac-0", "resumable") == ("resumable", True, 100)
