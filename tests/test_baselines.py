@@ -16,6 +16,7 @@ import escp
 from escp.algos import ALGOS, make_trainer
 from escp.algos.presets import preset
 from escp.cli import main
+from escp.errors import ConfigError
 from escp.learner.sac import actor_loss, critic_loss, td_target
 from escp.records import files
 from escp.runs import stored
@@ -89,6 +90,13 @@ def test_the_windows_second_pass_is_refused_over_the_whole_episode(tmp_path, cap
     assert main([*args, "--encoder.exact-next-latent", "True", "--total-steps", "200"]) == 2
     assert "pass --encoder.full-history False" in capsys.readouterr().err
     assert not out.exists()
+    # a sweep refuses it with the plan, before any run is given to a worker
+    sweep = ["sweep", "--suites", "gridworld", "--algos", "escp", algo, "--seeds", "0"]
+    assert main([*sweep, "--out", str(out), "--encoder.exact-next-latent", "True"]) == 2
+    assert "pass --encoder.full-history False" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="cannot carry a state over the episode"):
+        preset("quick", "gridworld", algo=algo, **{"encoder.kind": "mlp"})
 
 
 def test_an_option_the_algorithm_does_not_take_is_refused_before_anything_is_written(

@@ -278,6 +278,7 @@ def test_bad_figure_options_are_refused_before_anything_is_written(sweep_dir, tm
         (["--dpi", "5"], "--dpi must be"),
         (["--label", "nothing=x"], "which no run is"),
         (["--label", "noequals"], "--label takes METHOD=SHORT"),
+        (["--label", "sac=a", "--label", "sac=b"], "names 'sac' twice"),
     ):
         assert main(["report", str(sweep_dir), "--out", str(out), *extra]) == 2
         assert message in capsys.readouterr().err

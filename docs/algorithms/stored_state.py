@@ -5,10 +5,11 @@ An update starts from the state stored with its window's first row, which the en
 collection time computed (R2D2's stored state), and back-propagates through the window's H
 transitions. The authors' code instead recomputes each sampled trajectory's states with the
 current encoder. This measures what the difference does to what an update reads: over the
-replay of a run's checkpoint, with the checkpoint's encoder, the latent after a window of H
-transitions from the stored state against the latent of the fresh state (the encoder over the
-episode from its start), for windows drawn as an update draws them (those that start inside
-their episode; the others start from zero either way).
+replay of a run's checkpoint, with the checkpoint's encoder, the latent an update computes (the
+replay's batch and the encoder's `pair_from`, the training code itself: from the stored state,
+through the window's H transitions) against the latent of the fresh state (the encoder over the
+episode from its start), for rows drawn uniformly as an update draws them. Windows that begin
+at their episode's start read no stored state: their gap is rounding only.
 
     python docs/algorithms/stored_state.py RUN_DIR [--samples 4096] [--seed 0]
 
@@ -25,6 +26,7 @@ from pathlib import Path
 import torch
 
 from escp.algos import make_learner
+from escp.core.replay import ReplayBuffer
 from escp.records import files
 from escp.runs import stored
 from escp.training.loop import training_env
@@ -59,34 +61,41 @@ def main() -> None:
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     learner = make_learner(config, obs_dim, act_dim, env.contexts, torch.device("cpu"))
     learner.load_state_dict(state["learner"])
-    encoder, replay = learner.context.encoder, state["replay"]
-    n, window = int(replay["size"]), config.encoder.history
+    context = learner.context
+    capacity, history = config.replay_capacity, context.batch_history
+    replay = ReplayBuffer(capacity, obs_dim, act_dim, history, memory_dim=context.memory_dim)
+    replay.load_state_dict(state["replay"])
+    n, window = len(replay), config.encoder.history
     if n >= config.replay_capacity:
         raise SystemExit("the replay is full (its ring has wrapped): not measured here")
-    x, step = replay["transitions"][:n], replay["step"][:n]
-    episode, stale = replay["episode"][:n], replay["memory"][:n]
     generator = torch.Generator().manual_seed(args.seed)
     with torch.no_grad():
-        fresh = fresh_states(encoder, x, episode, step)
-        inside = torch.nonzero(step >= window).flatten()  # windows that start in their episode
-        t = inside[torch.randint(len(inside), (args.samples,), generator=generator)]
-        rows = t[:, None] - window + torch.arange(window)
-        _, after = encoder.gru(encoder.pre(x[rows]), stale[t - window].unsqueeze(0))
-        z_update, z_fresh = encoder.latent(after[0]), encoder.latent(fresh[t])
+        episode, step = replay.episode[:n], replay.step[:n]
+        fresh = fresh_states(context.encoder, replay.transitions[:n], episode, step)
+        t = torch.randint(n, (args.samples,), generator=generator)  # as an update draws
+        batch = replay.batch(t, generator)  # what an update reads, through its own code
+        z_update, _ = context.encoder.pair_from(
+            batch.windows_BTD, batch.window_valid_BT, batch.memory_start_BM
+        )
+        z_fresh = context.encoder.latent(fresh[t])
     gap = (z_update - z_fresh).abs()
     span = z_fresh.amax(0) - z_fresh.amin(0)
+    inside = step[t] >= window  # the window starts inside its episode: from a stored state
+    starts = t[inside] - window
     third = n // 3
     print(f"{args.run_dir}: {n} transitions, windows of H = {window}, {args.samples} drawn")
     print(
-        f"stored state vs fresh, at the window's first row: |difference| "
-        f"{(stale - fresh)[t - window].norm(dim=-1).mean():.3f}, |fresh state| "
-        f"{fresh[t - window].norm(dim=-1).mean():.3f}"
+        f"{inside.float().mean():.1%} of the windows start from a stored state (the others "
+        f"from zero at their episode's start); at their first row, |stored - fresh state| "
+        f"{(replay.memory[starts] - fresh[starts]).norm(dim=-1).mean():.3f}, |fresh state| "
+        f"{fresh[starts].norm(dim=-1).mean():.3f}"
     )
     for c in range(gap.shape[1]):
         print(
-            f"z[{c}] after the window: |stored-state z - fresh z| mean {gap[:, c].mean():.4f}, "
-            f"90th percentile {gap[:, c].quantile(0.9):.4f}, max {gap[:, c].max():.4f}; "
-            f"the fresh z's span over the samples {span[c]:.3f}"
+            f"z[{c}] after the window: |stored-state z - fresh z| mean {gap[:, c].mean():.4f} "
+            f"({gap[inside, c].mean():.4f} over the windows from a stored state), 90th "
+            f"percentile {gap[:, c].quantile(0.9):.4f}, max {gap[:, c].max():.4f}; the fresh z's "
+            f"span over the samples {span[c]:.3f}"
         )
     print(
         f"windows whose z is off by more than 10% of its span: "

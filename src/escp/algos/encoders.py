@@ -14,7 +14,6 @@ from escp.core.nets import (
     cpu_bf16_available,
     transition_features,
 )
-from escp.errors import ConfigError
 from escp.learner.contexts import ContextModel, EncoderContext
 from escp.objectives import EncoderObjective
 
@@ -75,19 +74,8 @@ def baseline_encoder(
     bounded=True,
 ) -> ContextEncoder | WindowMLPEncoder:
     """osi's and dm's encoder: the windowed one, or with `encoder.full_history` (the paper's
-    form) the same GRU carried over the whole episode."""
-    if config.encoder.full_history and config.encoder.kind != "gru":
-        raise ConfigError(
-            f"--encoder.kind {config.encoder.kind} reads a window of the last H transitions and "
-            "cannot carry a state over the episode: with it, pass --encoder.full-history False "
-            f"(--algo {config.algo} then reads ESCP's window)"
-        )
-    if config.encoder.full_history and config.encoder.exact_next_latent:
-        raise ConfigError(
-            "--encoder.exact-next-latent is the window's second pass; over the whole episode "
-            "z' is already the state after one more transition: with it, pass "
-            f"--encoder.full-history False (--algo {config.algo} then reads ESCP's window)"
-        )
+    form) the same GRU carried over the whole episode (its settings that exclude the window's are
+    refused with the configuration: EpisodeMemory.check_together)."""
     return make_window_encoder(config, obs_dim, act_dim, latent_dim, bounded)
 
 

@@ -44,6 +44,8 @@ def report_command(argv: list[str]) -> None:
         name, sep, short = item.rpartition("=")
         if not sep or not name.strip() or not short.strip():
             raise ConfigError(f"--label takes METHOD=SHORT, got {item!r}")
+        if name.strip() in labels:
+            raise ConfigError(f"--label names {name.strip()!r} twice; give each method once")
         labels[name.strip()] = short.strip()
     written = build(args.dirs, args.out, tuple(args.format), args.dpi, labels)
     print(f"written: {', '.join(str(p) for p in written[:2])} and {len(written) - 2} figures")

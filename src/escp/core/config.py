@@ -143,6 +143,26 @@ class EpisodeMemory:
     rnn_fix_length 0); False: read only the last H from a zero state, ESCP's truncated
     history"""
 
+    def check_together(self, section: str, algo: str) -> None:
+        """ConfigError for the window encoder's settings (where the section has them) that a
+        state carried over the episode cannot honour."""
+        if not self.full_history:
+            return
+        window_form = (
+            f"pass --{section}.full-history False (--algo {algo} then reads ESCP's window)"
+        )
+        if getattr(self, "kind", "gru") == "mlp":
+            raise ConfigError(
+                f"--{section}.kind mlp reads a window of the last H transitions and cannot carry "
+                f"a state over the episode: with it, {window_form}"
+            )
+        if getattr(self, "exact_next_latent", False):
+            raise ConfigError(
+                f"--{section}.exact-next-latent is the window's second pass; over the whole "
+                f"episode z' is already the state after one more transition: with it, "
+                f"{window_form}"
+            )
+
 
 @dataclass(frozen=True)
 class EscpEncoder(WindowReading, LatentSize, TransitionGRU):
@@ -514,6 +534,10 @@ def validate(config: Config) -> None:
     the registry's to check (algos.check_algo, where a configuration comes in)."""
     _check_types(config)
     _check_values(config)
+    for f in fields(config):  # then the settings of a section that exclude each other
+        section = getattr(config, f.name)
+        if is_dataclass(section) and hasattr(section, "check_together"):
+            section.check_together(f.name, config.algo)
 
 
 def _check_values(section: object, prefix: str = "") -> None:

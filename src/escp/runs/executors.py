@@ -26,7 +26,7 @@ EXECUTORS = ("local", "ray")
 STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
-def run_packs(tasks: list[Task], report, stop: StopOnSignal, workers: int, ray=None) -> list[dict]:
+def run_packs(tasks: list[Task], workers: int, report, stop: StopOnSignal, ray=None) -> list[dict]:
     """Every pack's outcomes, each passed to `report` as it comes: on the Ray cluster that `ray`
     is connected to (connect_ray), else in up to `workers` local processes."""
     if ray is not None:

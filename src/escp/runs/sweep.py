@@ -135,7 +135,7 @@ def sweep(
         report(outcome)
 
     with StopOnSignal() as stop:  # the executors pass a signal on to their runs
-        outcomes = executors.run_packs(tasks, report, stop, workers, ray)
+        outcomes = executors.run_packs(tasks, workers, report, stop, ray)
     outcomes += skipped
     order = {run.name: i for i, run in enumerate(planned)}
     outcomes.sort(key=lambda outcome: order[outcome["name"]])
