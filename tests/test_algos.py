@@ -9,7 +9,7 @@ from escp.algos import ALGOS, make_learner
 from escp.algos.presets import preset
 from escp.core.config import replace
 from escp.envs import get_suite
-from escp.evaluation.evaluate import rollout
+from escp.evaluation.rollout import rollout
 
 SMALL = {"sac.actor_hidden": (16,), "sac.critic_hidden": (16,), "sac.batch_size": 16}
 

@@ -14,19 +14,17 @@ from escp.algos import make_learner
 from escp.algos.presets import preset
 from escp.core.replay import ReplayBuffer
 from escp.envs import get_suite
-from escp.evaluation.evaluate import (
+from escp.evaluation.evaluate import evaluate, format_table, summarize
+from escp.evaluation.metrics import (
     adaptation_curve,
     change_metrics,
-    evaluate,
-    format_table,
     latent_points,
     latent_trace,
     recovery_against,
     recovery_steps,
-    rollout,
     seen_mask,
-    summarize,
 )
+from escp.evaluation.rollout import rollout
 
 H = 4
 SMALL = {

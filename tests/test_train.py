@@ -254,7 +254,7 @@ def test_a_resumed_run_reports_the_training_time_of_all_its_processes(tmp_path):
 
 
 def test_evaluation_survives_episodes_shorter_than_the_history():
-    from escp.evaluation.evaluate import latent_separation
+    from escp.evaluation.metrics import latent_separation
 
     latents = np.zeros((3, 10, 2))
     active = np.zeros((3, 10), dtype=bool)

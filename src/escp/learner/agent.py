@@ -89,7 +89,7 @@ class Agent:
         the envs whose episode begins at `obs` (their history is cleared instead)."""
         self._num_envs(obs)  # a clear error for a wrong shape, not a reshape's
         # A copy, never a view: callers may write the next observation into the same array
-        # (evaluate.rollout does), which would rewrite the window's s_t into s_{t+1}.
+        # (evaluation/rollout.py does), which would rewrite the window's s_t into s_{t+1}.
         obs_t = torch.tensor(np.asarray(obs), dtype=torch.float32, device=self.device).reshape(
             -1, self.obs_dim
         )

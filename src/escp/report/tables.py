@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from escp.evaluation.evaluate import recovery_against
+from escp.evaluation.metrics import recovery_against
 from escp.report.loading import SETTING_NAMES, SETTINGS, Run, action_diff, sees_true_context
 
 BOOTSTRAP_REPS = 2000
@@ -225,7 +225,7 @@ def reference_levels(groups: dict[str, list[Run]]) -> dict[int, dict[str, float]
 
 
 def _recovery_cells(run: Run, reference: dict[int, dict[str, float]]) -> tuple[object, object]:
-    """A run's reward recovery (report's statistic, evaluate.recovery_against) against its own
+    """A run's reward recovery (report's statistic, metrics.recovery_against) against its own
     stationary level and against the oracle's of its seed (a bar: a reward above it counts as
     recovered); "-" where it cannot be measured."""
     results = run.results or {}
