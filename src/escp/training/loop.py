@@ -1,16 +1,18 @@
 """What every trainer shares, below the trainers themselves (replay_trainer.py's one and
 escp/algos/promp.py's on-policy one): the device, the training env, the checkpoint of a run's state,
-the one training loop (its units of work, the hooks on its events, callbacks.py, and safe
-stops)."""
+the one training loop (its units of work, what follows each, the user's hooks on its events
+(callbacks.py), and safe stops)."""
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
 import torch
+from tqdm import tqdm
 
 from escp.core.config import Config, replace
 from escp.core.config_io import to_dict
@@ -20,7 +22,7 @@ from escp.envs.suites import get_suite
 from escp.errors import ConfigError
 from escp.records import files
 from escp.records.safety import StopOnSignal
-from escp.training.callbacks import Callback, Checkpointing, Evaluation, Logging, Progress
+from escp.training.callbacks import Callback
 
 
 class Record(Protocol):
@@ -167,48 +169,77 @@ class TrainingLoop(ABC):
     ) -> list[dict]:
         """Train to total_steps, or until a callback ends it; each run's final evaluation, in
         the order of `seats`, whose records `folders` (runs/folder.py's RunFolder, opened: one per
-        seat) write. After each unit of work the loop's own hooks run (its rows, the progress
-        bar, the periodic evaluation, the checkpoint: callbacks.py), then the user's
-        `callbacks`, in their order."""
-        self.folders = list(folders)
-        progress = Progress(self.progress)
-        self._hooks = [Logging(), progress, Evaluation(), Checkpointing()]
-        self._hooks += list(callbacks)
+        seat) write. After each unit of work the loop does its own work (each seat's train/
+        rows, the progress bar, the periodic evaluation, the checkpoint once due and ready),
+        then the user's `callbacks` run (callbacks.py), in their order."""
+        cfg, self.folders, self._hooks = self.config, list(folders), list(callbacks)
         self.stopped_by = None
+        started, start_step = time.time(), self._step()
+        next_checkpoint = _next_multiple(start_step, cfg.checkpoint_every)
+        bar = tqdm(
+            total=cfg.total_steps,
+            initial=min(start_step, cfg.total_steps),
+            unit="step",
+            dynamic_ncols=True,
+            disable=not self.progress,
+            smoothing=0.05,
+        )
         results: list[dict] = []
         try:
             for hook in self._hooks:
                 hook.on_start(self)
-            while self._step() < self.config.total_steps and self.stopped_by is None:
+            while self._step() < cfg.total_steps and self.stopped_by is None:
                 self.stop_if_asked(stop)
                 before = self._step()
                 rows = self.advance()
-                for hook in self._hooks:
-                    if hook.on_step(self, before, rows):
-                        self.stopped_by = self.stopped_by or type(hook).__name__
-            progress.close()
+                step = self._step()
+                self._log(rows, (step - start_step) / max(time.time() - started, 1e-9))
+                if rows[0] is not None:
+                    bar.set_postfix(ret=f"{rows[0]['train/episode_return']:.1f}", refresh=False)
+                bar.update(min(step, cfg.total_steps) - min(before, cfg.total_steps))
+                if _crossed(before, step, cfg.eval_every) and step < cfg.total_steps:
+                    self._evaluate()  # not at the budget: the final evaluation is below
+                due = next_checkpoint is not None and step >= next_checkpoint
+                if due and self.ready_to_checkpoint(step - next_checkpoint):
+                    self.checkpoint()
+                    next_checkpoint = _next_multiple(step, cfg.checkpoint_every)
+                    for hook in self._hooks:
+                        hook.on_checkpoint(self)
+                self._tell("on_step", before, rows)
+            bar.close()
             results = self.final_evaluation(stop)
             return results
         finally:
-            progress.close()  # its line ends before any message that follows
+            bar.close()  # its line ends before any message that follows
             for hook in self._hooks:
                 hook.on_end(self, results)
 
-    def evaluated(self, results: list[dict]) -> bool:
-        """Tell every hook of an evaluation during training; whether one ends training."""
-        ends = [hook for hook in self._hooks if hook.on_evaluation(self, results)]
-        if ends and self.stopped_by is None:
-            self.stopped_by = type(ends[0]).__name__
-        return False  # the stop is recorded here, not by the evaluating hook
+    def _log(self, rows: list[dict[str, float] | None], steps_per_second: float) -> None:
+        """Each seat's train/ row of this unit of work, with the loop's speed."""
+        timing = {"time/steps_per_second": steps_per_second, "time/updates": self.learner.updates}
+        for seat, row, folder in zip(self.seats, rows, self.folders, strict=True):
+            if row is not None:
+                folder.log(seat.step, {**row, **timing})
+
+    def _evaluate(self) -> None:
+        """Every seat evaluated over `eval_envs` envs a setting, logged as eval/ rows, then told
+        to every hook."""
+        results = [seat.evaluate(self.config.eval_envs) for seat in self.seats]
+        for seat, result, folder in zip(self.seats, results, self.folders, strict=True):
+            folder.log(seat.step, files.eval_scalars(result))
+        self._tell("on_evaluation", results)
+
+    def _tell(self, event: str, *args: Any) -> None:
+        """Every hook's `event`; the first hook to return True ends training (its name is
+        recorded as what stopped it)."""
+        for hook in self._hooks:
+            if getattr(hook, event)(self, *args) and self.stopped_by is None:
+                self.stopped_by = type(hook).__name__
 
     def checkpoint(self) -> None:
         """Every run's checkpoint (and its status) at the current step."""
         for folder in self.folders:
             folder.checkpoint()
-
-    def checkpointed(self) -> None:
-        for hook in self._hooks:
-            hook.on_checkpoint(self)
 
     def final_evaluation(self, stop: StopOnSignal) -> list[dict]:
         """Every run checkpoints the end of training, then each is evaluated; a signal during
@@ -220,3 +251,13 @@ class TrainingLoop(ABC):
         results = [seat.evaluate(self.config.final_eval_envs or None) for seat in self.seats]
         stop.at_once = False
         return results
+
+
+def _next_multiple(step: int, every: int) -> int | None:
+    """The first multiple of `every` after `step` (None: `every` is 0, never)."""
+    return (step // every + 1) * every if every else None
+
+
+def _crossed(before: int, after: int, every: int) -> bool:
+    """Whether a multiple of `every` (0: never) lies in (before, after]."""
+    return bool(every) and after // every > before // every
