@@ -1,6 +1,7 @@
 """The package's layers (docs/escp.md, "The module map"): each module imports only its own layer
 and the ones below it, so that data and dependencies flow one way and a reader knows where a
-change belongs. Imports inside functions count; those under `if TYPE_CHECKING:` do not."""
+change belongs. Imports inside functions count; those under `if TYPE_CHECKING:` do not. And no
+two modules import each other, for types either."""
 
 import ast
 from pathlib import Path
@@ -87,3 +88,55 @@ def test_the_check_sees_an_upward_import(tmp_path):
     module.write_text("from escp.algos import ALGOS\n\ndef f():\n    from escp.runs import train\n")
     assert [m for _, m in _imports(module)] == ["escp.algos", "escp.runs"]
     assert all(LAYERS.index(_layer(m)) > LAYERS.index("core") for _, m in _imports(module))
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return ".".join(("escp", *parts[: -1 if parts[-1] == "__init__" else None]))
+
+
+def _edges(path: Path, modules: set[str]) -> set[str]:
+    """The package's modules that `path` imports, those under TYPE_CHECKING included (`from
+    escp.envs import params` names the module escp.envs.params, where it is one)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name in modules}
+        elif isinstance(node, ast.ImportFrom) and node.module in modules:
+            named = {f"{node.module}.{a.name}" for a in node.names} & modules
+            found |= named or {node.module}
+    return found
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Each circle of imports, found by a depth-first walk (a path back to a module on it)."""
+    circles, done = [], set()
+
+    def walk(module: str, path: list[str]) -> None:
+        for target in sorted(graph.get(module, ())):
+            if target in path:
+                circles.append([*path[path.index(target) :], target])
+            elif target not in done:
+                walk(target, [*path, target])
+        done.add(module)
+
+    for module in sorted(graph):
+        if module not in done:
+            walk(module, [module])
+    return circles
+
+
+def test_no_two_modules_import_each_other_even_for_types():
+    """A circle of imports, even one under TYPE_CHECKING, means two files that only make sense
+    together: each knows the other by a Protocol of its own instead (loop.py's `Record`,
+    callbacks.py's `Loop`, runs/folder.py's `Seat`). A package's `__init__` gathering its
+    modules' names is not a circle unless one of them imports it back."""
+    modules = {_module_name(p): p for p in _modules()}
+    graph = {name: _edges(path, set(modules)) - {name} for name, path in modules.items()}
+    assert _circles(graph) == []
+
+
+def test_the_circle_check_sees_a_circle():
+    graph = {"escp.a": {"escp.b"}, "escp.b": {"escp.c"}, "escp.c": {"escp.a"}, "escp.d": set()}
+    assert _circles(graph) == [["escp.a", "escp.b", "escp.c", "escp.a"]]
+    assert _circles({"escp.a": {"escp.b"}, "escp.b": set()}) == []
