@@ -5,12 +5,14 @@ import os
 import warnings
 
 import matplotlib.image
+import numpy as np
 import pytest
 
 import escp
 from escp import report
 from escp.algos.presets import preset
 from escp.cli import main
+from escp.envs.suites import get_suite
 from escp.report import (
     Figures,
     Run,
@@ -366,15 +368,16 @@ class _KeptFigures(Figures):
         return self.folder / f"{stem}.png"
 
 
-def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
-    """osi's latent estimates the context (one number on gravity): its task latents are drawn
-    against the true context, not along a flat row, and its trace shares the context's axis
-    (two autoscaled axes would make a poor estimate look like tracking); a latent of its own
-    (escp's, 2-D) keeps z[1] and an axis apart from the context, and so does the paper's osi,
-    whose latent estimates the normalised parameters (its units are not the context's)."""
+def test_osis_latent_is_drawn_against_what_it_regresses_on_its_scale(tmp_path):
+    """osi's latent estimates a target (one number on gravity): its task latents are drawn
+    against that target, not along a flat row, and its trace shares the target's axis (two
+    autoscaled axes would make a poor estimate look like tracking). The target is the context
+    in ESCP's window form and the normalised gravity in the paper's (the authors' target,
+    whose units are not the context's); a latent of its own (escp's, 2-D) keeps z[1] and an
+    axis apart from the context."""
+    contexts = (-0.5, 0.0, 0.5)
 
     def results(latents):
-        contexts = (-0.5, 0.0, 0.5)
         points = [{"context": [c], "latent": z} for c, z in zip(contexts, latents, strict=True)]
         trace = {
             "latent": [z for z in latents for _ in range(3)],
@@ -385,27 +388,29 @@ def test_osis_latent_is_drawn_against_the_true_context_on_its_scale(tmp_path):
             "changing": {"latent_points": [], "latent_trace": trace},
         }
 
-    context_target = {"objective.osi_target": "context"}
+    normalised = get_suite("halfcheetah-gravity").normalised_parameters(
+        np.array(contexts)[:, None]
+    )[:, 0]
+    assert normalised[0] > normalised[1] > normalised[2]  # 1 at the weakest gravity, u < 0
     cases = (
-        ("osi", context_target, [[-0.1], [0.0], [0.1]]),
-        ("osi", {}, [[0.9], [0.8], [0.7]]),
-        ("escp", {}, [[1, 2], [3, 4], [5, 6]]),
+        ("osi", {"objective.osi_target": "context"}, [[-0.1], [0.0], [0.1]], list(contexts)),
+        ("osi", {}, [[0.9], [0.8], [0.7]], normalised.tolist()),
+        ("escp", {}, [[1, 2], [3, 4], [5, 6]], None),
     )
-    for algo, settings, latents in cases:
+    for algo, settings, latents, target in cases:
         config = preset("paper", "halfcheetah-gravity", algo=algo, **settings)
         run = Run(tmp_path, config, results(latents))
         out = _KeptFigures(tmp_path)
         assert latent_figure("halfcheetah-gravity", algo, run, out).is_file()
         scatter, *_ = out.kept.axes
         y = scatter.collections[0].get_offsets()[:, 1].tolist()
-        if algo == "osi":  # one component: drawn against the true context
-            assert y == [-0.5, 0.0, 0.5] and scatter.get_ylabel() == "true context[0]"
-        if settings:  # on the context's scale
+        if target is not None:  # one component, drawn against its target, on one trace axis
+            assert np.allclose(y, target) and scatter.get_ylabel() == "target[0]"
             assert len(out.kept.axes) == 3  # the scatter, its colour bar, one trace axis
             trace_axis = next(a for a in out.kept.axes if a.get_title() == "latent trace")
-            assert [line.get_label() for line in trace_axis.lines] == ["z[0]", "context[0]"]
-        elif algo == "osi":
-            assert len(out.kept.axes) == 4  # the context on a twin axis of its own
+            assert [line.get_label() for line in trace_axis.lines] == ["z[0]", "target[0]"]
+            drawn = trace_axis.lines[1].get_ydata()
+            assert np.allclose(drawn, np.repeat(target, 3))
         else:
             assert y == [2, 4, 6] and scatter.get_ylabel() == "z[1]"
             assert len(out.kept.axes) == 4  # the context on a twin axis of its own

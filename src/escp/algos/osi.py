@@ -40,13 +40,18 @@ class OsiConfig(WindowEncoderConfig):
     objective: OsiObjective = field(default_factory=OsiObjective)
 
 
+def regression_target(config: OsiConfig, contexts: np.ndarray) -> np.ndarray:
+    """What the encoder regresses at these true contexts [..., C]: the parameters min-max
+    normalised over the training range (the authors'), or the context itself."""
+    if config.objective.osi_target == "authors":
+        return get_suite(config.suite).normalised_parameters(np.asarray(contexts))
+    return np.asarray(contexts, dtype=np.float64)
+
+
 def context_model(config: OsiConfig, obs_dim, act_dim, task_contexts, device) -> ContextModel:
-    contexts = np.array(task_contexts)
-    authors = config.objective.osi_target == "authors"
-    if authors:  # the parameters min-max normalised, through the encoder's tanh
-        contexts = get_suite(config.suite).normalised_parameters(contexts)
-    targets = torch.tensor(contexts, dtype=torch.float32)
-    encoder = baseline_encoder(config, obs_dim, act_dim, targets.shape[1], bounded=authors)
+    targets = torch.tensor(regression_target(config, task_contexts), dtype=torch.float32)
+    bounded = config.objective.osi_target == "authors"  # [0, 1], through the encoder's tanh
+    encoder = baseline_encoder(config, obs_dim, act_dim, targets.shape[1], bounded=bounded)
     objective = ContextRegression(targets, config.objective.ema)
     return baseline_context(config, encoder, objective, task_contexts, device)
 
@@ -57,6 +62,6 @@ SPEC = AlgoSpec(
     "OSI (the paper's: a GRU over the whole episode regresses the normalised parameters; "
     "--encoder.full-history False: ESCP's window); policy and critic see the prediction",
     OsiConfig,
-    latent_is_context=True,
+    latent_target=regression_target,
     unpackable_because=episode_memory_unpackable,
 )

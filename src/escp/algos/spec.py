@@ -41,9 +41,10 @@ class AlgoSpec:
     # it sees the true context: its stationary reward per task is the level every method's
     # reward recovery is also measured against (report.reference_levels)
     upper_bound: bool = False
-    # its latent estimates the true context, in the context's units (osi): the report draws
-    # the two on one scale, where a latent of its own gets an axis of its own
-    latent_is_context: bool = False
+    # what its latent estimates where it is a regression (osi): (config, true contexts [..., C])
+    # -> the target [..., Z], drawn by the report on the latent's own axis, so that a poor
+    # estimate looks poor; a latent of its own (None) gets an axis apart from the context
+    latent_target: Callable[[Config, np.ndarray], np.ndarray] | None = None
     # (preset base, preset name, suite) -> its own budget, where it trains by other units
     budget: Callable[[Config, str, Suite], Config] | None = None
     # An entry without a context model brings its own learner and trainer, both (promp's):

@@ -202,8 +202,9 @@ def reward_figure(suite: str, groups: dict[str, list[Run]], out: Figures) -> Pat
 
 def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     """One run's latents: segment means coloured by the true context (in-distribution dots,
-    OOD crosses; a 1-D latent against the true context), and the latent through one changing
-    episode beside the true context (on one axis where the latent estimates the context)."""
+    OOD crosses; a 1-D latent against the true context, or against its target where it is a
+    regression), and the latent through one changing episode beside the true context (beside
+    its target, on its own axis, where it is a regression)."""
     from escp.algos import ALGOS
 
     results = run.results or {}
@@ -220,42 +221,52 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     fig, (scatter, lines) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
     colours = [p["context"][0] for p in inside + ood]
     scale = Normalize(min(colours), max(colours))  # one scale for both sets of points
-    # osi's latent is its estimate of the context: drawn on the context's own scale, so that
-    # a poor estimate looks poor (two autoscaled axes would stretch it to fit); regressing the
-    # normalised parameters instead (the authors' target), it has an axis of its own
-    same_units = (
-        ALGOS[run.config.algo].latent_is_context and run.config.objective.osi_target == "context"
-    )
-    one_dim = len(inside[0]["latent"]) == 1  # then against the true context, not a flat row
+    # osi's latent is its estimate of a target (the context, or the authors' normalised
+    # parameters): drawn on the target's own scale, so that a poor estimate looks poor (two
+    # autoscaled axes would stretch it to fit); a latent of its own has an axis of its own
+    target_of = ALGOS[run.config.algo].latent_target
+
+    def target(contexts: list) -> np.ndarray:
+        return target_of(run.config, np.array(contexts, dtype=np.float64))
+
+    one_dim = len(inside[0]["latent"]) == 1  # then against the context, not a flat row
+    ys = []
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
         if not points:
             continue
         z = np.array([p["latent"] for p in points])
-        colour = np.array([p["context"][0] for p in points])
-        y = colour if one_dim else z[:, 1]
+        contexts = [p["context"] for p in points]
+        colour = np.array([c[0] for c in contexts])
+        y = z[:, 1] if not one_dim else colour if target_of is None else target(contexts)[:, 0]
+        ys += list(y)
         drawn = scatter.scatter(
             z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
         )
-    if one_dim and same_units:
-        low, high = scale.vmin, scale.vmax
-        scatter.plot([low, high], [low, high], color="grey", linewidth=0.8, label="z = context")
+    if one_dim and target_of is not None:
+        low, high = min(ys), max(ys)
+        scatter.plot([low, high], [low, high], color="grey", linewidth=0.8, label="z = target")
     fig.colorbar(drawn, ax=scatter, label="true context[0] (±1 bounds training)")
-    scatter.set(
-        xlabel="z[0]",
-        ylabel="true context[0]" if one_dim else "z[1]",
-        title=f"{name}, seed {run.config.seed}: task latents",
-    )
+    ylabel = "z[1]" if not one_dim else "true context[0]" if target_of is None else "target[0]"
+    scatter.set(xlabel="z[0]", ylabel=ylabel, title=f"{name}, seed {run.config.seed}: task latents")
     scatter.legend(fontsize=7, loc="best")
     latent, context = np.array(trace["latent"]), np.array(trace["context"])
     for d in range(min(latent.shape[1], 3)):
         lines.plot(latent[:, d], label=f"z[{d}]")
-    ylabel = "latent, true context[0]" if same_units else "latent"
-    lines.set(xlabel="step of a changing episode", ylabel=ylabel, title="latent trace")
-    twin = lines if same_units else lines.twinx()
-    twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
+    lines.set(xlabel="step of a changing episode", title="latent trace")
+    if target_of is None:
+        lines.set_ylabel("latent")
+        twin = lines.twinx()
+        twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
+        twin.set_ylabel("true context[0]")
+    else:  # what it regresses, in its own units: a latent that tracks it lies on it
+        lines.set_ylabel("latent, its target")
+        twin, goal = lines, target(context)
+        drawn = list(lines.lines)  # each z[d]'s target in its colour (one: in black)
+        for d, line in enumerate(drawn):
+            colour = "black" if len(drawn) == 1 else line.get_color()
+            lines.plot(goal[:, d], color=colour, linestyle="--", linewidth=1, label=f"target[{d}]")
     handles = lines.get_legend_handles_labels()[0]
     if twin is not lines:
-        twin.set_ylabel("true context[0]")
         handles += twin.get_legend_handles_labels()[0]
     # below the axes, on the twin (drawn above its line): it covers no trace
     twin.legend(
