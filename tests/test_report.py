@@ -17,6 +17,8 @@ from escp.report import (
     Figures,
     Run,
     change_table,
+    estimate_error,
+    estimate_table,
     file_slug,
     find_runs,
     iqm_interval,
@@ -414,6 +416,30 @@ def test_osis_latent_is_drawn_against_what_it_regresses_on_its_scale(tmp_path):
         else:
             assert y == [2, 4, 6] and scatter.get_ylabel() == "z[1]"
             assert len(out.kept.axes) == 4  # the context on a twin axis of its own
+
+
+def test_a_regression_latents_settled_error_says_whether_it_tracks_a_change(tmp_path):
+    """osi's settled estimate against its target, in % of the stationary targets' span: exact
+    when stationary, 0.1 off (of a span of 1) when changing, is 0 and 10; the authors' target
+    is the normalised gravity, not the context; a latent of its own (escp's) has no row."""
+    stationary = [{"context": [c], "latent": [c]} for c in (-0.5, 0.0, 0.5)]
+    changing = [{"context": [c], "latent": [c + 0.1]} for c in (-0.5, 0.5)]
+    results = {"stationary": {"latent_points": stationary}, "changing": {"latent_points": changing}}
+    window = preset(
+        "paper", "halfcheetah-gravity", algo="osi", **{"objective.osi_target": "context"}
+    )
+    osi = Run(tmp_path, window, results)
+    assert estimate_error(osi, "stationary") == 0.0
+    assert estimate_error(osi, "changing") == pytest.approx(10.0)
+    assert estimate_error(osi, "ood_changing") is None  # no points there
+    paper = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo="osi"), results)
+    assert estimate_error(paper, "stationary") > 50  # the context is not what it regresses
+    escp_run = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo="escp"), results)
+    assert estimate_error(escp_run, "changing") is None
+    table = estimate_table({"osi": [osi, osi], "escp": [escp_run]})
+    assert table[0] == "| method | seeds | stationary | changing |"
+    assert table[2:] == ["| `osi` | 2 | 0.0 ± 0.0 | 10.0 ± 0.0 |"]
+    assert estimate_table({"escp": [escp_run]}) == []
 
 
 def test_eleven_methods_with_mixed_budgets_keep_apart_and_no_legend_covers_a_panel(

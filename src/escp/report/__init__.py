@@ -8,7 +8,8 @@ grouped by suite and method, a method being the algorithm plus every setting in 
 from its preset (the seed, threads and device aside), so `escp --encoder.history 2` is a method
 of its own. Per suite: returns in the three settings as mean ± standard error over seeds and the
 IQM with a 95% stratified-bootstrap interval (rliable); in the grid worlds the action-difference
-figures and the recovery steps; learning curves; the adaptation curve aligned on changes; the
+figures and the recovery steps; where a latent is a regression (osi's), how far it settles from
+its target; learning curves; the adaptation curve aligned on changes; the
 latent scatter coloured by the true context and a latent trace through a changing episode, for
 every method that infers its context (an upper bound, given it, has none).
 Whatever is missing (a run without eval.json, a method with one seed) is said in the report.
@@ -34,6 +35,7 @@ from escp.report.loading import (
     find_runs,
     load_run,
     method,
+    regression_target,
     sees_true_context,
 )
 from escp.report.rendering import build
@@ -42,6 +44,8 @@ from escp.report.tables import (
     adaptation_table,
     change_table,
     cost_table,
+    estimate_error,
+    estimate_table,
     has_rliable,
     iqm_interval,
     provenance_lines,
@@ -63,6 +67,8 @@ __all__ = [
     "build",
     "change_table",
     "cost_table",
+    "estimate_error",
+    "estimate_table",
     "file_slug",
     "find_runs",
     "has_rliable",
@@ -75,6 +81,7 @@ __all__ = [
     "provenance_lines",
     "recovery_figure",
     "reference_levels",
+    "regression_target",
     "returns_table",
     "reward_figure",
     "sees_true_context",

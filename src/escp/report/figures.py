@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from escp.report.loading import SETTING_NAMES, Run, action_diff
+from escp.report.loading import SETTING_NAMES, Run, action_diff, regression_target
 
 # Okabe & Ito's colour-blind-safe palette, with a line style and a marker of its own for each
 # method, so that methods stay apart in print and in grey. Past eight methods the colours come
@@ -205,8 +205,6 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     OOD crosses; a 1-D latent against the true context, or against its target where it is a
     regression), and the latent through one changing episode beside the true context (beside
     its target, on its own axis, where it is a regression)."""
-    from escp.algos import ALGOS
-
     results = run.results or {}
     inside = (results.get("stationary") or {}).get("latent_points", [])
     inside = inside + (results.get("changing") or {}).get("latent_points", [])
@@ -224,46 +222,43 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     # osi's latent is its estimate of a target (the context, or the authors' normalised
     # parameters): drawn on the target's own scale, so that a poor estimate looks poor (two
     # autoscaled axes would stretch it to fit); a latent of its own has an axis of its own
-    target_of = ALGOS[run.config.algo].latent_target
-
-    def target(contexts: list) -> np.ndarray:
-        return target_of(run.config, np.array(contexts, dtype=np.float64))
-
     one_dim = len(inside[0]["latent"]) == 1  # then against the context, not a flat row
     ys = []
     for points, marker, label in ((inside, "o", "in distribution"), (ood, "x", "OOD")):
         if not points:
             continue
         z = np.array([p["latent"] for p in points])
-        contexts = [p["context"] for p in points]
-        colour = np.array([c[0] for c in contexts])
-        y = z[:, 1] if not one_dim else colour if target_of is None else target(contexts)[:, 0]
+        colour = np.array([p["context"][0] for p in points])
+        target = regression_target(run, [p["context"] for p in points])
+        regression = target is not None  # the same for both sets: the run's algorithm's
+        against = colour if target is None else target[:, 0]  # the context, or the target
+        y = against if one_dim else z[:, 1]
         ys += list(y)
         drawn = scatter.scatter(
             z[:, 0], y, c=colour, marker=marker, cmap="viridis", norm=scale, label=label
         )
-    if one_dim and target_of is not None:
+    if one_dim and regression:
         low, high = min(ys), max(ys)
         scatter.plot([low, high], [low, high], color="grey", linewidth=0.8, label="z = target")
     fig.colorbar(drawn, ax=scatter, label="true context[0] (±1 bounds training)")
-    ylabel = "z[1]" if not one_dim else "true context[0]" if target_of is None else "target[0]"
+    ylabel = "z[1]" if not one_dim else "target[0]" if regression else "true context[0]"
     scatter.set(xlabel="z[0]", ylabel=ylabel, title=f"{name}, seed {run.config.seed}: task latents")
     scatter.legend(fontsize=7, loc="best")
     latent, context = np.array(trace["latent"]), np.array(trace["context"])
     for d in range(min(latent.shape[1], 3)):
         lines.plot(latent[:, d], label=f"z[{d}]")
     lines.set(xlabel="step of a changing episode", title="latent trace")
-    if target_of is None:
+    if not regression:
         lines.set_ylabel("latent")
         twin = lines.twinx()
         twin.plot(context[:, 0], color="black", linestyle="--", linewidth=1, label="context[0]")
         twin.set_ylabel("true context[0]")
     else:  # what it regresses, in its own units: a latent that tracks it lies on it
         lines.set_ylabel("latent, its target")
-        twin, goal = lines, target(context)
-        drawn = list(lines.lines)  # each z[d]'s target in its colour (one: in black)
-        for d, line in enumerate(drawn):
-            colour = "black" if len(drawn) == 1 else line.get_color()
+        twin, goal = lines, regression_target(run, context)
+        latents = list(lines.lines)  # each z[d]'s target in its colour (one: in black)
+        for d, line in enumerate(latents):
+            colour = "black" if len(latents) == 1 else line.get_color()
             lines.plot(goal[:, d], color=colour, linestyle="--", linewidth=1, label=f"target[{d}]")
     handles = lines.get_legend_handles_labels()[0]
     if twin is not lines:

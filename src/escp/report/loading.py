@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from escp.algos.presets import preset
 from escp.core.config import Config
 from escp.core.config_io import flatten, to_dict
@@ -177,3 +179,15 @@ def sees_true_context(group: list[Run]) -> bool:
     from escp.algos import ALGOS
 
     return ALGOS[group[0].config.algo].upper_bound
+
+
+def regression_target(run: Run, contexts: Any) -> np.ndarray | None:
+    """What the run's latent estimates at these true contexts [N, C], where it is a regression
+    (osi's, AlgoSpec.latent_target: the context, or the authors' normalised parameters), in
+    the latent's units [N, Z]; None where the latent is one of its own."""
+    from escp.algos import ALGOS
+
+    target_of = ALGOS[run.config.algo].latent_target
+    if target_of is None:
+        return None
+    return target_of(run.config, np.asarray(contexts, dtype=np.float64))

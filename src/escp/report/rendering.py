@@ -173,6 +173,18 @@ def _suite_section(
         md += changes
     else:
         notes.append(f"- {suite}: no recovery or identification steps (eval.json from before them)")
+    estimates = tables.estimate_table(groups)
+    if estimates:
+        md += [
+            "",
+            "Where a latent is a regression (`osi`'s estimate of its target: the context, or "
+            "the normalised parameters): how far it settles from the target, the mean |z - "
+            "target| over each task segment from the encoder's window on, in % of the span of "
+            "the stationary tasks' targets (lower is better). A latent that tracks the changes "
+            "is about as close when changing as when stationary:",
+            "",
+            *estimates,
+        ]
     cost = tables.cost_table(groups)
     if cost:
         md += [

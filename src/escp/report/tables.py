@@ -12,7 +12,14 @@ from typing import Any
 import numpy as np
 
 from escp.evaluation.metrics import recovery_against
-from escp.report.loading import SETTING_NAMES, SETTINGS, Run, action_diff, sees_true_context
+from escp.report.loading import (
+    SETTING_NAMES,
+    SETTINGS,
+    Run,
+    action_diff,
+    regression_target,
+    sees_true_context,
+)
 
 BOOTSTRAP_REPS = 2000
 
@@ -148,6 +155,47 @@ def returns_table(groups: dict[str, list[Run]]) -> list[str]:
             f"| `{name}` | {len(done)} | " + " | ".join(cells) + f" | {iqm_interval(changing)} |"
         )
     return lines
+
+
+def estimate_error(run: Run, setting: str) -> float | None:
+    """How far a regression latent (osi's) settles from its target in one setting: over its
+    task segments (each from the encoder's window on: eval.json's latent points) and the
+    latent's components, the mean |z - target|, in % of the span of the targets of the
+    stationary tasks. None where the run has no such latent or no points there."""
+    points = ((run.results or {}).get(setting) or {}).get("latent_points") or []
+    reference = ((run.results or {}).get("stationary") or {}).get("latent_points") or []
+    target = regression_target(run, [p["context"] for p in points]) if points else None
+    if target is None or not reference:
+        return None
+    span = np.ptp(regression_target(run, [p["context"] for p in reference]), axis=0)
+    error = np.abs(np.array([p["latent"] for p in points]) - target) / np.maximum(span, 1e-12)
+    return 100 * float(error.mean())
+
+
+def estimate_table(groups: dict[str, list[Run]]) -> list[str]:
+    """Each regression latent's settled error per setting (estimate_error), mean ± standard
+    error over seeds: whether it tracks a change (changing against stationary); [] where no
+    method has one."""
+    settings = [s for s in (*SETTINGS, PAPER_OOD) if _has_points(groups, s)]
+    names = " | ".join(SETTING_NAMES.get(s, "OOD changing (paper's split)") for s in settings)
+    lines = [f"| method | seeds | {names} |", "| --- " * (len(settings) + 2) + "|"]
+    for name, group in groups.items():
+        errors = {
+            s: [e for r in group if (e := estimate_error(r, s)) is not None] for s in settings
+        }
+        if any(errors.values()):
+            seeds = max(len(v) for v in errors.values())
+            cells = " | ".join(_mean_se(errors[s], 1) for s in settings)
+            lines.append(f"| `{name}` | {seeds} | {cells} |")
+    return lines if len(lines) > 2 else []
+
+
+def _has_points(groups: dict[str, list[Run]], setting: str) -> bool:
+    return any(
+        ((r.results or {}).get(setting) or {}).get("latent_points")
+        for group in groups.values()
+        for r in group
+    )
 
 
 def _duration(seconds: float) -> str:
