@@ -103,8 +103,10 @@ def _edges(path: Path, modules: set[str]) -> set[str]:
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name in modules}
         elif isinstance(node, ast.ImportFrom) and node.module in modules:
-            named = {f"{node.module}.{a.name}" for a in node.names} & modules
-            found |= named or {node.module}
+            named = {f"{node.module}.{a.name}" for a in node.names}
+            found |= named & modules
+            if named - modules:  # a name of the package's __init__ itself
+                found.add(node.module)
     return found
 
 
@@ -136,7 +138,16 @@ def test_no_two_modules_import_each_other_even_for_types():
     assert _circles(graph) == []
 
 
-def test_the_circle_check_sees_a_circle():
+def test_the_circle_check_sees_a_circle(tmp_path):
+    module = tmp_path / "loop.py"
+    module.write_text(
+        "from typing import TYPE_CHECKING\n"
+        "from escp.envs import suites, make\n"
+        "if TYPE_CHECKING:\n    from escp.training.callbacks import Loop\n"
+        "def f():\n    import escp.core.nets\n"
+    )
+    modules = {"escp.envs", "escp.envs.suites", "escp.training.callbacks", "escp.core.nets"}
+    assert _edges(module, modules) == modules  # for types and inside functions too
     graph = {"escp.a": {"escp.b"}, "escp.b": {"escp.c"}, "escp.c": {"escp.a"}, "escp.d": set()}
     assert _circles(graph) == [["escp.a", "escp.b", "escp.c", "escp.a"]]
     assert _circles({"escp.a": {"escp.b"}, "escp.b": set()}) == []

@@ -420,10 +420,12 @@ def test_osis_latent_is_drawn_against_what_it_regresses_on_its_scale(tmp_path):
 
 def test_a_regression_latents_settled_error_says_whether_it_tracks_a_change(tmp_path):
     """osi's settled estimate against its target, in % of the stationary targets' span: exact
-    when stationary, 0.1 off (of a span of 1) when changing, is 0 and 10; the authors' target
-    is the normalised gravity, not the context; a latent of its own (escp's) has no row."""
+    when stationary, 0.1 off (of a span of 1: the stationary tasks', not the changing ones')
+    when changing, is 0 and 10; the authors' target is the normalised gravity, not the
+    context; a latent of its own (escp's) has no row; the seeds are those with a stationary
+    error, and a setting that fewer have says so."""
     stationary = [{"context": [c], "latent": [c]} for c in (-0.5, 0.0, 0.5)]
-    changing = [{"context": [c], "latent": [c + 0.1]} for c in (-0.5, 0.5)]
+    changing = [{"context": [c], "latent": [c + 0.1]} for c in (-0.25, 0.25)]
     results = {"stationary": {"latent_points": stationary}, "changing": {"latent_points": changing}}
     window = preset(
         "paper", "halfcheetah-gravity", algo="osi", **{"objective.osi_target": "context"}
@@ -434,11 +436,16 @@ def test_a_regression_latents_settled_error_says_whether_it_tracks_a_change(tmp_
     assert estimate_error(osi, "ood_changing") is None  # no points there
     paper = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo="osi"), results)
     assert estimate_error(paper, "stationary") > 50  # the context is not what it regresses
+    one_task = {**results, "stationary": {"latent_points": stationary[:1]}}
+    assert estimate_error(Run(tmp_path, window, one_task), "changing") is None  # no span
     escp_run = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo="escp"), results)
     assert estimate_error(escp_run, "changing") is None
-    table = estimate_table({"osi": [osi, osi], "escp": [escp_run]})
+    stationary_only = Run(tmp_path, window, {"stationary": results["stationary"]})
+    unevaluated = Run(tmp_path, window, None)
+    groups = {"osi": [osi, stationary_only, unevaluated], "escp": [escp_run]}
+    table = estimate_table(groups)
     assert table[0] == "| method | seeds | stationary | changing |"
-    assert table[2:] == ["| `osi` | 2 | 0.0 ± 0.0 | 10.0 ± 0.0 |"]
+    assert table[2:] == ["| `osi` | 2 | 0.0 ± 0.0 | 10.0 (1 of 2 seeds) |"]
     assert estimate_table({"escp": [escp_run]}) == []
 
 

@@ -178,10 +178,10 @@ def _suite_section(
         md += [
             "",
             "Where a latent is a regression (`osi`'s estimate of its target: the context, or "
-            "the normalised parameters): how far it settles from the target, the mean |z - "
-            "target| over each task segment from the encoder's window on, in % of the span of "
-            "the stationary tasks' targets (lower is better). A latent that tracks the changes "
-            "is about as close when changing as when stationary:",
+            "the normalised parameters): how far it settles from the target, the distance of "
+            "each task segment's mean latent (from the encoder's window on) from its target, in "
+            "% of the span of the stationary tasks' targets (lower is better). A latent that "
+            "tracks the changes is about as close when changing as when stationary:",
             "",
             *estimates,
         ]

@@ -158,44 +158,50 @@ def returns_table(groups: dict[str, list[Run]]) -> list[str]:
 
 
 def estimate_error(run: Run, setting: str) -> float | None:
-    """How far a regression latent (osi's) settles from its target in one setting: over its
-    task segments (each from the encoder's window on: eval.json's latent points) and the
-    latent's components, the mean |z - target|, in % of the span of the targets of the
-    stationary tasks. None where the run has no such latent or no points there."""
+    """How far a regression latent (osi's) settles from its target in one setting: the
+    distance of each task segment's mean latent (from the encoder's window on: eval.json's
+    latent points) from the segment's target, in % of the span of the stationary tasks'
+    targets, averaged over the segments and the components that vary. None where the run has
+    no such latent, no points there, or no stationary target that varies."""
     points = ((run.results or {}).get(setting) or {}).get("latent_points") or []
     reference = ((run.results or {}).get("stationary") or {}).get("latent_points") or []
     target = regression_target(run, [p["context"] for p in points]) if points else None
     if target is None or not reference:
         return None
     span = np.ptp(regression_target(run, [p["context"] for p in reference]), axis=0)
-    error = np.abs(np.array([p["latent"] for p in points]) - target) / np.maximum(span, 1e-12)
+    varies = span > 0  # a component the stationary tasks hold fixed has no scale to judge by
+    if not varies.any():
+        return None
+    error = np.abs(np.array([p["latent"] for p in points]) - target)[:, varies] / span[varies]
     return 100 * float(error.mean())
 
 
 def estimate_table(groups: dict[str, list[Run]]) -> list[str]:
     """Each regression latent's settled error per setting (estimate_error), mean ± standard
-    error over seeds: whether it tracks a change (changing against stationary); [] where no
-    method has one."""
-    settings = [s for s in (*SETTINGS, PAPER_OOD) if _has_points(groups, s)]
+    error over the seeds that have it: whether it tracks a change (changing against
+    stationary); [] where no method has one. Seeds: the runs with a stationary error (every
+    other setting's needs it); a setting's cell over fewer says how many."""
+    every = (*SETTINGS, PAPER_OOD)
+    errors = {}
+    for name, group in groups.items():
+        by_setting = {
+            s: [e for r in group if (e := estimate_error(r, s)) is not None] for s in every
+        }
+        if by_setting["stationary"]:
+            errors[name] = by_setting
+    settings = [s for s in every if any(e[s] for e in errors.values())]
     names = " | ".join(SETTING_NAMES.get(s, "OOD changing (paper's split)") for s in settings)
     lines = [f"| method | seeds | {names} |", "| --- " * (len(settings) + 2) + "|"]
-    for name, group in groups.items():
-        errors = {
-            s: [e for r in group if (e := estimate_error(r, s)) is not None] for s in settings
-        }
-        if any(errors.values()):
-            seeds = max(len(v) for v in errors.values())
-            cells = " | ".join(_mean_se(errors[s], 1) for s in settings)
-            lines.append(f"| `{name}` | {seeds} | {cells} |")
-    return lines if len(lines) > 2 else []
+    for name, by_setting in errors.items():
+        seeds = len(by_setting["stationary"])
 
+        def cell(values: list[float], seeds: int = seeds) -> str:
+            fewer = f" ({len(values)} of {seeds} seeds)" if values and len(values) < seeds else ""
+            return _mean_se(values, 1) + fewer
 
-def _has_points(groups: dict[str, list[Run]], setting: str) -> bool:
-    return any(
-        ((r.results or {}).get(setting) or {}).get("latent_points")
-        for group in groups.values()
-        for r in group
-    )
+        cells = " | ".join(cell(by_setting[s]) for s in settings)
+        lines.append(f"| `{name}` | {seeds} | {cells} |")
+    return lines if errors else []
 
 
 def _duration(seconds: float) -> str:
