@@ -59,21 +59,23 @@ def _imports(path: Path) -> list[tuple[int, str]]:
     return found
 
 
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return ".".join(("escp", *parts[: -1 if parts[-1] == "__init__" else None]))
+
+
 def _modules() -> list[Path]:
     return sorted(PACKAGE.rglob("*.py"))
 
 
 def test_every_module_belongs_to_a_layer():
-    layers = {
-        _layer(".".join(("escp", *p.relative_to(PACKAGE).with_suffix("").parts)))
-        for p in _modules()
-    }
+    layers = {_layer(_module_name(p)) for p in _modules()}
     assert layers <= set(LAYERS), f"a layer docs/escp.md does not place: {layers - set(LAYERS)}"
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_a_module_imports_only_its_own_layer_and_those_below(path):
-    own = _layer(".".join(("escp", *path.relative_to(PACKAGE).with_suffix("").parts)))
+    own = _layer(_module_name(path))
     upward = [
         f"line {line}: {module}"
         for line, module in _imports(path)
@@ -88,11 +90,6 @@ def test_the_check_sees_an_upward_import(tmp_path):
     module.write_text("from escp.algos import ALGOS\n\ndef f():\n    from escp.runs import train\n")
     assert [m for _, m in _imports(module)] == ["escp.algos", "escp.runs"]
     assert all(LAYERS.index(_layer(m)) > LAYERS.index("core") for _, m in _imports(module))
-
-
-def _module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE).with_suffix("").parts
-    return ".".join(("escp", *parts[: -1 if parts[-1] == "__init__" else None]))
 
 
 def _edges(path: Path, modules: set[str]) -> set[str]:

@@ -11,7 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from escp.report.loading import SETTING_NAMES, Run, action_diff, regression_target
+from escp.report.loading import (
+    SETTING_NAMES,
+    Run,
+    action_diff,
+    latent_points,
+    regression_target,
+)
 
 # Okabe & Ito's colour-blind-safe palette, with a line style and a marker of its own for each
 # method, so that methods stay apart in print and in grey. Past eight methods the colours come
@@ -206,9 +212,8 @@ def latent_figure(suite: str, name: str, run: Run, out: Figures) -> Path | None:
     regression), and the latent through one changing episode beside the true context (beside
     its target, on its own axis, where it is a regression)."""
     results = run.results or {}
-    inside = (results.get("stationary") or {}).get("latent_points", [])
-    inside = inside + (results.get("changing") or {}).get("latent_points", [])
-    ood = (results.get("ood_changing") or {}).get("latent_points", [])
+    inside = latent_points(run, "stationary") + latent_points(run, "changing")
+    ood = latent_points(run, "ood_changing")
     trace = (results.get("changing") or {}).get("latent_trace")
     if not inside or not trace:
         return None

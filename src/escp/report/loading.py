@@ -174,6 +174,11 @@ def action_diff(results: dict, setting: str, group: str) -> dict:
     return ((results.get(setting) or {}).get("action_diff") or {}).get(group) or {}
 
 
+def latent_points(run: Run, setting: str) -> list[dict]:
+    """A run's latent points of one setting (eval.json's segment means; [] where it has none)."""
+    return ((run.results or {}).get(setting) or {}).get("latent_points") or []
+
+
 def sees_true_context(group: list[Run]) -> bool:
     """The method is an upper-bound entry (AlgoSpec): given the true context, it infers none."""
     from escp.algos import ALGOS

@@ -17,6 +17,7 @@ from escp.report.loading import (
     SETTINGS,
     Run,
     action_diff,
+    latent_points,
     regression_target,
     sees_true_context,
 )
@@ -163,8 +164,7 @@ def estimate_error(run: Run, setting: str) -> float | None:
     latent points) from the segment's target, in % of the span of the stationary tasks'
     targets, averaged over the segments and the components that vary. None where the run has
     no such latent, no points there, or no stationary target that varies."""
-    points = ((run.results or {}).get(setting) or {}).get("latent_points") or []
-    reference = ((run.results or {}).get("stationary") or {}).get("latent_points") or []
+    points, reference = latent_points(run, setting), latent_points(run, "stationary")
     target = regression_target(run, [p["context"] for p in points]) if points else None
     if target is None or not reference:
         return None
