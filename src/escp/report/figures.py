@@ -352,11 +352,14 @@ CAPTIONS = {
     "recovery": "Steps after a change until the action difference on seen tasks stays below "
     "0.1, one bar per seed; a hatched bar never got there within the segment.",
     "latents": "One seed's run (its title says which). Left: the latent of each task "
-    "segment (its mean), coloured by the true "
-    "context; dots in distribution, crosses out of distribution. Right: the latent through "
-    "one changing episode beside the true context (dashed). The context is the suite's "
-    "parameter normalised so that ±1 bounds the training range: the wind over 2 in the grid "
-    "worlds, the log-1.5 scale of gravity (or damping) over 3 on MuJoCo.",
+    "segment (its mean), coloured by the true context; dots in distribution, crosses out of "
+    "distribution; a one-dimensional latent is drawn against the true context, or, where it "
+    "is a regression (`osi`'s estimate), against its target, beside the line z = target. "
+    "Right: the latent through one changing episode beside the true context (dashed, on an "
+    "axis of its own), or, for a regression, beside its target (dashed) on the latent's own "
+    "axis. The context is the suite's parameter normalised so that ±1 bounds the training "
+    "range: the wind over 2 in the grid worlds, the log-1.5 scale of gravity (or damping) "
+    "over 3 on MuJoCo.",
 }
 
 
