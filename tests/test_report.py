@@ -18,6 +18,7 @@ from escp.report import (
     Run,
     change_table,
     estimate_error,
+    estimate_errors,
     estimate_table,
     file_slug,
     find_runs,
@@ -433,6 +434,12 @@ def test_a_regression_latents_settled_error_says_whether_it_tracks_a_change(tmp_
     osi = Run(tmp_path, window, results)
     assert estimate_error(osi, "stationary") == 0.0
     assert estimate_error(osi, "changing") == pytest.approx(10.0)
+    uneven = {
+        **results,
+        "changing": {"latent_points": [*changing, {"context": [0.5], "latent": [0.2]}]},
+    }
+    by_segment = estimate_errors(Run(tmp_path, window, uneven), "changing")
+    assert by_segment == pytest.approx(np.array([[10.0], [10.0], [30.0]]))  # in the points' order
     assert estimate_error(osi, "ood_changing") is None  # no points there
     paper = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo="osi"), results)
     assert estimate_error(paper, "stationary") > 50  # the context is not what it regresses

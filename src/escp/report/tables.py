@@ -158,12 +158,12 @@ def returns_table(groups: dict[str, list[Run]]) -> list[str]:
     return lines
 
 
-def estimate_error(run: Run, setting: str) -> float | None:
-    """How far a regression latent (osi's) settles from its target in one setting: the
-    distance of each task segment's mean latent (from the encoder's window on: eval.json's
-    latent points) from the segment's target, in % of the span of the stationary tasks'
-    targets, averaged over the segments and the components that vary. None where the run has
-    no such latent, no points there, or no stationary target that varies."""
+def estimate_errors(run: Run, setting: str) -> np.ndarray | None:
+    """How far a regression latent (osi's) settles from its target in one setting, segment by
+    segment: the distance of each task segment's mean latent (from the encoder's window on:
+    eval.json's latent points, in their order) from the segment's target, in % of the span of
+    the stationary tasks' targets, one row a segment, one column a component that varies. None
+    where the run has no such latent, no points there, or no stationary target that varies."""
     points, reference = latent_points(run, setting), latent_points(run, "stationary")
     target = regression_target(run, [p["context"] for p in points]) if points else None
     if target is None or not reference:
@@ -173,7 +173,13 @@ def estimate_error(run: Run, setting: str) -> float | None:
     if not varies.any():
         return None
     error = np.abs(np.array([p["latent"] for p in points]) - target)[:, varies] / span[varies]
-    return 100 * float(error.mean())
+    return 100 * error
+
+
+def estimate_error(run: Run, setting: str) -> float | None:
+    """estimate_errors averaged over the segments and the components that vary."""
+    errors = estimate_errors(run, setting)
+    return None if errors is None else float(errors.mean())
 
 
 def estimate_table(groups: dict[str, list[Run]]) -> list[str]:
