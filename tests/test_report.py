@@ -436,10 +436,10 @@ def test_a_regression_latents_settled_error_says_whether_it_tracks_a_change(tmp_
     assert estimate_error(osi, "changing") == pytest.approx(10.0)
     uneven = {
         **results,
-        "changing": {"latent_points": [*changing, {"context": [0.5], "latent": [0.2]}]},
+        "changing": {"latent_points": [{"context": [0.5], "latent": [0.2]}, *changing]},
     }
     by_segment = estimate_errors(Run(tmp_path, window, uneven), "changing")
-    assert by_segment == pytest.approx(np.array([[10.0], [10.0], [30.0]]))  # in the points' order
+    assert by_segment == pytest.approx(np.array([[30.0], [10.0], [10.0]]))  # in the points' order
     assert estimate_error(osi, "ood_changing") is None  # no points there
     paper = Run(tmp_path, preset("paper", "halfcheetah-gravity", algo="osi"), results)
     assert estimate_error(paper, "stationary") > 50  # the context is not what it regresses

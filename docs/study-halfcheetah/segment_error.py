@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from escp.envs import get_suite
 from escp.report import estimate_errors, load_run
 
 HERE = Path(__file__).parent
@@ -28,11 +29,14 @@ def by_segment(folder: str, setting: str) -> np.ndarray:
         errors = estimate_errors(run, setting)
         if errors is None:
             raise SystemExit(f"{run.path} has no regression latent in {setting}")
-        # the points come episode by episode, a segment each; with a change every 100 steps of
-        # 1,000 every episode has as many, each longer than the encoder's window
+        # the points come episode by episode, a segment each: with the suite's change period
+        # in an episode that runs its whole length (HalfCheetah's do), every episode has the
+        # same segments, each longer than the encoder's window
+        suite = get_suite(run.config.suite)
+        per_episode = (suite.episode_steps - 1) // suite.period  # changes: 9 in 1,000 steps
         episodes, changes = (run.results[setting][key] for key in ("episodes", "changes"))
-        if len(errors) != episodes + changes or changes % episodes:
-            raise SystemExit(f"{run.path}: {setting}'s episodes differ in their segments")
+        if changes != episodes * per_episode or len(errors) != episodes + changes:
+            raise SystemExit(f"{run.path}: not every {setting} episode has every segment")
         rows.append(errors.mean(1).reshape(episodes, -1).mean(0))
     return np.array(rows)
 
