@@ -164,18 +164,6 @@ def estimate_errors(run: Run, setting: str) -> np.ndarray | None:
     eval.json's latent points, in their order) from the segment's target, in % of the span of
     the stationary tasks' targets, one row a segment, one column a component that varies. None
     where the run has no such latent, no points there, or no stationary target that varies."""
-    fractions = _estimate_fractions(run, setting)
-    return None if fractions is None else 100 * fractions
-
-
-def estimate_error(run: Run, setting: str) -> float | None:
-    """estimate_errors averaged over the segments and the components that vary."""
-    fractions = _estimate_fractions(run, setting)
-    return None if fractions is None else 100 * float(fractions.mean())
-
-
-def _estimate_fractions(run: Run, setting: str) -> np.ndarray | None:
-    """estimate_errors as fractions of the span."""
     points, reference = latent_points(run, setting), latent_points(run, "stationary")
     target = regression_target(run, [p["context"] for p in points]) if points else None
     if target is None or not reference:
@@ -184,7 +172,13 @@ def _estimate_fractions(run: Run, setting: str) -> np.ndarray | None:
     varies = span > 0  # a component the stationary tasks hold fixed has no scale to judge by
     if not varies.any():
         return None
-    return np.abs(np.array([p["latent"] for p in points]) - target)[:, varies] / span[varies]
+    return 100 * np.abs(np.array([p["latent"] for p in points]) - target)[:, varies] / span[varies]
+
+
+def estimate_error(run: Run, setting: str) -> float | None:
+    """estimate_errors averaged over the segments and the components that vary."""
+    errors = estimate_errors(run, setting)
+    return None if errors is None else float(errors.mean())
 
 
 def estimate_table(groups: dict[str, list[Run]]) -> list[str]:
